@@ -1,0 +1,1 @@
+"""Tests of the plant model: kinematics, dynamics, integrator, disturbances."""
