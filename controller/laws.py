@@ -1,0 +1,457 @@
+"""Control laws on the earth-frame, per-DOF model η̈_i = f_i + g_i τ̄_i (paper eq. 10).
+
+Every law here works on all six DOF at once with array operations, is pure (no
+I/O, no clock: ``t`` and ``dt`` are passed in) and keeps its state in
+preallocated arrays. ``step`` returns the earth-frame generalised force τ̄
+(N for x, y, z; N·m for roll, pitch, yaw) in a buffer the law owns; the body
+frame force is τ = Jᵀ(η) τ̄ (:func:`controller.kinematics`). Internal signals
+are exposed read-only through :attr:`ControlLaw.signals` for logging and
+telemetry.
+
+The laws (docs/rafsmc-notes reading of the paper):
+
+* :class:`Rafsmc` — eq. 24-31 with the boundary layer of eq. 42: fuzzy f̂ and ĝ,
+  regularised inverse, robust term τ_r, σ adaptation, projections.
+* :class:`Afsmc2` — the paper's case 2: f̂ adapted, ĝ fixed with a model error,
+  no robust term.
+* :class:`Smc` — eq. 15 with sat(s/φ) on the nominal (uncertain) decoupled model.
+* :class:`Pid` — PID with conditional-integration anti-windup.
+
+Any non-finite input makes a law output zero for that cycle, count it in
+``input_faults`` and leave its adaptive state untouched: a NaN never leaves a law.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from types import MappingProxyType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.config import (
+    Afsmc2Config,
+    ControllerConfig,
+    ControllerKind,
+    PidConfig,
+    RafsmcConfig,
+    SmcConfig,
+    VehicleConfig,
+)
+from controller.fuzzy import FuzzyPartition
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+N = 6
+#: |η̃|, |dη̃/dt| and |s| are clipped to this before use (m, m/s, rad, rad/s): far beyond any
+#: physical error, small enough that squares and products stay finite.
+ERROR_CLIP = 1.0e3
+_ANGLES = slice(3, 6)
+
+
+def _vec(v: tuple[float, ...]) -> FloatArray:
+    return np.array(v, dtype=float)
+
+
+class ControlLaw(ABC):
+    """Common interface: ``step(t, dt, η, η̇, η_d, η̇_d, η̈_d, active) -> τ̄``."""
+
+    kind: ControllerKind
+
+    def __init__(self, lam: FloatArray, output_limit: FloatArray) -> None:
+        self.lam = lam
+        self.output_limit = output_limit
+        self.tau = np.zeros(N)  # earth-frame output, N | N·m
+        self.e = np.zeros(N)  # η̃ = η_d − η
+        self.edot = np.zeros(N)  # dη̃/dt
+        self.s = np.zeros(N)  # s = dη̃/dt + Λ η̃ (eq. 13)
+        self.input_faults = 0
+        self._activef = np.zeros(N)
+        self._signals: dict[str, FloatArray] = {"s": self.s, "tau_bar": self.tau}
+
+    @property
+    def signals(self) -> Mapping[str, FloatArray]:
+        """Named internal signals (views of live buffers: copy to keep)."""
+        return MappingProxyType(self._signals)
+
+    def reset(self) -> None:
+        """Back to the initial adaptive state."""
+        self.tau[:] = 0.0
+        self.s[:] = 0.0
+        self.input_faults = 0
+
+    def _errors(
+        self,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> bool:
+        """Fill e, ė, s; False (and τ̄ = 0) if any input is not finite."""
+        if not (
+            np.isfinite(eta).all()
+            and np.isfinite(eta_dot).all()
+            and np.isfinite(eta_d).all()
+            and np.isfinite(eta_d_dot).all()
+            and np.isfinite(eta_d_ddot).all()
+        ):
+            self.input_faults += 1
+            self.tau[:] = 0.0
+            return False
+        e, edot = self.e, self.edot
+        np.subtract(eta_d, eta, out=e)
+        # angle errors the short way round
+        e[_ANGLES] = np.remainder(e[_ANGLES] + math.pi, 2.0 * math.pi) - math.pi
+        np.clip(e, -ERROR_CLIP, ERROR_CLIP, out=e)
+        np.subtract(eta_d_dot, eta_dot, out=edot)
+        np.clip(edot, -ERROR_CLIP, ERROR_CLIP, out=edot)
+        np.multiply(self.lam, e, out=self.s)
+        self.s += edot
+        np.clip(self.s, -ERROR_CLIP, ERROR_CLIP, out=self.s)
+        self._activef[:] = active
+        return True
+
+    def _finish(self) -> FloatArray:
+        tau = self.tau
+        tau *= self._activef
+        np.clip(tau, -self.output_limit, self.output_limit, out=tau)
+        return tau
+
+    @abstractmethod
+    def step(
+        self,
+        t: float,
+        dt: float,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> FloatArray:
+        """One control cycle; returns τ̄ (6,), earth frame, N | N·m.
+
+        ``t`` (s) and ``dt`` (s, ≥ 0; 0 means "no adaptation this call") are passed in.
+        DOF where ``active`` is False get zero output and no adaptation.
+        """
+
+
+class _SlidingBase(ControlLaw):
+    def __init__(
+        self, k: FloatArray, lam: FloatArray, phi: FloatArray, output_limit: FloatArray
+    ) -> None:
+        super().__init__(lam, output_limit)
+        self.k = k
+        self.inv_phi = 1.0 / phi
+        self.phi = phi
+        self.sat = np.zeros(N)  # sat(s/φ)
+        self.u = np.zeros(N)  # bracket of eq. 24/25, m/s² | rad/s²
+
+    def _sat_and_u(self, eta_d_ddot: FloatArray, f_hat: FloatArray) -> None:
+        np.multiply(self.s, self.inv_phi, out=self.sat)
+        np.clip(self.sat, -1.0, 1.0, out=self.sat)
+        u = self.u
+        np.multiply(self.lam, self.edot, out=u)
+        u += eta_d_ddot
+        u -= f_hat
+        u += self.k * self.sat
+
+    def _adapt_variable(self, dead_zone: bool, out: FloatArray) -> None:
+        """s, or s_Δ = s − φ sat(s/φ) (eq. 42), masked by the active DOF."""
+        if dead_zone:
+            np.multiply(self.phi, self.sat, out=out)
+            np.subtract(self.s, out, out=out)
+        else:
+            out[:] = self.s
+        out *= self._activef
+
+
+class Rafsmc(_SlidingBase):
+    """Robust adaptive fuzzy sliding-mode control (paper eq. 24-31, 42).
+
+    ``u = −f̂ + η̈_d + Λ dη̃/dt + K sat(s/φ)``, ``τ_A = ĝ u/(ε0 + ĝ²)``,
+    ``τ_0 = ε0 u/(ε0 + ĝ²)``, ``W = ε̄_f + ε̄_m|τ_A| + |τ_0|``,
+    ``τ_r = s|s| W/(μ0 s² + σ)``, ``τ̄ = τ_A + τ_r``; f̂ and ĝ are fuzzy in s.
+    Adaptation: dΘ̂_f = −γ_f Ω s, dΘ̂_m = −γ_m Ω s τ_A, dσ = −γ_0 |s| W/(μ0 s² + σ), with
+    projection: ĝ rules in [g_min, g_max], σ in [σ_min, σ(0)], |Θ̂_f| ≤ Θ_f,max.
+    """
+
+    kind = ControllerKind.RAFSMC
+
+    def __init__(self, cfg: RafsmcConfig, output_limit: FloatArray) -> None:
+        super().__init__(_vec(cfg.k), _vec(cfg.lam), _vec(cfg.phi), output_limit)
+        self.cfg = cfg
+        self.fuzzy = FuzzyPartition(cfg.fuzzy.s_range, cfg.fuzzy.n_sets)
+        R = cfg.fuzzy.n_sets
+        self.theta_f = np.full((N, R), cfg.theta_f0)
+        self.theta_m = np.full((N, R), cfg.theta_m0)
+        self.sigma = _vec(cfg.sigma0)
+        self.sigma0 = _vec(cfg.sigma0)
+        self.sigma_min = _vec(cfg.sigma_min)
+        self.g_min = _vec(cfg.g_min)[:, None]
+        self.g_max = _vec(cfg.g_max)[:, None]
+        self.eps_f = _vec(cfg.eps_f_bar)
+        self.eps_m = _vec(cfg.eps_m_bar)
+        self.gamma_f = _vec(cfg.gamma_f)
+        self.gamma_m = _vec(cfg.gamma_m)
+        self.gamma_0 = _vec(cfg.gamma_0)
+        self.f_hat = np.zeros(N)
+        self.g_hat = np.zeros(N)
+        self.tau_A = np.zeros(N)
+        self.tau_0 = np.zeros(N)
+        self.tau_r = np.zeros(N)
+        self.W = np.zeros(N)
+        self._k = np.zeros(N, dtype=np.intp)
+        self._a = np.zeros(N)
+        self._den = np.zeros(N)
+        self._q = np.zeros(N)
+        self._sa = np.zeros(N)
+        self._tmp = np.zeros(N)
+        self._signals.update(
+            f_hat=self.f_hat,
+            g_hat=self.g_hat,
+            sigma=self.sigma,
+            tau_A=self.tau_A,
+            tau_r=self.tau_r,
+            tau_0=self.tau_0,
+        )
+
+    def reset(self) -> None:
+        super().reset()
+        self.theta_f[:] = self.cfg.theta_f0
+        self.theta_m[:] = self.cfg.theta_m0
+        self.sigma[:] = self.sigma0
+
+    def step(
+        self,
+        t: float,
+        dt: float,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> FloatArray:
+        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
+            return self.tau
+        s, k, a, fz = self.s, self._k, self._a, self.fuzzy
+        fz.locate(s, k, a)
+        fz.evaluate(self.theta_f, k, a, self.f_hat)
+        fz.evaluate(self.theta_m, k, a, self.g_hat)
+        self._sat_and_u(eta_d_ddot, self.f_hat)
+        u, g, den = self.u, self.g_hat, self._den
+        # regularised inverse (eq. 25) and τ_0 (eq. 28)
+        np.multiply(g, g, out=den)
+        den += self.cfg.eps0
+        np.multiply(g, u, out=self.tau_A)
+        self.tau_A /= den
+        np.multiply(u, self.cfg.eps0, out=self.tau_0)
+        self.tau_0 /= den
+        # robust term (eq. 27)
+        W = self.W
+        np.abs(self.tau_A, out=W)
+        W *= self.eps_m
+        W += self.eps_f
+        W += np.abs(self.tau_0)
+        q = self._q
+        np.multiply(s, s, out=q)
+        q *= self.cfg.mu0
+        q += self.sigma
+        tmp = self._tmp
+        np.abs(s, out=tmp)
+        tmp *= s
+        tmp *= W
+        np.divide(tmp, q, out=self.tau_r)
+        np.add(self.tau_A, self.tau_r, out=self.tau)
+        if dt > 0.0:
+            self._adapt(dt)
+        return self._finish()
+
+    def _adapt(self, dt: float) -> None:
+        sa, tmp, fz, k, a = self._sa, self._tmp, self.fuzzy, self._k, self._a
+        self._adapt_variable(self.cfg.adapt_in_boundary_layer, sa)
+        # eq. 29: dΘ̂_f/dt = −γ_f Ω s
+        np.multiply(sa, self.gamma_f, out=tmp)
+        tmp *= -dt
+        fz.update(self.theta_f, k, a, tmp)
+        np.clip(self.theta_f, -self.cfg.theta_f_max, self.cfg.theta_f_max, out=self.theta_f)
+        # eq. 30: dΘ̂_m/dt = −γ_m Ω s τ_A, projected on [g_min, g_max]
+        np.multiply(sa, self.gamma_m, out=tmp)
+        tmp *= self.tau_A
+        tmp *= -dt
+        fz.update(self.theta_m, k, a, tmp)
+        np.clip(self.theta_m, self.g_min, self.g_max, out=self.theta_m)
+        # eq. 31: dσ/dt = −γ_0 |s| W / (μ0 s² + σ), projected on [σ_min, σ(0)]
+        np.abs(sa, out=tmp)
+        tmp *= self.W
+        tmp /= self._q
+        tmp *= self.gamma_0
+        tmp *= dt
+        self.sigma -= tmp
+        np.clip(self.sigma, self.sigma_min, self.sigma0, out=self.sigma)
+
+
+class Afsmc2(_SlidingBase):
+    """The paper's case 2: ``τ̄ = u/ĝ`` with ĝ = (1 + e)/M_ii fixed, f̂ adapted (eq. 29)."""
+
+    kind = ControllerKind.AFSMC2
+
+    def __init__(self, cfg: Afsmc2Config, mass_diag: FloatArray, output_limit: FloatArray) -> None:
+        super().__init__(_vec(cfg.k), _vec(cfg.lam), _vec(cfg.phi), output_limit)
+        self.cfg = cfg
+        self.fuzzy = FuzzyPartition(cfg.fuzzy.s_range, cfg.fuzzy.n_sets)
+        self.theta_f = np.full((N, cfg.fuzzy.n_sets), cfg.theta_f0)
+        self.g_fixed = (1.0 + _vec(cfg.g_model_error)) / mass_diag
+        self.inv_g = 1.0 / self.g_fixed
+        self.gamma_f = _vec(cfg.gamma_f)
+        self.f_hat = np.zeros(N)
+        self._k = np.zeros(N, dtype=np.intp)
+        self._a = np.zeros(N)
+        self._sa = np.zeros(N)
+        self._signals.update(f_hat=self.f_hat, g_hat=self.g_fixed)
+
+    def reset(self) -> None:
+        super().reset()
+        self.theta_f[:] = self.cfg.theta_f0
+
+    def step(
+        self,
+        t: float,
+        dt: float,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> FloatArray:
+        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
+            return self.tau
+        k, a, fz = self._k, self._a, self.fuzzy
+        fz.locate(self.s, k, a)
+        fz.evaluate(self.theta_f, k, a, self.f_hat)
+        self._sat_and_u(eta_d_ddot, self.f_hat)
+        np.multiply(self.u, self.inv_g, out=self.tau)
+        if dt > 0.0:
+            sa = self._sa
+            self._adapt_variable(self.cfg.adapt_in_boundary_layer, sa)
+            sa *= self.gamma_f
+            sa *= -dt
+            fz.update(self.theta_f, k, a, sa)
+            np.clip(self.theta_f, -self.cfg.theta_f_max, self.cfg.theta_f_max, out=self.theta_f)
+        return self._finish()
+
+
+class Smc(_SlidingBase):
+    """Eq. 15 with sat(s/φ): ``τ̄ = m̂ (−f̂_nom + η̈_d + Λ dη̃/dt + K sat(s/φ))``.
+
+    The nominal model is decoupled per DOF: f̂_nom = −(d̂_lin η̇ + d̂_quad η̇|η̇|)/m̂ with
+    m̂ = (1 + e_m) M_ii and d̂ = (1 + e_d) d; disturbances are not estimated.
+    """
+
+    kind = ControllerKind.SMC
+
+    def __init__(self, cfg: SmcConfig, vehicle: VehicleConfig, output_limit: FloatArray) -> None:
+        super().__init__(_vec(cfg.k), _vec(cfg.lam), _vec(cfg.phi), output_limit)
+        self.cfg = cfg
+        self.m_hat = (1.0 + _vec(cfg.mass_model_error)) * _vec(vehicle.mass_diag)
+        scale = 1.0 + _vec(cfg.damping_model_error)
+        self.d_lin = scale * _vec(vehicle.damping_linear) / self.m_hat
+        self.d_quad = scale * _vec(vehicle.damping_quadratic) / self.m_hat
+        self.f_hat = np.zeros(N)
+        self._signals.update(f_hat=self.f_hat)
+
+    def step(
+        self,
+        t: float,
+        dt: float,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> FloatArray:
+        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
+            return self.tau
+        v = np.clip(eta_dot, -ERROR_CLIP, ERROR_CLIP)
+        f = self.f_hat
+        np.abs(v, out=f)
+        f *= self.d_quad
+        f += self.d_lin
+        f *= v
+        np.negative(f, out=f)
+        self._sat_and_u(eta_d_ddot, f)
+        np.multiply(self.u, self.m_hat, out=self.tau)
+        return self._finish()
+
+
+class Pid(ControlLaw):
+    """PID on η̃ with derivative on dη̃/dt and conditional-integration anti-windup.
+
+    The integrator stops while the output is saturated in the direction the error
+    would push it further, and ``|Ki ∫η̃|`` is clamped to ``integral_limit``.
+    """
+
+    kind = ControllerKind.PID
+
+    def __init__(self, cfg: PidConfig, output_limit: FloatArray) -> None:
+        limit = np.minimum(_vec(cfg.output_limit), output_limit)
+        super().__init__(np.zeros(N), limit)
+        self.cfg = cfg
+        self.kp = _vec(cfg.kp)
+        self.ki = _vec(cfg.ki)
+        self.kd = _vec(cfg.kd)
+        self.i_term = np.zeros(N)  # Ki ∫η̃ dt, N | N·m
+        self.i_limit = _vec(cfg.integral_limit)
+        self._signals.update(i_term=self.i_term)
+
+    def reset(self) -> None:
+        super().reset()
+        self.i_term[:] = 0.0
+
+    def step(
+        self,
+        t: float,
+        dt: float,
+        eta: FloatArray,
+        eta_dot: FloatArray,
+        eta_d: FloatArray,
+        eta_d_dot: FloatArray,
+        eta_d_ddot: FloatArray,
+        active: BoolArray,
+    ) -> FloatArray:
+        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
+            return self.tau
+        e = self.e
+        pd = self.kp * e + self.kd * self.edot
+        if dt > 0.0:
+            unclamped = pd + self.i_term
+            saturated = np.abs(unclamped) >= self.output_limit
+            pushing = np.sign(unclamped) == np.sign(e)
+            integrate = ~(saturated & pushing) & (self._activef > 0.0)
+            self.i_term += np.where(integrate, self.ki * e * dt, 0.0)
+            np.clip(self.i_term, -self.i_limit, self.i_limit, out=self.i_term)
+        np.add(pd, self.i_term, out=self.tau)
+        return self._finish()
+
+
+def make_control_law(cfg: ControllerConfig, vehicle: VehicleConfig) -> ControlLaw:
+    """The law ``cfg.kind`` names, with its gains (the config guarantees they exist)."""
+    limit = _vec(cfg.output_limit)
+    mass = _vec(vehicle.mass_diag)
+    if cfg.kind is ControllerKind.RAFSMC and cfg.rafsmc is not None:
+        return Rafsmc(cfg.rafsmc, limit)
+    if cfg.kind is ControllerKind.AFSMC2 and cfg.afsmc2 is not None:
+        return Afsmc2(cfg.afsmc2, mass, limit)
+    if cfg.kind is ControllerKind.SMC and cfg.smc is not None:
+        return Smc(cfg.smc, vehicle, limit)
+    if cfg.kind is ControllerKind.PID and cfg.pid is not None:
+        return Pid(cfg.pid, limit)
+    raise ValueError(f"controller kind {cfg.kind.value!r} has no gains configured")
