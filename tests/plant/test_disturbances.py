@@ -1,0 +1,176 @@
+"""hil_sim.disturbances: seeded Gauss-Markov wrench, tether, current."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from hil_sim.disturbances import (
+    CurrentSettings,
+    DisturbanceGenerator,
+    DisturbanceSettings,
+    RandomWrenchSettings,
+    TetherFrame,
+    TetherSettings,
+)
+from hil_sim.plant import Plant, PlantParams
+
+
+def _run(gen: DisturbanceGenerator, n: int, dt: float) -> np.ndarray:
+    out = np.empty((n, 6))
+    for k in range(n):
+        out[k] = gen.sample(k * dt, dt)
+    return out
+
+
+def test_same_seed_same_sequence_different_seed_differs() -> None:
+    s = DisturbanceSettings.paper()
+    a = _run(DisturbanceGenerator(s, seed=7), 2000, 0.01)
+    b = _run(DisturbanceGenerator(s, seed=7), 2000, 0.01)
+    c = _run(DisturbanceGenerator(s, seed=8), 2000, 0.01)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+
+
+def test_reset_restarts_the_sequence() -> None:
+    gen = DisturbanceGenerator(DisturbanceSettings.paper(), seed=3)
+    a = _run(gen, 500, 0.01)
+    gen.reset()
+    np.testing.assert_array_equal(_run(gen, 500, 0.01), a)
+
+
+def test_paper_bounds_are_respected_and_reached() -> None:
+    gen = DisturbanceGenerator(DisturbanceSettings.paper(), seed=1)
+    p = _run(gen, 40_000, 0.01)
+    bound = np.array([5.0, 5.0, 15.0, 1.0, 1.0, 1.0])  # N, N*m
+    assert (np.abs(p) <= bound).all()
+    for i in (0, 1, 3, 4, 5):  # std = bound/2: the clip is active over 400 s
+        assert np.abs(p[:, i]).max() == bound[i]
+    assert np.abs(p).min(axis=0).max() < 0.1  # zero-mean processes cross zero
+
+
+def test_gauss_markov_statistics_match_settings() -> None:
+    """Unclipped: stationary std and autocorrelation exp(-lag/T) as configured, for any dt."""
+    tc = 0.5  # s
+    rw = RandomWrenchSettings(
+        force_std_N=(2.0, 3.0, 4.0),
+        force_time_constant_s=(tc, tc, tc),
+        force_bound_N=(math.inf,) * 3,
+        moment_std_Nm=(0.5, 0.5, 0.5),
+        moment_time_constant_s=(tc, tc, tc),
+        moment_bound_Nm=(math.inf,) * 3,
+        force_mean_N=(1.0, 0.0, 0.0),
+    )
+    for dt in (0.05, 0.25):
+        n = round(2500 / dt)
+        p = _run(DisturbanceGenerator(DisturbanceSettings(random_wrench=rw), seed=5), n, dt)
+        np.testing.assert_allclose(p.std(axis=0), [2.0, 3.0, 4.0, 0.5, 0.5, 0.5], rtol=0.1)
+        assert p[:, 0].mean() == pytest.approx(1.0, abs=0.3)
+        lag = round(tc / dt)
+        z = p[:, 1] - p[:, 1].mean()
+        rho = float(z[:-lag] @ z[lag:]) / float(z @ z)
+        assert rho == pytest.approx(math.exp(-1.0), abs=0.06)
+
+
+def test_no_random_part_gives_zero() -> None:
+    gen = DisturbanceGenerator(DisturbanceSettings(), seed=0)
+    np.testing.assert_array_equal(_run(gen, 10, 0.1), 0.0)
+
+
+def test_tether_body_force_and_moment_with_paper_sign() -> None:
+    tether = TetherSettings(force_N=(0.0, 0.0, -20.0), attachment_body_m=(-0.5, 0.0, 0.0))
+    gen = DisturbanceGenerator(DisturbanceSettings(tether=tether), seed=0)
+    # pull up (-z) at the stern: physical wrench [0, 0, -20, 0, -10, 0]; P is its negative
+    np.testing.assert_allclose(gen.sample(0.0, 0.01), [0, 0, 20.0, 0, 10.0, 0], atol=1e-15)
+
+
+def test_tether_ned_force_is_rotated_and_needs_attitude() -> None:
+    tether = TetherSettings(force_N=(10.0, 0.0, 0.0), frame=TetherFrame.NED)
+    gen = DisturbanceGenerator(DisturbanceSettings(tether=tether), seed=0)
+    # heading east: a northward pull is a pull to port (-y body)
+    p = gen.sample(0.0, 0.01, attitude_rad=[0.0, 0.0, math.pi / 2])
+    np.testing.assert_allclose(p, [0, 10.0, 0, 0, 0, 0], atol=1e-14)
+    with pytest.raises(ValueError, match="attitude"):
+        gen.sample(0.0, 0.01)
+
+
+def test_tether_slow_variation() -> None:
+    tether = TetherSettings(
+        force_N=(5.0, 0.0, 0.0), variation_amplitude_N=(2.0, 0.0, 0.0), variation_period_s=40.0
+    )
+    gen = DisturbanceGenerator(DisturbanceSettings(tether=tether), seed=0)
+    np.testing.assert_allclose(gen.tether_force_body(10.0), [7.0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(gen.tether_force_body(30.0), [3.0, 0, 0], atol=1e-12)
+
+
+def test_current_constant_step_and_sine() -> None:
+    cur = CurrentSettings(
+        velocity_ned_mps=(0.2, 0.0, 0.0),
+        step_time_s=5.0,
+        step_delta_ned_mps=(0.0, 0.3, 0.0),
+        sine_amplitude_ned_mps=(0.1, 0.0, 0.0),
+        sine_period_s=100.0,
+    )
+    gen = DisturbanceGenerator(DisturbanceSettings(current=cur), seed=0)
+    np.testing.assert_allclose(gen.current_ned(0.0), [0.2, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(
+        gen.current_ned(4.999), [0.2 + 0.1 * math.sin(2 * math.pi * 4.999 / 100), 0, 0]
+    )
+    np.testing.assert_allclose(gen.current_ned(25.0), [0.3, 0.3, 0], atol=1e-12)
+    np.testing.assert_array_equal(
+        DisturbanceGenerator(DisturbanceSettings(), 0).current_ned(3.0), 0.0
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"force_std_N": (-1.0, 0.0, 0.0)}, ">= 0"),
+        ({"moment_time_constant_s": (0.0, 1.0, 1.0)}, "positive"),
+        ({"force_mean_N": (6.0, 0.0, 0.0)}, "mean"),
+        ({"force_bound_N": (1.0, 1.0)}, "3 entries"),
+        ({"moment_std_Nm": (math.nan, 0.0, 0.0)}, "finite"),
+    ],
+)
+def test_settings_validation(change: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        dataclasses.replace(RandomWrenchSettings.paper(), **change)
+
+
+def test_sample_and_seed_validation() -> None:
+    gen = DisturbanceGenerator(DisturbanceSettings.paper(), seed=0)
+    for dt in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError, match="dt"):
+            gen.sample(0.0, dt)
+    with pytest.raises(ValueError, match="t must be finite"):
+        gen.sample(math.nan, 0.1)
+    with pytest.raises(ValueError, match="seed"):
+        DisturbanceGenerator(DisturbanceSettings.paper(), seed=-1)
+    with pytest.raises(ValueError, match="period"):
+        TetherSettings(force_N=(0.0, 0.0, 0.0), variation_period_s=0.0)
+    a = gen.sample(0.0, 0.0)
+    np.testing.assert_array_equal(gen.sample(0.0, 0.01), a)  # dt = 0 does not advance
+
+
+def test_closed_with_plant_stays_finite_and_reproducible() -> None:
+    settings = dataclasses.replace(
+        DisturbanceSettings.paper(),
+        tether=TetherSettings(force_N=(-3.0, 0.0, -2.0), attachment_body_m=(-0.6, 0.0, -0.2)),
+        current=CurrentSettings(velocity_ned_mps=(0.2, 0.1, 0.0)),
+    )
+    finals = []
+    for _ in range(2):
+        gen = DisturbanceGenerator(settings, seed=42)
+        plant = Plant(PlantParams.paper())
+        dt = 0.01
+        for k in range(2000):
+            t = k * dt
+            p = gen.sample(t, dt)
+            plant.step(t, dt, np.zeros(6), p, gen.current_ned(t))
+        finals.append(plant.state)
+    assert np.isfinite(finals[0]).all()
+    np.testing.assert_array_equal(finals[0], finals[1])
+    assert np.hypot(finals[0][0], finals[0][1]) > 1.0  # drifted with the current
