@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import AllocationConfig, AllocationPriority, VehicleConfig
@@ -40,6 +41,43 @@ PRIORITY_DOF: dict[AllocationPriority, tuple[int, ...]] = {
     AllocationPriority.YAW: (5,),
     AllocationPriority.TRANSLATION: (0, 1),
 }
+
+
+@njit(cache=True)
+def _allocate_nb(
+    level_pinv: FloatArray,
+    tau: FloatArray,
+    f_min: FloatArray,
+    f_max: FloatArray,
+    d: FloatArray,
+    f: FloatArray,
+    scales: FloatArray,
+) -> None:
+    """Prioritised allocation kernel: ``level_pinv`` (L, n, 6) is B⁺ restricted per level."""
+    n = f.shape[0]
+    for j in range(n):
+        f[j] = 0.0
+    for lv in range(level_pinv.shape[0]):
+        P = level_pinv[lv]
+        for j in range(n):
+            acc = 0.0
+            for c in range(6):
+                acc += P[j, c] * tau[c]
+            d[j] = acc
+        alpha = 1.0
+        for j in range(n):
+            end = f[j] + d[j]
+            if end > f_max[j] and d[j] > 0.0:
+                alpha = min(alpha, (f_max[j] - f[j]) / d[j])
+            elif end < f_min[j] and d[j] < 0.0:
+                alpha = min(alpha, (f_min[j] - f[j]) / d[j])
+        if alpha < 0.0:
+            alpha = 0.0
+        scales[lv] = alpha
+        for j in range(n):
+            v = f[j] + alpha * d[j]
+            # rounding can leave f a hair outside the box
+            f[j] = f_min[j] if v < f_min[j] else (f_max[j] if v > f_max[j] else v)
 
 
 class ThrustAllocator:
@@ -74,12 +112,11 @@ class ThrustAllocator:
         self.speeds = np.zeros(self.n)  # rev/s, last conversion
         self.scales = np.ones(len(self.levels))  # α per level, last allocation
         self.achieved = np.zeros(6)  # B f, body wrench actually commanded
-        self._base = np.zeros(self.n)
         self._dir = np.zeros(self.n)
         self._level_tau = np.zeros(6)
         self._masks = [np.isin(np.arange(6), lv) for lv in self.levels]
         self._pinv = np.zeros((self.n, 6))
-        self._level_pinv: list[FloatArray] = []
+        self._level_pinv = np.zeros((len(self.levels), self.n, 6))
         self.rank = 0
         self.set_available(self.available)
 
@@ -105,7 +142,10 @@ class ThrustAllocator:
         self._pinv = np.linalg.pinv(Bm, rcond=1e-9)
         self._pinv[~self.available, :] = 0.0  # exactly zero, not 1e-17
         self.rank = int(np.linalg.matrix_rank(Bm, tol=1e-9))
-        self._level_pinv = [np.ascontiguousarray(self._pinv[:, list(lv)]) for lv in self.levels]
+        stack = np.zeros((len(self.levels), self.n, 6))
+        for i, mask in enumerate(self._masks):
+            stack[i] = self._pinv * mask[None, :]  # B⁺ S_i, S_i selects the level's DOF
+        self._level_pinv = stack
         if self.rank < 6:
             log.warning(
                 "thrust allocation: %d of %d thrusters available, rank %d < 6: "
@@ -126,31 +166,9 @@ class ThrustAllocator:
             self.scales[:] = 0.0
             self.achieved[:] = 0.0
             return f
-        f[:] = 0.0
-        base, d = self._base, self._dir
-        for i, lv in enumerate(self.levels):
-            np.dot(self._level_pinv[i], tau_body[list(lv)], out=d)
-            alpha = self._max_scale(f, d)
-            self.scales[i] = alpha
-            base[:] = d
-            base *= alpha
-            f += base
-        # rounding can leave |f| a hair outside the box
-        np.clip(f, self.f_min, self.f_max, out=f)
+        _allocate_nb(self._level_pinv, tau_body, self.f_min, self.f_max, self._dir, f, self.scales)
         np.dot(self.B, f, out=self.achieved)
         return f
-
-    def _max_scale(self, base: FloatArray, d: FloatArray) -> float:
-        """Largest α in [0, 1] with f_min ≤ base + α d ≤ f_max (base is feasible)."""
-        alpha = 1.0
-        end = base + d
-        hi = (end > self.f_max) & (d > 0.0)
-        if hi.any():
-            alpha = min(alpha, float(np.min((self.f_max[hi] - base[hi]) / d[hi])))
-        lo = (end < self.f_min) & (d < 0.0)
-        if lo.any():
-            alpha = min(alpha, float(np.min((self.f_min[lo] - base[lo]) / d[lo])))
-        return max(alpha, 0.0)
 
     def forces_to_speeds(self, forces: FloatArray | None = None) -> FloatArray:
         """Propeller speeds (rev/s) from T = C_T n|n|; returns :attr:`speeds`."""

@@ -15,7 +15,10 @@ right one, so that Ω_k = 1 − a, Ω_{k+1} = a, and ĥ = (1−a) Θ̂_k + a Θ�
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -80,3 +83,17 @@ class FuzzyPartition:
         r = self._rows
         theta[r, k] += delta * (1.0 - a)
         theta[r, k + 1] += delta * a
+
+
+@njit(cache=True)
+def locate_scalar(s: float, s_range: float, n_sets: int) -> tuple[int, float]:
+    """Numba kernel of :meth:`FuzzyPartition.locate` for one DOF: (k, a)."""
+    x = (s + s_range) * (n_sets - 1) / (2.0 * s_range)
+    if x < 0.0:
+        x = 0.0
+    elif x > n_sets - 1.0:
+        x = n_sets - 1.0
+    k = int(math.floor(x))
+    if k > n_sets - 2:
+        k = n_sets - 2
+    return k, x - k

@@ -29,6 +29,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import (
@@ -40,7 +41,7 @@ from controller.config import (
     SmcConfig,
     VehicleConfig,
 )
-from controller.fuzzy import FuzzyPartition
+from controller.fuzzy import FuzzyPartition, locate_scalar
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -56,6 +57,117 @@ def _vec(v: tuple[float, ...]) -> FloatArray:
     return np.array(v, dtype=float)
 
 
+@njit(cache=True)
+def _clip(x: float, lim: float) -> float:
+    return -lim if x < -lim else (lim if x > lim else x)
+
+
+@njit(cache=True)
+def _sliding_errors_nb(
+    eta: FloatArray,
+    eta_dot: FloatArray,
+    eta_d: FloatArray,
+    eta_d_dot: FloatArray,
+    eta_d_ddot: FloatArray,
+    lam: FloatArray,
+    e: FloatArray,
+    edot: FloatArray,
+    s: FloatArray,
+) -> bool:
+    """η̃ = η_d − η (angles the short way), dη̃/dt, s = dη̃/dt + Λη̃ (eq. 11, 13), clipped."""
+    for i in range(N):
+        if not (
+            math.isfinite(eta[i])
+            and math.isfinite(eta_dot[i])
+            and math.isfinite(eta_d[i])
+            and math.isfinite(eta_d_dot[i])
+            and math.isfinite(eta_d_ddot[i])
+        ):
+            return False
+    for i in range(N):
+        d = eta_d[i] - eta[i]
+        if i >= 3 and abs(d) < 1.0e6:
+            d = (d + math.pi) % (2.0 * math.pi) - math.pi
+        e[i] = _clip(d, ERROR_CLIP)
+        edot[i] = _clip(eta_d_dot[i] - eta_dot[i], ERROR_CLIP)
+        s[i] = _clip(edot[i] + lam[i] * e[i], ERROR_CLIP)
+    return True
+
+
+@njit(cache=True)
+def _rafsmc_nb(
+    dt: float,
+    eta_d_ddot: FloatArray,
+    active: FloatArray,
+    gains: FloatArray,
+    eps0: float,
+    mu0: float,
+    theta_f_max: float,
+    dead_zone: bool,
+    n_sets: int,
+    theta_f: FloatArray,
+    theta_m: FloatArray,
+    sigma: FloatArray,
+    edot: FloatArray,
+    s: FloatArray,
+    sig: FloatArray,
+    tau: FloatArray,
+) -> None:
+    """Eq. 24-31 per DOF. ``gains`` rows: see :data:`_RAFSMC_ROWS`; ``sig`` rows: outputs."""
+    for i in range(N):
+        k_sw = gains[0, i]
+        lam = gains[1, i]
+        phi = gains[2, i]
+        si = s[i]
+        kk, a = locate_scalar(si, gains[12, i], n_sets)
+        f_hat = theta_f[i, kk] * (1.0 - a) + theta_f[i, kk + 1] * a
+        g_hat = theta_m[i, kk] * (1.0 - a) + theta_m[i, kk + 1] * a
+        sat = si / phi
+        sat = -1.0 if sat < -1.0 else (1.0 if sat > 1.0 else sat)
+        u = -f_hat + eta_d_ddot[i] + lam * edot[i] + k_sw * sat
+        if not math.isfinite(u):
+            u = 0.0
+        den = eps0 + g_hat * g_hat
+        tau_A = g_hat * u / den  # regularised inverse (eq. 25)
+        tau_0 = eps0 * u / den  # eq. 28
+        W = gains[4, i] + gains[3, i] * abs(tau_A) + abs(tau_0)
+        q = mu0 * si * si + sigma[i]
+        tau_r = si * abs(si) * W / q  # eq. 27
+        tau[i] = (tau_A + tau_r) * active[i]
+        sig[0, i] = f_hat
+        sig[1, i] = g_hat
+        sig[2, i] = tau_A
+        sig[3, i] = tau_0
+        sig[4, i] = tau_r
+        sig[5, i] = W
+        if dt > 0.0 and active[i] > 0.0:
+            sa = si - phi * sat if dead_zone else si
+            # eq. 29
+            d = -gains[5, i] * sa * dt
+            theta_f[i, kk] = _clip(theta_f[i, kk] + d * (1.0 - a), theta_f_max)
+            theta_f[i, kk + 1] = _clip(theta_f[i, kk + 1] + d * a, theta_f_max)
+            # eq. 30, projected on [g_min, g_max]
+            d = -gains[6, i] * sa * tau_A * dt
+            lo = gains[8, i]
+            hi = gains[9, i]
+            v = theta_m[i, kk] + d * (1.0 - a)
+            theta_m[i, kk] = lo if v < lo else (hi if v > hi else v)
+            v = theta_m[i, kk + 1] + d * a
+            theta_m[i, kk + 1] = lo if v < lo else (hi if v > hi else v)
+            # eq. 31, projected on [σ_min, σ(0)]
+            v = sigma[i] - gains[7, i] * abs(sa) * W / q * dt
+            lo = gains[10, i]
+            hi = gains[11, i]
+            sigma[i] = lo if v < lo else (hi if v > hi else v)
+
+
+#: Rows of the RAFSMC gain matrix handed to the kernel.
+_RAFSMC_ROWS = (
+    "k", "lam", "phi", "eps_m_bar", "eps_f_bar", "gamma_f", "gamma_m", "gamma_0",
+    "g_min", "g_max", "sigma_min", "sigma0", "s_range",
+)
+
+
 class ControlLaw(ABC):
     """Common interface: ``step(t, dt, η, η̇, η_d, η̇_d, η̈_d, active) -> τ̄``."""
 
@@ -68,7 +180,8 @@ class ControlLaw(ABC):
         self.e = np.zeros(N)  # η̃ = η_d − η
         self.edot = np.zeros(N)  # dη̃/dt
         self.s = np.zeros(N)  # s = dη̃/dt + Λ η̃ (eq. 13)
-        self.input_faults = 0
+        self.input_faults = 0  # cycles refused for a non-finite input
+        self.output_faults = 0  # cycles whose output was not finite (zeroed)
         self._activef = np.zeros(N)
         self._signals: dict[str, FloatArray] = {"s": self.s, "tau_bar": self.tau}
 
@@ -93,26 +206,12 @@ class ControlLaw(ABC):
         active: BoolArray,
     ) -> bool:
         """Fill e, ė, s; False (and τ̄ = 0) if any input is not finite."""
-        if not (
-            np.isfinite(eta).all()
-            and np.isfinite(eta_dot).all()
-            and np.isfinite(eta_d).all()
-            and np.isfinite(eta_d_dot).all()
-            and np.isfinite(eta_d_ddot).all()
+        if not _sliding_errors_nb(
+            eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, self.lam, self.e, self.edot, self.s
         ):
             self.input_faults += 1
             self.tau[:] = 0.0
             return False
-        e, edot = self.e, self.edot
-        np.subtract(eta_d, eta, out=e)
-        # angle errors the short way round
-        e[_ANGLES] = np.remainder(e[_ANGLES] + math.pi, 2.0 * math.pi) - math.pi
-        np.clip(e, -ERROR_CLIP, ERROR_CLIP, out=e)
-        np.subtract(eta_d_dot, eta_dot, out=edot)
-        np.clip(edot, -ERROR_CLIP, ERROR_CLIP, out=edot)
-        np.multiply(self.lam, e, out=self.s)
-        self.s += edot
-        np.clip(self.s, -ERROR_CLIP, ERROR_CLIP, out=self.s)
         self._activef[:] = active
         return True
 
@@ -120,6 +219,9 @@ class ControlLaw(ABC):
         tau = self.tau
         tau *= self._activef
         np.clip(tau, -self.output_limit, self.output_limit, out=tau)
+        if not np.isfinite(tau).all():  # cannot happen on finite inputs; never pass one on
+            self.output_faults += 1
+            tau[:] = 0.0
         return tau
 
     @abstractmethod
@@ -176,9 +278,12 @@ class Rafsmc(_SlidingBase):
 
     ``u = −f̂ + η̈_d + Λ dη̃/dt + K sat(s/φ)``, ``τ_A = ĝ u/(ε0 + ĝ²)``,
     ``τ_0 = ε0 u/(ε0 + ĝ²)``, ``W = ε̄_f + ε̄_m|τ_A| + |τ_0|``,
-    ``τ_r = s|s| W/(μ0 s² + σ)``, ``τ̄ = τ_A + τ_r``; f̂ and ĝ are fuzzy in s.
-    Adaptation: dΘ̂_f = −γ_f Ω s, dΘ̂_m = −γ_m Ω s τ_A, dσ = −γ_0 |s| W/(μ0 s² + σ), with
-    projection: ĝ rules in [g_min, g_max], σ in [σ_min, σ(0)], |Θ̂_f| ≤ Θ_f,max.
+    ``τ_r = s|s| W/(μ0 s² + σ)``, ``τ̄ = τ_A + τ_r``; f̂ and ĝ are fuzzy in s
+    (:mod:`controller.fuzzy`). Adaptation: dΘ̂_f = −γ_f Ω s, dΘ̂_m = −γ_m Ω s τ_A,
+    dσ = −γ_0 |s| W/(μ0 s² + σ), with projection: ĝ rules in [g_min, g_max], σ in
+    [σ_min, σ(0)], |Θ̂_f| ≤ Θ_f,max. With ``adapt_in_boundary_layer`` the laws use
+    s_Δ = s − φ sat(s/φ) (eq. 42) in place of s. The arithmetic runs in one numba kernel
+    over the six DOF.
     """
 
     kind = ControllerKind.RAFSMC
@@ -191,27 +296,12 @@ class Rafsmc(_SlidingBase):
         self.theta_f = np.full((N, R), cfg.theta_f0)
         self.theta_m = np.full((N, R), cfg.theta_m0)
         self.sigma = _vec(cfg.sigma0)
-        self.sigma0 = _vec(cfg.sigma0)
-        self.sigma_min = _vec(cfg.sigma_min)
-        self.g_min = _vec(cfg.g_min)[:, None]
-        self.g_max = _vec(cfg.g_max)[:, None]
-        self.eps_f = _vec(cfg.eps_f_bar)
-        self.eps_m = _vec(cfg.eps_m_bar)
-        self.gamma_f = _vec(cfg.gamma_f)
-        self.gamma_m = _vec(cfg.gamma_m)
-        self.gamma_0 = _vec(cfg.gamma_0)
-        self.f_hat = np.zeros(N)
-        self.g_hat = np.zeros(N)
-        self.tau_A = np.zeros(N)
-        self.tau_0 = np.zeros(N)
-        self.tau_r = np.zeros(N)
-        self.W = np.zeros(N)
-        self._k = np.zeros(N, dtype=np.intp)
-        self._a = np.zeros(N)
-        self._den = np.zeros(N)
-        self._q = np.zeros(N)
-        self._sa = np.zeros(N)
-        self._tmp = np.zeros(N)
+        self._gains = np.array(
+            [getattr(cfg, n) if n != "s_range" else cfg.fuzzy.s_range for n in _RAFSMC_ROWS],
+            dtype=float,
+        )
+        self._sig = np.zeros((6, N))
+        self.f_hat, self.g_hat, self.tau_A, self.tau_0, self.tau_r, self.W = self._sig
         self._signals.update(
             f_hat=self.f_hat,
             g_hat=self.g_hat,
@@ -225,7 +315,7 @@ class Rafsmc(_SlidingBase):
         super().reset()
         self.theta_f[:] = self.cfg.theta_f0
         self.theta_m[:] = self.cfg.theta_m0
-        self.sigma[:] = self.sigma0
+        self.sigma[:] = self.cfg.sigma0
 
     def step(
         self,
@@ -240,61 +330,13 @@ class Rafsmc(_SlidingBase):
     ) -> FloatArray:
         if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
             return self.tau
-        s, k, a, fz = self.s, self._k, self._a, self.fuzzy
-        fz.locate(s, k, a)
-        fz.evaluate(self.theta_f, k, a, self.f_hat)
-        fz.evaluate(self.theta_m, k, a, self.g_hat)
-        self._sat_and_u(eta_d_ddot, self.f_hat)
-        u, g, den = self.u, self.g_hat, self._den
-        # regularised inverse (eq. 25) and τ_0 (eq. 28)
-        np.multiply(g, g, out=den)
-        den += self.cfg.eps0
-        np.multiply(g, u, out=self.tau_A)
-        self.tau_A /= den
-        np.multiply(u, self.cfg.eps0, out=self.tau_0)
-        self.tau_0 /= den
-        # robust term (eq. 27)
-        W = self.W
-        np.abs(self.tau_A, out=W)
-        W *= self.eps_m
-        W += self.eps_f
-        W += np.abs(self.tau_0)
-        q = self._q
-        np.multiply(s, s, out=q)
-        q *= self.cfg.mu0
-        q += self.sigma
-        tmp = self._tmp
-        np.abs(s, out=tmp)
-        tmp *= s
-        tmp *= W
-        np.divide(tmp, q, out=self.tau_r)
-        np.add(self.tau_A, self.tau_r, out=self.tau)
-        if dt > 0.0:
-            self._adapt(dt)
+        c = self.cfg
+        _rafsmc_nb(
+            dt, eta_d_ddot, self._activef, self._gains, c.eps0, c.mu0, c.theta_f_max,
+            c.adapt_in_boundary_layer, c.fuzzy.n_sets, self.theta_f, self.theta_m, self.sigma,
+            self.edot, self.s, self._sig, self.tau,
+        )  # fmt: skip
         return self._finish()
-
-    def _adapt(self, dt: float) -> None:
-        sa, tmp, fz, k, a = self._sa, self._tmp, self.fuzzy, self._k, self._a
-        self._adapt_variable(self.cfg.adapt_in_boundary_layer, sa)
-        # eq. 29: dΘ̂_f/dt = −γ_f Ω s
-        np.multiply(sa, self.gamma_f, out=tmp)
-        tmp *= -dt
-        fz.update(self.theta_f, k, a, tmp)
-        np.clip(self.theta_f, -self.cfg.theta_f_max, self.cfg.theta_f_max, out=self.theta_f)
-        # eq. 30: dΘ̂_m/dt = −γ_m Ω s τ_A, projected on [g_min, g_max]
-        np.multiply(sa, self.gamma_m, out=tmp)
-        tmp *= self.tau_A
-        tmp *= -dt
-        fz.update(self.theta_m, k, a, tmp)
-        np.clip(self.theta_m, self.g_min, self.g_max, out=self.theta_m)
-        # eq. 31: dσ/dt = −γ_0 |s| W / (μ0 s² + σ), projected on [σ_min, σ(0)]
-        np.abs(sa, out=tmp)
-        tmp *= self.W
-        tmp /= self._q
-        tmp *= self.gamma_0
-        tmp *= dt
-        self.sigma -= tmp
-        np.clip(self.sigma, self.sigma_min, self.sigma0, out=self.sigma)
 
 
 class Afsmc2(_SlidingBase):
