@@ -15,7 +15,7 @@ Two families of functions are provided:
   ``jacobian_inv``, ``coriolis_from_mass``, ``thruster_matrix``): readable numpy, the
   ground truth of the tests;
 - hot-path functions filling preallocated arrays (``jacobian_into``,
-  ``jacobian_transpose_into``), backed by numba kernels (about 0.4 us a call). The
+  ``jacobian_transpose_into``), backed by numba kernels (about 1 us a call). The
   ``*_nb`` kernels are also used inside the jitted plant (``hil_sim.plant``); they return a
   status code instead of raising, because the exception is raised outside jitted code.
 
@@ -364,7 +364,7 @@ def _check_into_args(eta: FloatArray, out: FloatArray) -> None:
 def jacobian_into(eta: FloatArray, out: FloatArray) -> FloatArray:
     """Fill the preallocated ``out`` (6, 6) float64 with ``J(eta)`` and return it.
 
-    Hot-path version of :func:`jacobian` (no allocation, ~0.4 us). Same units and maths.
+    Hot-path version of :func:`jacobian` (no allocation, about 1 us). Same units and maths.
 
     Args:
         eta: ``[x, y, z, phi, theta, psi]`` (m, rad), shape (6,).
@@ -387,7 +387,7 @@ def jacobian_transpose_into(eta: FloatArray, out: FloatArray) -> FloatArray:
     """Fill the preallocated ``out`` (6, 6) float64 with ``J(eta)^T`` and return it.
 
     Hot-path version of :func:`jacobian_transpose`: the controller's
-    ``tau_body = J^T @ tau_bar`` (N, N*m). No allocation, ~0.4 us.
+    ``tau_body = J^T @ tau_bar`` (N, N*m). No allocation, about 1 us.
 
     Raises:
         EulerSingularityError: if ``|cos(theta)| < COS_THETA_MIN``.
