@@ -25,9 +25,11 @@ the paper's eq. 8)::
 
 Ocean current (simplification, stated): the current is irrotational and constant in NED
 over a step, and the *whole* ``M`` and ``C`` act on the relative velocity ``nu_r``
-(Fossen 2011, sec. 10.3, eq. 10.138 form). For the rigid-body part this is exact by
-Fossen's Property 8.1 when ``M_RB`` has no linear/angular coupling (CG at the origin, as in
-the paper's diagonal ``M``); for a general coupled ``M`` it is an approximation. Since the
+(Fossen 2011's relative-velocity form for an irrotational constant current). For the
+rigid-body part this is exact, ``M_RB nu_dot + C_RB(nu) nu = M_RB nu_r_dot + C_RB(nu_r) nu_r``
+(Fossen 2011, ch. 8, property of irrotational constant currents; checked directly for the
+m2c form), when ``M_RB`` has no linear/angular coupling (CG at the origin, as in the
+paper's diagonal ``M``); for a general coupled ``M`` it is an approximation. Since the
 state holds the absolute ``nu``, ``nu_dot = nu_r_dot + [-omega x v_c_body; 0]`` with
 ``v_c_body = R^T v_c``. Time variation of the current within a step (``dv_c/dt``) is
 neglected.
