@@ -1,0 +1,816 @@
+"""Sensor board serial protocol, version 1: typed messages <-> bytes (sans-I/O).
+
+Normative description: ``docs/protocol.md`` §1. This module does no I/O and reads no clock:
+the board timestamp is an argument of :func:`encode`, the host receive time is attached by the
+transport (:mod:`firmware_iface.serial_link`).
+
+Wire frame (between two 0x00 delimiters)::
+
+    COBS(body) ‖ COBS(enc_len_u8 ‖ crc16_le) ‖ 0x00
+    body = version u8 ‖ type u8 ‖ seq u16 ‖ board_time_us u32 ‖ payload      (little-endian)
+    crc16 = CRC-16/CCITT-FALSE over the COBS-encoded body bytes, enc_len = len(COBS(body))
+
+The CRC covers the *encoded* body so that every single-bit error on the wire, including in a
+COBS overhead byte, is detected with certainty (see docs/protocol.md §1.4).
+
+All physical values travel as scaled integers, so a decoded value is always finite; NaN and
+infinity are refused by :func:`encode` with :class:`~firmware_iface.errors.EncodeError`.
+"""
+
+from __future__ import annotations
+
+import binascii
+import enum
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import ClassVar, NamedTuple
+
+from firmware_iface.errors import EncodeError
+
+__all__ = [
+    "ACCEL_LSB_MPS2",
+    "ANGLE_LSB_RAD",
+    "BOARD_TIME_MODULUS_US",
+    "HEADER_LEN",
+    "HEADING_LSB_RAD",
+    "MAX_BODY_LEN",
+    "MAX_FRAME_LEN",
+    "MIN_FRAME_LEN",
+    "POSITION_LSB_M",
+    "POSITION_STD_LSB_M",
+    "PRESSURE_LSB_PA",
+    "PROTOCOL_VERSION",
+    "RATE_LSB_RADPS",
+    "SEQ_MODULUS",
+    "SUPPLY_LSB_V",
+    "TEMPERATURE_LSB_C",
+    "TRAILER_LEN",
+    "Accel",
+    "AngularRate",
+    "Attitude",
+    "BoardDecoder",
+    "BoardFlag",
+    "BoardFrame",
+    "BoardMessage",
+    "BoardStatus",
+    "BoardTimeUnwrapper",
+    "DecodeEvent",
+    "DecoderStats",
+    "Heading",
+    "MessageType",
+    "PositionFix",
+    "PositionSource",
+    "Pressure",
+    "cobs_decode",
+    "cobs_encode",
+    "crc16_ccitt_false",
+    "encode",
+    "frame_body",
+    "wire_length",
+]
+
+# --------------------------------------------------------------------------------------------
+# Constants (units in the names and comments)
+# --------------------------------------------------------------------------------------------
+
+PROTOCOL_VERSION = 1  # body byte 0; bumped on any incompatible change of the layout
+HEADER_LEN = 8  # bytes: version u8, type u8, seq u16, board_time_us u32
+TRAILER_LEN = 4  # bytes on the wire: COBS(enc_len u8, crc16 u16 little-endian)
+MAX_FRAME_LEN = 128  # bytes between two delimiters (COBS body + trailer); longer = LENGTH
+MAX_BODY_LEN = MAX_FRAME_LEN - TRAILER_LEN - 1  # 123 bytes: header + payload, before COBS
+MIN_FRAME_LEN = HEADER_LEN + 1 + TRAILER_LEN  # 13 bytes between delimiters
+SEQ_MODULUS = 1 << 16  # sequence counter u16 wraps 65535 -> 0
+BOARD_TIME_MODULUS_US = 1 << 32  # board clock u32 µs wraps every 4294.967296 s (≈ 71.6 min)
+
+HEADING_LSB_RAD = 2.0 * math.pi / 65536.0  # u16 binary angle, [0, 2π)
+ANGLE_LSB_RAD = math.pi / 32768.0  # i16 binary angle, [-π, π)
+ACCEL_LSB_MPS2 = 1e-4  # i32, 0.1 mm/s² per LSB
+PRESSURE_LSB_PA = 1.0  # u32, 1 Pa per LSB (absolute pressure)
+TEMPERATURE_LSB_C = 0.01  # i16, 0.01 °C per LSB
+RATE_LSB_RADPS = 1e-6  # i32, 1 µrad/s per LSB
+POSITION_LSB_M = 1e-3  # i32, 1 mm per LSB
+POSITION_STD_LSB_M = 1e-2  # u16, 1 cm per LSB; 0xFFFF reserved
+SUPPLY_LSB_V = 1e-3  # u16, 1 mV per LSB
+
+_U16_MAX = 0xFFFF
+_U32_MAX = 0xFFFF_FFFF
+_I16_MIN, _I16_MAX = -(1 << 15), (1 << 15) - 1
+_I32_MIN, _I32_MAX = -(1 << 31), (1 << 31) - 1
+_PITCH_RAW_MAX = 16384  # ±π/2 rad
+_POSITION_STD_RESERVED = 0xFFFF
+_QUALITY_MAX = 100  # percent
+
+
+class MessageType(enum.IntEnum):
+    """Body byte 1: which message the payload carries."""
+
+    HEADING = 0x01
+    ATTITUDE = 0x02
+    ACCEL = 0x03
+    PRESSURE = 0x04
+    ANGULAR_RATE = 0x05
+    POSITION_FIX = 0x06
+    BOARD_STATUS = 0x10
+
+
+class PositionSource(enum.IntEnum):
+    """Which instrument produced a :class:`PositionFix`."""
+
+    DVL = 1  # dead-reckoned by the Doppler velocity log
+    USBL = 2  # acoustic ultra-short-baseline fix
+
+
+class BoardFlag(enum.IntFlag):
+    """BOARD_STATUS ``flags`` bits. Reserved bits are sent 0 and ignored on receive."""
+
+    NONE = 0
+    HEADING_FAULT = 1 << 0  # compass not responding or self-test failed
+    ATTITUDE_FAULT = 1 << 1  # roll/pitch sensor fault
+    ACCEL_FAULT = 1 << 2  # accelerometer fault
+    PRESSURE_FAULT = 1 << 3  # pressure sensor fault
+    RATE_FAULT = 1 << 4  # angular-rate source fault or absent
+    POSITION_FAULT = 1 << 5  # DVL/USBL link fault or absent
+    TX_OVERFLOW = 1 << 6  # the board dropped frames since the last BOARD_STATUS
+    BROWNOUT = 1 << 7  # the last reset was a brown-out
+    WATCHDOG_RESET = 1 << 8  # the last reset was the board's own watchdog
+
+
+_BOARD_FLAG_MASK = 0x01FF
+
+
+# --------------------------------------------------------------------------------------------
+# Messages
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Heading:
+    """Compass heading, rad, in [0, 2π): 0 = magnetic north, positive clockwise seen from above."""
+
+    TYPE: ClassVar[MessageType] = MessageType.HEADING
+    heading_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    """Roll (rad, [-π, π)) and pitch (rad, [-π/2, π/2]), ZYX Euler angles of body vs NED."""
+
+    TYPE: ClassVar[MessageType] = MessageType.ATTITUDE
+    roll_rad: float
+    pitch_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Accel:
+    """Specific force in the body frame (x forward, y starboard, z down), m/s²."""
+
+    TYPE: ClassVar[MessageType] = MessageType.ACCEL
+    fx_mps2: float
+    fy_mps2: float
+    fz_mps2: float
+
+
+@dataclass(frozen=True, slots=True)
+class Pressure:
+    """Absolute pressure (Pa) and the pressure sensor's temperature (°C)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.PRESSURE
+    pressure_Pa: float
+    temperature_C: float
+
+
+@dataclass(frozen=True, slots=True)
+class AngularRate:
+    """Body angular rates p, q, r (rad/s) about body x, y, z."""
+
+    TYPE: ClassVar[MessageType] = MessageType.ANGULAR_RATE
+    p_radps: float
+    q_radps: float
+    r_radps: float
+
+
+@dataclass(frozen=True, slots=True)
+class PositionFix:
+    """Horizontal position in the local NED frame: x north (m), y east (m).
+
+    ``std_m`` is the 1-σ horizontal error reported by the instrument (m, 1 cm resolution,
+    ≤ 655.34 m); ``quality`` is the instrument's figure of merit, 0..100 %.
+    """
+
+    TYPE: ClassVar[MessageType] = MessageType.POSITION_FIX
+    x_m: float
+    y_m: float
+    std_m: float
+    source: PositionSource
+    quality: int
+
+
+@dataclass(frozen=True, slots=True)
+class BoardStatus:
+    """Board health, 1 Hz. Error counters are u16 and saturate at 65535 (they do not wrap)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.BOARD_STATUS
+    fw_major: int
+    fw_minor: int
+    fw_patch: int
+    protocol_version: int
+    supply_V: float
+    flags: BoardFlag
+    heading_errors: int
+    attitude_errors: int
+    accel_errors: int
+    pressure_errors: int
+    tx_dropped: int
+    reset_count: int
+    uptime_s: int
+
+
+BoardMessage = Heading | Attitude | Accel | Pressure | AngularRate | PositionFix | BoardStatus
+
+
+class BoardFrame(NamedTuple):
+    """One decoded frame: the board's sequence counter (u16), its clock (µs, u32) and message."""
+
+    seq: int
+    board_time_us: int
+    message: BoardMessage
+
+
+# --------------------------------------------------------------------------------------------
+# CRC and COBS
+# --------------------------------------------------------------------------------------------
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
+
+    ``crc16_ccitt_false(b"123456789") == 0x29B1``.
+    """
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing (Cheshire & Baker 1999) without the delimiter.
+
+    The result contains no 0x00 byte and is ``len(data) + 1`` bytes long for ``len(data) < 254``.
+    A full 254-byte group at the very end is not followed by an empty group (as in the
+    Wikipedia reference).
+    """
+    out = bytearray()
+    block = bytearray()
+    just_flushed_full = False
+    for b in data:
+        if b == 0:
+            out.append(len(block) + 1)
+            out += block
+            block.clear()
+            just_flushed_full = False
+        else:
+            block.append(b)
+            just_flushed_full = False
+            if len(block) == 254:
+                out.append(0xFF)
+                out += block
+                block.clear()
+                just_flushed_full = True
+    if not just_flushed_full:
+        out.append(len(block) + 1)
+        out += block
+    return bytes(out)
+
+
+def _cobs_decode_nz(enc: bytes) -> bytes | None:
+    """COBS decode of ``enc`` known to contain no 0x00; ``None`` if the code chain is malformed.
+
+    Valid means: the chain of code bytes lands exactly on the end of ``enc``.
+    """
+    n = len(enc)
+    i = 0
+    parts = []
+    while i < n:
+        c = enc[i]
+        j = i + c
+        if c == 0xFF or j > n:
+            return _cobs_decode_general(enc)
+        parts.append(enc[i + 1 : j])
+        i = j
+    if not parts:
+        return None
+    return b"\x00".join(parts)
+
+
+def _cobs_decode_general(enc: bytes) -> bytes | None:
+    """Reference COBS decoder, handles 0xFF groups; ``None`` if malformed."""
+    n = len(enc)
+    if n == 0:
+        return None
+    out = bytearray()
+    i = 0
+    while i < n:
+        c = enc[i]
+        if c == 0:
+            return None
+        j = i + c
+        if j > n:
+            return None
+        block = enc[i + 1 : j]
+        if 0 in block:
+            return None
+        out += block
+        i = j
+        if c != 0xFF and i < n:
+            out.append(0)
+    return bytes(out)
+
+
+def cobs_decode(enc: bytes) -> bytes | None:
+    """Decode one COBS block (no delimiter). Returns ``None`` if ``enc`` is not valid COBS."""
+    if 0 in enc:
+        return None
+    return _cobs_decode_nz(bytes(enc))
+
+
+# --------------------------------------------------------------------------------------------
+# Encoding
+# --------------------------------------------------------------------------------------------
+
+_HEADER = struct.Struct("<BBHI")
+
+
+def _fin(name: str, value: float) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise EncodeError(f"{name} = {value!r} is not finite")
+    return v
+
+
+def _scaled(name: str, value: float, lsb: float, lo: int, hi: int, unit: str) -> int:
+    raw = round(_fin(name, value) / lsb)
+    if not lo <= raw <= hi:
+        raise EncodeError(
+            f"{name} = {value!r} {unit} is outside the wire range "
+            f"[{lo * lsb:g}, {hi * lsb:g}] {unit}"
+        )
+    return raw
+
+
+def _int_field(name: str, value: int, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise EncodeError(f"{name} = {value!r} is not an integer in [{lo}, {hi}]")
+    return value
+
+
+def _wrap_i16(raw: int) -> int:
+    return ((raw + 32768) & 0xFFFF) - 32768
+
+
+def _enc_heading(m: Heading) -> bytes:
+    raw = round(_fin("heading_rad", m.heading_rad) / HEADING_LSB_RAD) & 0xFFFF
+    return struct.pack("<H", raw)
+
+
+def _enc_attitude(m: Attitude) -> bytes:
+    roll = _wrap_i16(round(_fin("roll_rad", m.roll_rad) / ANGLE_LSB_RAD))
+    pitch = _scaled("pitch_rad", m.pitch_rad, ANGLE_LSB_RAD, -_PITCH_RAW_MAX, _PITCH_RAW_MAX, "rad")
+    return struct.pack("<hh", roll, pitch)
+
+
+def _enc_accel(m: Accel) -> bytes:
+    return struct.pack(
+        "<iii",
+        *(
+            _scaled(n, v, ACCEL_LSB_MPS2, _I32_MIN, _I32_MAX, "m/s²")
+            for n, v in (("fx_mps2", m.fx_mps2), ("fy_mps2", m.fy_mps2), ("fz_mps2", m.fz_mps2))
+        ),
+    )
+
+
+def _enc_pressure(m: Pressure) -> bytes:
+    p = _scaled("pressure_Pa", m.pressure_Pa, PRESSURE_LSB_PA, 0, _U32_MAX, "Pa")
+    t = _scaled("temperature_C", m.temperature_C, TEMPERATURE_LSB_C, _I16_MIN, _I16_MAX, "°C")
+    return struct.pack("<Ih", p, t)
+
+
+def _enc_rate(m: AngularRate) -> bytes:
+    return struct.pack(
+        "<iii",
+        *(
+            _scaled(n, v, RATE_LSB_RADPS, _I32_MIN, _I32_MAX, "rad/s")
+            for n, v in (("p_radps", m.p_radps), ("q_radps", m.q_radps), ("r_radps", m.r_radps))
+        ),
+    )
+
+
+def _enc_position(m: PositionFix) -> bytes:
+    x = _scaled("x_m", m.x_m, POSITION_LSB_M, _I32_MIN, _I32_MAX, "m")
+    y = _scaled("y_m", m.y_m, POSITION_LSB_M, _I32_MIN, _I32_MAX, "m")
+    std = _scaled("std_m", m.std_m, POSITION_STD_LSB_M, 0, _POSITION_STD_RESERVED - 1, "m")
+    try:
+        src = PositionSource(m.source)
+    except ValueError:
+        raise EncodeError(f"source = {m.source!r} is not a PositionSource") from None
+    q = _int_field("quality", m.quality, 0, _QUALITY_MAX)
+    return struct.pack("<iiHBB", x, y, std, src, q)
+
+
+def _enc_status(m: BoardStatus) -> bytes:
+    u8 = (("fw_major", m.fw_major), ("fw_minor", m.fw_minor), ("fw_patch", m.fw_patch),
+          ("protocol_version", m.protocol_version))
+    u16 = (("heading_errors", m.heading_errors), ("attitude_errors", m.attitude_errors),
+           ("accel_errors", m.accel_errors), ("pressure_errors", m.pressure_errors),
+           ("tx_dropped", m.tx_dropped), ("reset_count", m.reset_count))
+    supply = _scaled("supply_V", m.supply_V, SUPPLY_LSB_V, 0, _U16_MAX, "V")
+    flags = _int_field("flags", int(m.flags), 0, _BOARD_FLAG_MASK)
+    return struct.pack(
+        "<BBBBHHHHHHHHI",
+        *(_int_field(n, v, 0, 0xFF) for n, v in u8),
+        supply,
+        flags,
+        *(_int_field(n, v, 0, _U16_MAX) for n, v in u16),
+        _int_field("uptime_s", m.uptime_s, 0, _U32_MAX),
+    )
+
+
+_ENCODERS: dict[type, Callable[[BoardMessage], bytes]] = {
+    Heading: _enc_heading,  # type: ignore[dict-item]
+    Attitude: _enc_attitude,  # type: ignore[dict-item]
+    Accel: _enc_accel,  # type: ignore[dict-item]
+    Pressure: _enc_pressure,  # type: ignore[dict-item]
+    AngularRate: _enc_rate,  # type: ignore[dict-item]
+    PositionFix: _enc_position,  # type: ignore[dict-item]
+    BoardStatus: _enc_status,  # type: ignore[dict-item]
+}
+
+
+def frame_body(body: bytes) -> bytes:
+    """Wrap an already built body (header + payload) into a wire frame with its delimiter.
+
+    Exposed for tests and tools that need frames this encoder would refuse to build (wrong
+    version, unknown type); :func:`encode` is the normal entry point.
+    """
+    if not HEADER_LEN <= len(body) <= MAX_BODY_LEN:
+        raise EncodeError(f"body length {len(body)} B outside [{HEADER_LEN}, {MAX_BODY_LEN}] B")
+    enc = cobs_encode(body)
+    crc = binascii.crc_hqx(enc, 0xFFFF)
+    trailer = cobs_encode(bytes((len(enc), crc & 0xFF, crc >> 8)))
+    return enc + trailer + b"\x00"
+
+
+def encode(msg: BoardMessage, seq: int, board_time_us: int) -> bytes:
+    """Encode one message into a complete wire frame, trailing 0x00 delimiter included.
+
+    ``seq`` is reduced modulo 2^16 and ``board_time_us`` (µs) modulo 2^32, as on the wire.
+    Raises :class:`EncodeError` for NaN/inf or out-of-range values (never a NaN on the wire).
+    """
+    enc_fn = _ENCODERS.get(type(msg))
+    if enc_fn is None:
+        raise EncodeError(f"not a board message: {type(msg).__name__}")
+    payload = enc_fn(msg)
+    header = _HEADER.pack(
+        PROTOCOL_VERSION,
+        msg.TYPE,
+        int(seq) % SEQ_MODULUS,
+        int(board_time_us) % BOARD_TIME_MODULUS_US,
+    )
+    return frame_body(header + payload)
+
+
+# --------------------------------------------------------------------------------------------
+# Decoding
+# --------------------------------------------------------------------------------------------
+
+
+class DecodeEvent(enum.Enum):
+    """What happened to a frame (or to a run of bytes) in :class:`BoardDecoder`."""
+
+    OK = "ok"  # frame delivered
+    LENGTH = "length"  # too long / too short / length field or payload size mismatch
+    COBS = "cobs"  # malformed COBS code chain (in the body or the trailer)
+    CRC = "crc"  # CRC-16 mismatch
+    VERSION = "version"  # good CRC, protocol version byte != PROTOCOL_VERSION
+    UNKNOWN_TYPE = "unknown_type"  # good CRC and version, unknown message type
+    VALUE = "value"  # a field holds a reserved/invalid value (e.g. pitch beyond ±π/2)
+    SEQUENCE_GAP = "sequence_gap"  # seq did not advance by exactly 1; the frame is still delivered
+
+
+_REJECTIONS = (
+    DecodeEvent.LENGTH,
+    DecodeEvent.COBS,
+    DecodeEvent.CRC,
+    DecodeEvent.VERSION,
+    DecodeEvent.UNKNOWN_TYPE,
+    DecodeEvent.VALUE,
+)
+
+
+class DecoderStats:
+    """Counters of a :class:`BoardDecoder`, keyed by :class:`DecodeEvent`.
+
+    ``stats[DecodeEvent.CRC]`` reads one counter. ``frames_lost`` sums the sequence numbers
+    skipped over by forward gaps; ``bytes_in`` counts every byte fed; ``bytes_discarded``
+    counts bytes thrown away while hunting for a delimiter after an over-long frame.
+    """
+
+    __slots__ = ("_counts", "bytes_discarded", "bytes_in", "frames_lost")
+
+    def __init__(self) -> None:
+        self._counts: dict[DecodeEvent, int] = dict.fromkeys(DecodeEvent, 0)
+        self.frames_lost = 0
+        self.bytes_in = 0
+        self.bytes_discarded = 0
+
+    def __getitem__(self, event: DecodeEvent) -> int:
+        return self._counts[event]
+
+    def _add(self, event: DecodeEvent, n: int = 1) -> None:
+        self._counts[event] += n
+
+    @property
+    def ok(self) -> int:
+        """Frames delivered."""
+        return self._counts[DecodeEvent.OK]
+
+    @property
+    def rejected(self) -> int:
+        """Frames rejected, all kinds (SEQUENCE_GAP is not a rejection)."""
+        return sum(self._counts[e] for e in _REJECTIONS)
+
+    def as_dict(self) -> dict[str, int]:
+        """Snapshot for logging/telemetry: event name -> count, plus the byte counters."""
+        d = {e.value: c for e, c in self._counts.items()}
+        d.update(frames_lost=self.frames_lost, bytes_in=self.bytes_in,
+                 bytes_discarded=self.bytes_discarded)
+        return d
+
+    def __repr__(self) -> str:
+        return f"DecoderStats({self.as_dict()})"
+
+
+_Factory = Callable[[tuple[int, ...]], BoardMessage | None]
+
+# Decoding builds ~500 000 messages/s, and a frozen dataclass's generated __init__ costs
+# one object.__setattr__ call per field. The factories below create the same objects by
+# writing the slots through their descriptors (what __init__ does, minus the overhead);
+# the round-trip tests compare them with normally constructed instances.
+_new = object.__new__
+
+
+def _setters(cls: type) -> tuple[Callable[[object, object], None], ...]:
+    return tuple(getattr(cls, f.name).__set__ for f in fields(cls))
+
+
+_HEADING_SET = _setters(Heading)
+_ATTITUDE_SET = _setters(Attitude)
+_ACCEL_SET = _setters(Accel)
+_PRESSURE_SET = _setters(Pressure)
+_RATE_SET = _setters(AngularRate)
+
+
+def _dec_heading(v: tuple[int, ...]) -> BoardMessage:
+    o = _new(Heading)
+    _HEADING_SET[0](o, v[4] * HEADING_LSB_RAD)
+    return o
+
+
+def _dec_attitude(v: tuple[int, ...]) -> BoardMessage | None:
+    if not -_PITCH_RAW_MAX <= v[5] <= _PITCH_RAW_MAX:
+        return None
+    o = _new(Attitude)
+    s0, s1 = _ATTITUDE_SET
+    s0(o, v[4] * ANGLE_LSB_RAD)
+    s1(o, v[5] * ANGLE_LSB_RAD)
+    return o
+
+
+def _dec_accel(v: tuple[int, ...]) -> BoardMessage:
+    o = _new(Accel)
+    s0, s1, s2 = _ACCEL_SET
+    s0(o, v[4] * ACCEL_LSB_MPS2)
+    s1(o, v[5] * ACCEL_LSB_MPS2)
+    s2(o, v[6] * ACCEL_LSB_MPS2)
+    return o
+
+
+def _dec_pressure(v: tuple[int, ...]) -> BoardMessage:
+    o = _new(Pressure)
+    s0, s1 = _PRESSURE_SET
+    s0(o, v[4] * PRESSURE_LSB_PA)
+    s1(o, v[5] * TEMPERATURE_LSB_C)
+    return o
+
+
+def _dec_rate(v: tuple[int, ...]) -> BoardMessage:
+    o = _new(AngularRate)
+    s0, s1, s2 = _RATE_SET
+    s0(o, v[4] * RATE_LSB_RADPS)
+    s1(o, v[5] * RATE_LSB_RADPS)
+    s2(o, v[6] * RATE_LSB_RADPS)
+    return o
+
+
+_SOURCES = {int(s): s for s in PositionSource}
+
+
+def _dec_position(v: tuple[int, ...]) -> BoardMessage | None:
+    src = _SOURCES.get(v[7])
+    if src is None or v[6] == _POSITION_STD_RESERVED or v[8] > _QUALITY_MAX:
+        return None
+    return PositionFix(v[4] * POSITION_LSB_M, v[5] * POSITION_LSB_M, v[6] * POSITION_STD_LSB_M,
+                       src, v[8])
+
+
+def _dec_status(v: tuple[int, ...]) -> BoardMessage:
+    return BoardStatus(
+        fw_major=v[4], fw_minor=v[5], fw_patch=v[6], protocol_version=v[7],
+        supply_V=v[8] * SUPPLY_LSB_V, flags=BoardFlag(v[9] & _BOARD_FLAG_MASK),
+        heading_errors=v[10], attitude_errors=v[11], accel_errors=v[12],
+        pressure_errors=v[13], tx_dropped=v[14], reset_count=v[15], uptime_s=v[16],
+    )
+
+
+#: type -> (struct of header + payload, factory). Body length must equal struct.size exactly.
+_LAYOUTS: dict[int, tuple[struct.Struct, _Factory]] = {
+    MessageType.HEADING: (struct.Struct("<BBHIH"), _dec_heading),
+    MessageType.ATTITUDE: (struct.Struct("<BBHIhh"), _dec_attitude),
+    MessageType.ACCEL: (struct.Struct("<BBHIiii"), _dec_accel),
+    MessageType.PRESSURE: (struct.Struct("<BBHIIh"), _dec_pressure),
+    MessageType.ANGULAR_RATE: (struct.Struct("<BBHIiii"), _dec_rate),
+    MessageType.POSITION_FIX: (struct.Struct("<BBHIiiHBB"), _dec_position),
+    MessageType.BOARD_STATUS: (struct.Struct("<BBHIBBBBHHHHHHHHI"), _dec_status),
+}
+_Unpack = Callable[[bytearray, int], tuple[int, ...]]
+_LAYOUT_BY_BYTE: dict[int, tuple[int, _Unpack, _Factory]] = {
+    int(t): (s.size, s.unpack_from, f) for t, (s, f) in _LAYOUTS.items()
+}
+_tuple_new = tuple.__new__
+
+
+def wire_length(message_type: MessageType) -> int:
+    """Bytes one frame of ``message_type`` occupies on the wire, delimiter included."""
+    size = _LAYOUTS[message_type][0].size
+    return size + 1 + TRAILER_LEN + 1
+
+
+class BoardDecoder:
+    """Incremental decoder of one board's byte stream. Never raises on any input bytes.
+
+    ``feed(chunk)`` returns the frames completed by ``chunk``. The internal buffer never
+    exceeds ``MAX_FRAME_LEN`` bytes: an over-long frame is counted once as LENGTH and its
+    bytes are dropped up to the next 0x00 delimiter, where decoding resynchronises.
+
+    Sequence tracking: one u16 counter per board (all message types share it). A frame whose
+    ``seq`` is not the previous one + 1 (mod 2^16) is counted as SEQUENCE_GAP and still
+    delivered. Any frame with a good CRC and version updates the expected ``seq``, even if its
+    type is unknown to this decoder.
+    """
+
+    __slots__ = ("_buf", "_discarding", "_last_seq", "stats")
+
+    def __init__(self) -> None:
+        self._buf = b""
+        self._discarding = False
+        self._last_seq: int | None = None
+        self.stats = DecoderStats()
+
+    @property
+    def buffered(self) -> int:
+        """Bytes held waiting for a delimiter (≤ MAX_FRAME_LEN)."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        """Drop the partial frame and forget the sequence history (e.g. after reopening a port)."""
+        self._buf = b""
+        self._discarding = False
+        self._last_seq = None
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[BoardFrame]:
+        """Consume ``data`` and return the frames it completes, in order."""
+        try:
+            return self._feed(bytes(data))
+        except Exception:  # pragma: no cover - defensive: the contract is "never raises"
+            self._buf = b""
+            self._discarding = True
+            self.stats._add(DecodeEvent.LENGTH)
+            return []
+
+    def _feed(self, data: bytes) -> list[BoardFrame]:
+        stats = self.stats
+        stats.bytes_in += len(data)
+        if self._discarding:
+            i = data.find(0)
+            if i < 0:
+                stats.bytes_discarded += len(data)
+                return []
+            stats.bytes_discarded += i
+            data = data[i + 1 :]
+            self._discarding = False
+        buf = self._buf + data if self._buf else data
+        parts = buf.split(b"\x00")
+        tail = parts.pop()
+        if len(tail) > MAX_FRAME_LEN:
+            stats._add(DecodeEvent.LENGTH)
+            stats.bytes_discarded += len(tail)
+            self._discarding = True
+            tail = b""
+        self._buf = tail
+        if not parts:
+            return []
+
+        out: list[BoardFrame] = []
+        append = out.append
+        layouts = _LAYOUT_BY_BYTE
+        crc_hqx = binascii.crc_hqx
+        last_seq = self._last_seq
+        n_ok = 0
+        for frame in parts:
+            n = len(frame)
+            if n < MIN_FRAME_LEN or n > MAX_FRAME_LEN:
+                if n:  # an empty frame (two delimiters in a row) is idle fill, not an error
+                    stats._add(DecodeEvent.LENGTH)
+                continue
+            m = n - TRAILER_LEN  # length of COBS(body)
+            if frame[m] == TRAILER_LEN:  # trailer without zero bytes: the common case
+                enc_len = frame[m + 1]
+                crc = frame[m + 2] | (frame[m + 3] << 8)
+            else:
+                trailer = _cobs_decode_nz(frame[m:])
+                if trailer is None or len(trailer) != 3:
+                    stats._add(DecodeEvent.COBS)
+                    continue
+                enc_len = trailer[0]
+                crc = trailer[1] | (trailer[2] << 8)
+            if enc_len != m:
+                stats._add(DecodeEvent.LENGTH)
+                continue
+            if crc_hqx(frame[:m], 0xFFFF) != crc:
+                stats._add(DecodeEvent.CRC)
+                continue
+            # In-place COBS decode: walk the code chain, zeroing each code byte; the body is
+            # then b[1:m]. No code byte can be 0xFF here (MAX_FRAME_LEN < 255), so every
+            # group but the last ends in an implied zero, and the chain must end exactly at m.
+            b = bytearray(frame)
+            i = b[0]
+            while i < m:
+                c = b[i]
+                b[i] = 0
+                i += c
+            if i != m:
+                stats._add(DecodeEvent.COBS)
+                continue
+            if b[1] != PROTOCOL_VERSION:
+                stats._add(DecodeEvent.VERSION)
+                continue
+            seq = b[3] | (b[4] << 8)
+            if last_seq is not None and seq != (last_seq + 1) & 0xFFFF:
+                stats._add(DecodeEvent.SEQUENCE_GAP)
+                skipped = (seq - last_seq - 1) & 0xFFFF
+                if skipped < 0x8000:
+                    stats.frames_lost += skipped
+            last_seq = seq
+            layout = layouts.get(b[2])
+            if layout is None:
+                stats._add(DecodeEvent.UNKNOWN_TYPE)
+                continue
+            size, unpack_from, factory = layout
+            if m - 1 != size:
+                stats._add(DecodeEvent.LENGTH)
+                continue
+            v = unpack_from(b, 1)
+            msg = factory(v)
+            if msg is None:
+                stats._add(DecodeEvent.VALUE)
+                continue
+            append(_tuple_new(BoardFrame, (seq, v[3], msg)))
+            n_ok += 1
+        self._last_seq = last_seq
+        if n_ok:
+            stats._add(DecodeEvent.OK, n_ok)
+        return out
+
+
+class BoardTimeUnwrapper:
+    """Turns the board's wrapping u32 µs clock into a monotonic-ish int (µs), sans-I/O.
+
+    Each new raw stamp moves the unwrapped clock by the signed difference to the previous raw
+    stamp, taken in (-2^31, 2^31] µs; valid while consecutive frames are less than
+    2^31 µs (≈ 35.8 min) apart. The first stamp is returned unchanged.
+    """
+
+    __slots__ = ("_last", "_last_raw")
+
+    def __init__(self) -> None:
+        self._last_raw: int | None = None
+        self._last = 0
+
+    def unwrap(self, board_time_us: int) -> int:
+        """Unwrapped board time, µs, for one raw u32 timestamp."""
+        raw = board_time_us & _U32_MAX
+        if self._last_raw is None:
+            self._last = raw
+        else:
+            delta = ((raw - self._last_raw + (1 << 31)) & _U32_MAX) - (1 << 31)
+            self._last += delta
+        self._last_raw = raw
+        return self._last
