@@ -163,6 +163,8 @@ class _Parser:
             return cls(**kwargs)
         except ConfigValueError as exc:
             raise self.fail(_join(prefix, exc.key), exc.why) from None
+        except (ValueError, TypeError) as exc:  # a schema class's own validation
+            raise self.fail(prefix, str(exc)) from None
 
     def parse_value(self, tp: Any, value: Any, key: str, meta: Mapping[str, Any]) -> Any:
         origin = typing.get_origin(tp)

@@ -93,7 +93,7 @@ def locate_scalar(s: float, s_range: float, n_sets: int) -> tuple[int, float]:
         x = 0.0
     elif x > n_sets - 1.0:
         x = n_sets - 1.0
-    k = int(math.floor(x))
+    k = int(math.floor(x))  # noqa: RUF046 (numba: keep the int explicit)
     if k > n_sets - 2:
         k = n_sets - 2
     return k, x - k
