@@ -1,0 +1,159 @@
+"""SerialLink over a real pseudo-terminal, pyserial's loop://, and a port that vanishes."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+import tty
+from collections.abc import Iterator
+
+import pytest
+import serial
+
+from firmware_iface import board_protocol as bp
+from firmware_iface.errors import LinkClosedError, LinkError
+from firmware_iface.serial_link import LinkState, SerialLink, TimestampedFrame
+
+
+@pytest.fixture
+def pty_pair() -> Iterator[tuple[int, str]]:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    yield master, os.ttyname(slave)
+    os.close(slave)
+    with contextlib.suppress(OSError):  # a test may have closed it to make the port vanish
+        os.close(master)
+
+
+def poll_until(link: SerialLink, n: int, timeout_s: float = 2.0) -> list[TimestampedFrame]:
+    """Poll (with the real clock as host time) until ``n`` frames or ``timeout_s`` s."""
+    out: list[TimestampedFrame] = []
+    deadline = time.monotonic() + timeout_s
+    while len(out) < n and time.monotonic() < deadline:
+        out += link.poll(time.monotonic())
+        if len(out) < n:
+            time.sleep(0.002)
+    return out
+
+
+MESSAGES: list[bp.BoardMessage] = [
+    bp.Heading(1.0),
+    bp.Attitude(0.1, -0.2),
+    bp.Accel(0.0, 0.1, -9.81),
+    bp.Pressure(150_000.0, 10.0),
+]
+
+
+def test_pty_frames_arrive_decoded(pty_pair: tuple[int, str]) -> None:
+    master, path = pty_pair
+    with SerialLink(path, baudrate=921_600) as link:
+        assert link.state is LinkState.UP
+        stream = b"".join(bp.encode(m, k, 1000 * k) for k, m in enumerate(MESSAGES * 50))
+        os.write(master, b"\x00" + stream)
+        got = poll_until(link, len(MESSAGES) * 50)
+        assert [f.frame.seq for f in got] == list(range(200))
+        assert [type(f.frame.message) for f in got[:4]] == [type(m) for m in MESSAGES]
+        assert all(isinstance(f.host_time_s, float) for f in got)
+        assert link.decoder.stats.ok == 200
+        assert link.stats.bytes_read == len(stream) + 1
+
+
+def test_poll_attaches_given_host_time_and_is_bounded() -> None:
+    with SerialLink("loop://", baudrate=115_200, max_read_bytes=64) as link:
+        frame = bp.encode(bp.Heading(0.5), 0, 0)  # 16 bytes
+        assert link.write(frame * 10)
+        first = link.poll(now_s=12.5)
+        assert len(first) == 4  # 64 bytes read = 4 frames
+        assert all(f.host_time_s == 12.5 for f in first)
+        rest: list[TimestampedFrame] = []
+        for i in range(5):
+            rest += link.poll(now_s=13.0 + i)
+        assert len(first) + len(rest) == 10
+        assert link.poll(now_s=20.0) == []
+
+
+def test_vanishing_port_reports_link_down(pty_pair: tuple[int, str]) -> None:
+    master, path = pty_pair
+    link = SerialLink(path)
+    try:
+        os.write(master, bp.encode(bp.Heading(0.5), 0, 0))
+        assert len(poll_until(link, 1)) == 1
+        os.close(master)  # the other end disappears, like an unplugged USB adapter
+        assert link.poll(1.0) == []  # caught, not raised
+        assert link.state is LinkState.DOWN
+        assert not link.link_up
+        assert link.stats.read_errors == 1
+        assert link.stats.link_down_events == 1
+        assert link.last_error
+        assert link.poll(2.0) == []  # still down, quietly
+        assert link.write(b"x") is False
+        assert link.stats.read_errors == 1
+    finally:
+        link.close()
+
+
+class _FlakyPort:
+    """Stands in for a pyserial port whose device fails on read."""
+
+    in_waiting = 5
+
+    def read(self, n: int) -> bytes:
+        raise serial.SerialException("device disconnected")
+
+    def write(self, data: bytes) -> int:
+        raise OSError(5, "Input/output error")
+
+    def close(self) -> None:
+        pass
+
+
+def test_reopen_after_failure() -> None:
+    with SerialLink("loop://") as link:
+        link._port = _FlakyPort()  # type: ignore[assignment]
+        assert link.poll(0.0) == []
+        assert link.state is LinkState.DOWN
+        assert link.reopen() is True
+        assert link.state is LinkState.UP
+        assert link.write(bp.encode(bp.Heading(0.5), 0, 0))
+        assert len(link.poll(1.0)) == 1
+        assert link.stats.reopen_attempts == 1
+
+
+def test_write_failure_is_link_down() -> None:
+    with SerialLink("loop://") as link:
+        link._port = _FlakyPort()  # type: ignore[assignment]
+        assert link.write(b"abc") is False
+        assert link.state is LinkState.DOWN
+        assert link.stats.write_errors == 1
+
+
+def test_reopen_failure_stays_down(tmp_path: os.PathLike[str]) -> None:
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    link = SerialLink(path)
+    try:
+        os.close(master)
+        os.close(slave)
+        link.poll(0.0)
+        link.url = os.path.join(str(tmp_path), "no-such-tty")
+        assert link.reopen() is False
+        assert link.state is LinkState.DOWN
+    finally:
+        link.close()
+
+
+def test_open_failure_is_loud() -> None:
+    with pytest.raises(LinkError):
+        SerialLink("/dev/does-not-exist-ttyUSB9")
+
+
+def test_close_is_idempotent_and_use_after_close_raises() -> None:
+    link = SerialLink("loop://")
+    link.close()
+    link.close()
+    assert link.state is LinkState.CLOSED
+    with pytest.raises(LinkClosedError):
+        link.poll(0.0)
+    with pytest.raises(LinkClosedError):
+        link.write(b"")
