@@ -1,0 +1,1 @@
+"""Tests of the control-service groundwork: estimation, references, modes."""
