@@ -1,0 +1,259 @@
+"""CAN transport to the thruster drivers: python-can in and out (thin).
+
+The bus is built from parameters through ``can.Bus(interface=..., channel=..., bitrate=...,
+**kwargs)``, so socketcan ``can0``/``vcan0``, ``virtual``, ``udp_multicast``, ``pcan``,
+``slcan``... need no code change; a ready bus object can be passed instead (tests, the
+simulator). Frames are built and parsed by :mod:`firmware_iface.thruster_protocol`.
+
+Failure policy: opening fails loudly (:class:`~firmware_iface.errors.LinkError`); after that
+no send or receive failure raises. Every send has an explicit timeout (python-can's
+``virtual`` bus with a bounded rx queue blocks forever on ``send(timeout=None)``). A failed
+send returns a :class:`SendResult`, is counted, and sets :attr:`CanLink.fault` until a later
+send succeeds, so the control loop can act on it.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from collections.abc import Mapping
+from types import TracebackType
+from typing import Any, NamedTuple
+
+import can
+import numpy.typing as npt
+from cantools.database.can import Database
+
+from firmware_iface.errors import LinkClosedError, LinkError
+from firmware_iface.thruster_protocol import (
+    BusMessage,
+    CanFrame,
+    DriverStatus,
+    ThrusterBusDecoder,
+    ThrusterCommandEncoder,
+    TopsideHeartbeatEncoder,
+    TopsideState,
+    load_database,
+)
+
+__all__ = ["CanFault", "CanLink", "CanLinkStats", "SendResult", "TimestampedMessage"]
+
+_log = logging.getLogger(__name__)
+
+DEFAULT_SEND_TIMEOUT_S = 0.005  # s per frame; a 500 kbit/s bus sends a frame in ~0.25 ms
+DEFAULT_MAX_RX_PER_POLL = 512  # frames; > one 100 ms burst of the whole bus (~40 frames)
+
+
+class SendResult(enum.Enum):
+    """Outcome of one send call."""
+
+    OK = "ok"
+    TIMEOUT = "timeout"  # can.CanTimeoutError: tx queue full / bus off / no ACK in time
+    ERROR = "error"  # can.CanError (other) or OSError
+
+
+class CanFault(enum.Enum):
+    """Current fault of a :class:`CanLink`; NONE after a successful send."""
+
+    NONE = "none"
+    SEND_TIMEOUT = "send_timeout"
+    SEND_ERROR = "send_error"
+    RECEIVE_ERROR = "receive_error"  # the last poll() hit a bus error
+
+
+class TimestampedMessage(NamedTuple):
+    """A decoded bus message and the host time (s, caller's clock) of the poll that got it."""
+
+    host_time_s: float
+    message: BusMessage
+
+
+class CanLinkStats:
+    """Transport counters of a :class:`CanLink` (decoder counters: ``link.decoder.stats``)."""
+
+    __slots__ = ("error_frames", "rx_errors", "rx_frames", "tx_errors", "tx_frames",
+                 "tx_timeouts", "undecoded")
+
+    def __init__(self) -> None:
+        self.tx_frames = 0
+        self.tx_timeouts = 0
+        self.tx_errors = 0
+        self.rx_frames = 0
+        self.rx_errors = 0  # exceptions raised by bus.recv
+        self.error_frames = 0  # CAN error frames received
+        self.undecoded = 0  # frames the decoder returned None for (unknown id, malformed)
+
+    def as_dict(self) -> dict[str, int]:
+        """Snapshot for logging/telemetry."""
+        return {k: getattr(self, k) for k in self.__slots__}
+
+    def __repr__(self) -> str:
+        return f"CanLinkStats({self.as_dict()})"
+
+
+class CanLink:
+    """Topside end of the thruster bus (the simulator's driver emulation can use it too).
+
+    Context manager; :meth:`shutdown` is idempotent. Use after shutdown raises
+    :class:`LinkClosedError`.
+    """
+
+    def __init__(
+        self,
+        interface: str | None = None,
+        channel: str | int | None = None,
+        bitrate: int | None = None,
+        *,
+        bus_kwargs: Mapping[str, Any] | None = None,
+        bus: can.BusABC | None = None,
+        db: Database | None = None,
+        send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
+        max_rx_per_poll: int = DEFAULT_MAX_RX_PER_POLL,
+        max_speed_rps: float | None = None,
+    ) -> None:
+        """Open ``can.Bus(interface, channel, bitrate (bit/s), **bus_kwargs)`` or adopt ``bus``.
+
+        An adopted bus is shut down by :meth:`shutdown` as well.
+        """
+        if send_timeout_s <= 0:
+            raise ValueError("send_timeout_s must be > 0 s (None would block forever)")
+        self.send_timeout_s = float(send_timeout_s)
+        self.max_rx_per_poll = int(max_rx_per_poll)
+        self.stats = CanLinkStats()
+        self._send_fault = CanFault.NONE
+        self._rx_fault = False
+        self.consecutive_send_failures = 0
+        self.last_error: str | None = None
+        self._closed = False
+        if bus is None:
+            if interface is None:
+                raise ValueError("give interface (and channel) or a bus")
+            kwargs: dict[str, Any] = dict(bus_kwargs or {})
+            if bitrate is not None:
+                kwargs["bitrate"] = int(bitrate)
+            try:
+                bus = can.Bus(interface=interface, channel=channel, **kwargs)
+            except (can.CanError, OSError, ValueError, ImportError) as exc:
+                raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+        self._bus: can.BusABC = bus
+        db = db if db is not None else load_database()
+        self.encoder = ThrusterCommandEncoder(db, max_speed_rps=max_speed_rps)
+        self.heartbeat_encoder = TopsideHeartbeatEncoder(db)
+        self.decoder = ThrusterBusDecoder(db)
+
+    @property
+    def fault(self) -> CanFault:
+        """The send fault of the last send if it failed, else RECEIVE_ERROR if the last poll
+        hit a bus error, else NONE. ``consecutive_send_failures`` says for how long."""
+        if self._send_fault is not CanFault.NONE:
+            return self._send_fault
+        return CanFault.RECEIVE_ERROR if self._rx_fault else CanFault.NONE
+
+    @property
+    def bus(self) -> can.BusABC:
+        """The python-can bus (for filters, or for tests)."""
+        return self._bus
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise LinkClosedError("CAN link is shut down")
+
+    def send_frame(self, frame: CanFrame) -> SendResult:
+        """Send one frame with the link's timeout. Never raises on bus failure."""
+        self._check_open()
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                          is_extended_id=False, dlc=len(frame.data))
+        try:
+            self._bus.send(msg, timeout=self.send_timeout_s)
+        except can.CanTimeoutError as exc:
+            return self._send_failed(SendResult.TIMEOUT, CanFault.SEND_TIMEOUT, exc)
+        except (can.CanError, OSError) as exc:
+            return self._send_failed(SendResult.ERROR, CanFault.SEND_ERROR, exc)
+        self.stats.tx_frames += 1
+        if self.consecutive_send_failures:
+            _log.info("CAN send recovered after %d failures", self.consecutive_send_failures)
+        self.consecutive_send_failures = 0
+        self._send_fault = CanFault.NONE
+        return SendResult.OK
+
+    def _send_failed(self, result: SendResult, fault: CanFault, exc: BaseException) -> SendResult:
+        if result is SendResult.TIMEOUT:
+            self.stats.tx_timeouts += 1
+        else:
+            self.stats.tx_errors += 1
+        if self.consecutive_send_failures == 0:
+            _log.warning("CAN send failed: %s: %s", type(exc).__name__, exc)
+        self.consecutive_send_failures += 1
+        self._send_fault = fault
+        self.last_error = f"{type(exc).__name__}: {exc}"
+        return result
+
+    def send_command(self, speeds_rps: npt.ArrayLike, armed: bool) -> SendResult:
+        """Encode and send one control cycle's command frames (T1..T4, then T5..T8).
+
+        ``speeds_rps``: shape (8,), rev/s. Invalid speeds raise
+        :class:`~firmware_iface.errors.CommandRangeError` before anything is sent (the
+        drivers' 250 ms watchdog then stops the motors). Returns the worst result of the
+        two sends; the second frame is attempted even if the first failed.
+        """
+        results = [self.send_frame(f) for f in self.encoder.encode(speeds_rps, armed)]
+        for r in (SendResult.ERROR, SendResult.TIMEOUT):
+            if r in results:
+                return r
+        return SendResult.OK
+
+    def send_heartbeat(self, state: TopsideState) -> SendResult:
+        """Send one TOPSIDE_HEARTBEAT (nominal 10 Hz)."""
+        return self.send_frame(self.heartbeat_encoder.encode(state))
+
+    def poll(self, now_s: float) -> list[TimestampedMessage]:
+        """Drain up to ``max_rx_per_poll`` received frames without blocking; decoded, stamped
+        with ``now_s`` (s). Unknown ids and malformed frames are counted and skipped."""
+        self._check_open()
+        out: list[TimestampedMessage] = []
+        decode = self.decoder.decode
+        stats = self.stats
+        rx_failed = False
+        for _ in range(self.max_rx_per_poll):
+            try:
+                msg = self._bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                stats.rx_errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                rx_failed = True
+                break
+            if msg is None:
+                break
+            stats.rx_frames += 1
+            if msg.is_error_frame:
+                stats.error_frames += 1
+                continue
+            value = decode(msg.arbitration_id, bytes(msg.data), is_extended_id=msg.is_extended_id,
+                           is_remote_frame=msg.is_remote_frame)
+            if value is None:
+                stats.undecoded += 1
+                continue
+            out.append(TimestampedMessage(now_s, value))
+        self._rx_fault = rx_failed
+        return out
+
+    def poll_statuses(self, now_s: float) -> list[tuple[float, DriverStatus]]:
+        """Like :meth:`poll`, keeping only driver statuses: (host_time_s, DriverStatus)."""
+        return [(t, m) for t, m in self.poll(now_s) if isinstance(m, DriverStatus)]
+
+    def shutdown(self) -> None:
+        """Shut the bus down. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._bus.shutdown()
+        except (can.CanError, OSError) as exc:  # pragma: no cover - backend specific
+            _log.warning("CAN bus shutdown failed: %s", exc)
+
+    def __enter__(self) -> CanLink:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.shutdown()
