@@ -510,13 +510,15 @@ class DecoderStats:
 
     ``stats[DecodeEvent.CRC]`` reads one counter. ``frames_lost`` sums the sequence numbers
     skipped over by forward gaps; ``bytes_in`` counts every byte fed; ``bytes_discarded``
-    counts bytes thrown away while hunting for a delimiter after an over-long frame.
+    counts bytes thrown away while hunting for a delimiter after an over-long frame;
+    ``last_bad_version`` tells which protocol version a mismatched board speaks.
     """
 
-    __slots__ = ("_counts", "bytes_discarded", "bytes_in", "frames_lost")
+    __slots__ = ("_counts", "bytes_discarded", "bytes_in", "frames_lost", "last_bad_version")
 
     def __init__(self) -> None:
         self._counts: dict[DecodeEvent, int] = dict.fromkeys(DecodeEvent, 0)
+        self.last_bad_version: int | None = None  # version byte of the last VERSION rejection
         self.frames_lost = 0
         self.bytes_in = 0
         self.bytes_discarded = 0
@@ -541,7 +543,8 @@ class DecoderStats:
         """Snapshot for logging/telemetry: event name -> count, plus the byte counters."""
         d = {e.value: c for e, c in self._counts.items()}
         d.update(frames_lost=self.frames_lost, bytes_in=self.bytes_in,
-                 bytes_discarded=self.bytes_discarded)
+                 bytes_discarded=self.bytes_discarded,
+                 last_bad_version=-1 if self.last_bad_version is None else self.last_bad_version)
         return d
 
     def __repr__(self) -> str:
@@ -761,6 +764,7 @@ class BoardDecoder:
                 continue
             if b[1] != PROTOCOL_VERSION:
                 stats._add(DecodeEvent.VERSION)
+                stats.last_bad_version = b[1]
                 continue
             seq = b[3] | (b[4] << 8)
             if last_seq is not None and seq != (last_seq + 1) & 0xFFFF:

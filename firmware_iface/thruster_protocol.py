@@ -609,7 +609,8 @@ class DriverCommandGate:
       ACCEPTed ARM = 1 frame.
     * No valid command for more than ``watchdog_s`` while ARMED → WATCHDOG: motor stopped,
       FLT_WATCHDOG latched, until an ACCEPTed ARM = 0 frame (re-arm step 1).
-    * TOPSIDE_HEARTBEAT with STATE = ESTOP (good checksum) → the same latch at once.
+    * TOPSIDE_HEARTBEAT (good checksum) with STATE = ESTOP, or with a PROTOCOL_VERSION
+      other than this driver's, → the same latch at once.
     """
 
     def __init__(self, node: int, *, watchdog_s: float = COMMAND_WATCHDOG_S,
@@ -648,7 +649,9 @@ class DriverCommandGate:
     def on_heartbeat(self, hb: TopsideHeartbeat, now_s: float) -> None:
         """Process a TOPSIDE_HEARTBEAT received at ``now_s`` (s)."""
         self.update(now_s)
-        if hb.checksum_ok and hb.state is TopsideState.ESTOP:
+        if hb.checksum_ok and (
+            hb.state is TopsideState.ESTOP or hb.protocol_version != PROTOCOL_VERSION
+        ):
             self._trip()
 
     def update(self, now_s: float) -> None:

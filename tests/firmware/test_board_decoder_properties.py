@@ -34,7 +34,7 @@ messages: st.SearchStrategy[bp.BoardMessage] = st.one_of(
               i32, i32, st.integers(0, 0xFFFE), st.sampled_from(bp.PositionSource),
               st.integers(0, 100)),
     st.builds(lambda fw, v, fl, errs, up: bp.BoardStatus(
-        fw[0], fw[1], fw[2], fw[3], v * bp.SUPPLY_LSB_V, bp.BoardFlag(fl), *errs, up),
+        fw[0], fw[1], fw[2], fw[3], v * bp.SUPPLY_LSB_V, bp.BoardFlag(fl), *errs, up),  # type: ignore[call-arg]
         st.tuples(u8, u8, u8, u8), u16, st.integers(0, 0x1FF), st.tuples(*[u16] * 6), u32),
 )
 

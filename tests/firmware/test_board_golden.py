@@ -238,6 +238,7 @@ def test_rejection_kinds(wire: bytes, event: DecodeEvent) -> None:
     dec = BoardDecoder()
     assert dec.feed(wire) == []
     assert dec.stats[event] == 1
+    assert dec.stats.last_bad_version == (2 if event is DecodeEvent.VERSION else None)
     assert dec.stats.rejected == 1
     assert dec.stats.ok == 0
 

@@ -115,7 +115,7 @@ def test_poll_is_bounded_and_non_blocking(virtual_channel: str) -> None:
 class _FailingBus(can.BusABC):
     """A bus whose send raises the given exception (like a full tx queue or bus-off)."""
 
-    def __init__(self, exc: Exception, **kwargs: Any) -> None:
+    def __init__(self, exc: Exception | None, **kwargs: Any) -> None:
         self.exc = exc
         self.sent = 0
         self.shutdowns = 0
@@ -178,7 +178,7 @@ def test_receive_failure_is_reported(virtual_channel: str) -> None:
         def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
             raise can.CanOperationError("controller error")
 
-    bus = _BadRx(None)  # type: ignore[arg-type]
+    bus = _BadRx(None)
     with CanLink(bus=bus, db=_DB) as link:
         assert link.poll(0.0) == []
         assert link.fault is CanFault.RECEIVE_ERROR
@@ -224,7 +224,7 @@ def test_open_failure_is_loud() -> None:
         CanLink("no-such-interface", "x", db=_DB)
     with pytest.raises(ValueError):
         CanLink(db=_DB)
-    bus = _FailingBus(None)  # type: ignore[arg-type]
+    bus = _FailingBus(None)
     try:
         with pytest.raises(ValueError):
             CanLink(bus=bus, db=_DB, send_timeout_s=0)

@@ -110,7 +110,7 @@ class _FlakyPort:
 
 def test_reopen_after_failure() -> None:
     with SerialLink("loop://") as link:
-        link._port = _FlakyPort()  # type: ignore[assignment]
+        link._port = _FlakyPort()
         assert link.poll(0.0) == []
         assert link.state is LinkState.DOWN
         assert link.reopen() is True
@@ -122,7 +122,7 @@ def test_reopen_after_failure() -> None:
 
 def test_write_failure_is_link_down() -> None:
     with SerialLink("loop://") as link:
-        link._port = _FlakyPort()  # type: ignore[assignment]
+        link._port = _FlakyPort()
         assert link.write(b"abc") is False
         assert link.state is LinkState.DOWN
         assert link.stats.write_errors == 1

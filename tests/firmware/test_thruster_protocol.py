@@ -47,6 +47,7 @@ def test_default_path_is_repo_dbc() -> None:
 
 def test_dbc_loads_with_plain_cantools_and_has_every_signal() -> None:
     db = cantools.database.load_file(str(REPO_DBC))
+    assert isinstance(db, cantools.database.can.Database)
     expected = {
         0x010: {"TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM"},
         0x100: {"T1_SPEED_CMD", "T2_SPEED_CMD", "T3_SPEED_CMD", "T4_SPEED_CMD", "ARM",
@@ -365,3 +366,13 @@ def test_gate_estop_heartbeat_latches() -> None:
     assert g.state is DriverState.WATCHDOG
     g.on_command(_cmd(3), 0.06)
     assert g.setpoint_rps(0.06) == 0.0
+
+
+def test_gate_protocol_version_mismatch_latches() -> None:
+    g = DriverCommandGate(2)
+    for k, armed in enumerate([False, False, True]):
+        g.on_command(_cmd(k, armed=armed), 0.01 * k)
+    g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ACTIVE, 1, 0, 0, True), 0.03)
+    assert g.state is DriverState.ARMED
+    g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ACTIVE, 2, 1, 0, True), 0.04)
+    assert g.state is DriverState.WATCHDOG
