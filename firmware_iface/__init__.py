@@ -1,0 +1,34 @@
+"""Firmware interfaces of the Ariana-I ROV: bytes on a wire <-> typed, timestamped values.
+
+Data path, by file (normative wire description: ``docs/protocol.md``):
+
+* sensor board, serial: ``board_protocol`` (sans-I/O codec: COBS + CRC-16 frames,
+  ``BoardDecoder``, ``encode``) → ``serial_link`` (pyserial transport, ``SerialLink``);
+* thrusters, CAN: ``config/ariana-i.dbc`` → ``thruster_protocol`` (sans-I/O, cantools:
+  command encoder, bus decoder, counter/checksum validator, driver watchdog gate)
+  → ``can_link`` (python-can transport, ``CanLink``);
+* ``errors``: the one exception hierarchy; ``bench``: hot-path measurements for ``rov-bench``.
+
+Submodules are imported explicitly (``from firmware_iface.serial_link import SerialLink``) so
+that a serial-only user does not import cantools.
+"""
+
+from firmware_iface.errors import (
+    CommandRangeError,
+    DatabaseError,
+    EncodeError,
+    FirmwareIfaceError,
+    LinkClosedError,
+    LinkError,
+    ProtocolError,
+)
+
+__all__ = [
+    "CommandRangeError",
+    "DatabaseError",
+    "EncodeError",
+    "FirmwareIfaceError",
+    "LinkClosedError",
+    "LinkError",
+    "ProtocolError",
+]

@@ -33,6 +33,7 @@ __all__ = [
     "MAX_COUNTER_STEP",
     "NUM_THRUSTERS",
     "PROTOCOL_VERSION",
+    "SPEED_CMD_MAX_RPS",
     "STATUS_BASE_ID",
     "BusDecoderStats",
     "BusMessage",
@@ -67,6 +68,7 @@ CMD_B_ID = 0x101  # THR_CMD_B, thrusters 5..8, same cycle
 STATUS_BASE_ID = 0x180  # THR_STATUS_n = 0x180 + n, n = 1..8, 20 Hz
 COMMAND_WATCHDOG_S = 0.250  # s without a valid armed command before a driver stops its motor
 MAX_COUNTER_STEP = 3  # largest accepted counter advance (mod 16): up to 2 lost frames
+SPEED_CMD_MAX_RPS = 100.0  # rev/s, THR_CMD_x.Tn_SPEED_CMD range in the DBC (raw ±2000)
 COUNTER_MODULUS = 16  # 4-bit rolling counters
 
 
@@ -116,6 +118,8 @@ class DriverFault(enum.Flag):
     CMD_REJECTED = 1 << 6
     HARDWARE = 1 << 7
 
+
+_HARDWARE_FAULTS = ~(DriverFault.WATCHDOG | DriverFault.CMD_REJECTED)
 
 _FAULT_SIGNALS: tuple[tuple[str, DriverFault], ...] = tuple(
     (f"FLT_{f.name}", f) for f in DriverFault if f.name and f is not DriverFault.NONE
@@ -560,7 +564,8 @@ class CommandVerdict(enum.Enum):
     SYNC = "sync"  # first frame seen: counter taken as reference, frame not acted upon
     REJECT_REPEAT = "reject_repeat"  # same counter as the last frame (stuck transmitter)
     REJECT_STALE = "reject_stale"  # counter went back or jumped > MAX_COUNTER_STEP; re-synced
-    REJECT_CHECKSUM = "reject_checksum"  # CRC-8 mismatch; counter reference unchanged
+    REJECT_CHECKSUM = "reject_checksum"  # CRC-8 mismatch or a speed beyond ±100 rev/s;
+    # the counter reference is unchanged
 
 
 class CommandValidator:
@@ -585,7 +590,9 @@ class CommandValidator:
         if cmd.arbitration_id != self.frame_id:
             raise ValueError(f"T{self.node} listens to 0x{self.frame_id:03X}, "
                              f"not 0x{cmd.arbitration_id:03X}")
-        if not cmd.checksum_ok:
+        if not cmd.checksum_ok or any(
+            not -SPEED_CMD_MAX_RPS - 1e-6 <= v <= SPEED_CMD_MAX_RPS + 1e-6 for v in cmd.speeds_rps
+        ):
             return CommandVerdict.REJECT_CHECKSUM
         last, self._last = self._last, cmd.counter
         if last is None:
@@ -611,6 +618,9 @@ class DriverCommandGate:
       FLT_WATCHDOG latched, until an ACCEPTed ARM = 0 frame (re-arm step 1).
     * TOPSIDE_HEARTBEAT (good checksum) with STATE = ESTOP, or with a PROTOCOL_VERSION
       other than this driver's, → the same latch at once.
+    * :meth:`raise_fault` (the emulated power stage found a fault) → FAULT, motor stopped;
+      FAULT is left for DISARMED by an ACCEPTed ARM = 0 frame once :meth:`clear_fault`
+      removed every hardware fault bit.
     """
 
     def __init__(self, node: int, *, watchdog_s: float = COMMAND_WATCHDOG_S,
@@ -635,6 +645,8 @@ class DriverCommandGate:
         self.faults &= ~DriverFault.CMD_REJECTED
         if not cmd.armed:
             self._stop()
+            if self.state is DriverState.FAULT and self.faults & _HARDWARE_FAULTS:
+                return verdict
             self.state = DriverState.DISARMED
             self.faults &= ~DriverFault.WATCHDOG
             self._armable = True
@@ -653,6 +665,17 @@ class DriverCommandGate:
             hb.state is TopsideState.ESTOP or hb.protocol_version != PROTOCOL_VERSION
         ):
             self._trip()
+
+    def raise_fault(self, faults: DriverFault) -> None:
+        """A hardware fault (not WATCHDOG/CMD_REJECTED): stop the motor, go to FAULT."""
+        self.faults |= faults & _HARDWARE_FAULTS
+        self._stop()
+        self.state = DriverState.FAULT
+        self._armable = False
+
+    def clear_fault(self, faults: DriverFault) -> None:
+        """The cause of ``faults`` is gone; the driver still waits for ARM = 0 to leave FAULT."""
+        self.faults &= ~(faults & _HARDWARE_FAULTS)
 
     def update(self, now_s: float) -> None:
         """Advance the watchdog to ``now_s`` (s); call at least every control tick."""

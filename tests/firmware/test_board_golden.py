@@ -8,6 +8,7 @@ and the CRC, so a reviewer can re-derive them.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -291,3 +292,11 @@ def test_board_time_unwrapper() -> None:
     assert [u.unwrap(r) for r in raw] == [
         2**32 - 2000, 2**32 - 1000, 2**32, 2**32 + 1000, 2**32 + 500, 2**32 + 2**31
     ]
+
+
+def test_protocol_doc_worked_example_matches_code() -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    line = next(ln for ln in doc.splitlines() if ln.startswith("frame       "))
+    documented = bytes.fromhex(line.split("  ")[3].strip())
+    assert documented == bp.encode(Heading(math.pi / 2), 0x1234, 0x89ABCDEF)
+    assert "0x177A" in doc and "**0x29B1**" in doc

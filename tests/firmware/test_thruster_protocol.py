@@ -376,3 +376,34 @@ def test_gate_protocol_version_mismatch_latches() -> None:
     assert g.state is DriverState.ARMED
     g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ACTIVE, 2, 1, 0, True), 0.04)
     assert g.state is DriverState.WATCHDOG
+
+
+def test_gate_fault_needs_cause_gone_and_disarm() -> None:
+    g = DriverCommandGate(1)
+    for k, armed in enumerate([False, False, True]):
+        g.on_command(_cmd(k, armed=armed), 0.01 * k)
+    g.raise_fault(DriverFault.OVERCURRENT)
+    assert g.state is DriverState.FAULT and g.setpoint_rps(0.03) == 0.0
+    g.on_command(_cmd(3, armed=False), 0.04)
+    assert g.state is DriverState.FAULT  # cause still present
+    g.clear_fault(DriverFault.OVERCURRENT)
+    g.on_command(_cmd(4), 0.05)
+    assert g.state is DriverState.FAULT  # ARM = 1 does not leave FAULT
+    g.on_command(_cmd(5, armed=False), 0.06)
+    assert g.state is DriverState.DISARMED
+    g.on_command(_cmd(6, speed=-4.0), 0.07)
+    assert g.state is DriverState.ARMED and g.setpoint_rps(0.07) == -4.0
+
+
+def test_validator_rejects_out_of_range_speed_with_good_checksum() -> None:
+    v = CommandValidator(1)
+    v.check(_cmd(0))
+    assert v.check(_cmd(1, speed=102.35)) is CommandVerdict.REJECT_CHECKSUM
+    assert v.check(_cmd(1, speed=100.0)) is CommandVerdict.ACCEPT
+
+
+def test_protocol_doc_can_example_matches_code(db: cantools.database.can.Database) -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    assert "frame `0x100 [14 c0 fe 28 80 fd 01 54]`" in doc
+    a, _ = ThrusterCommandEncoder(db).encode(np.array([1.0, -1.0, 2.0, -2.0, 0, 0, 0, 0]), True)
+    assert a.data.hex(" ") == "14 c0 fe 28 80 fd 01 54"
