@@ -148,8 +148,9 @@ class SerialLink:
         if port is None:
             return []
         try:
-            waiting = port.in_waiting
-            data = port.read(min(waiting, self.max_read_bytes)) if waiting > 0 else b""
+            # in_waiting is a byte count for real ports but only 0/1 for socket://, so it only
+            # gates the read; with timeout=0 read() returns at once with what is there.
+            data = port.read(self.max_read_bytes) if port.in_waiting > 0 else b""
         except (serial.SerialException, OSError) as exc:
             self.stats.read_errors += 1
             self._down(exc, "read")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
 import time
 import tty
 from collections.abc import Iterator
@@ -157,3 +158,19 @@ def test_close_is_idempotent_and_use_after_close_raises() -> None:
         link.poll(0.0)
     with pytest.raises(LinkClosedError):
         link.write(b"")
+
+
+def test_socket_url_transport() -> None:
+    """socket://host:port works unchanged (loopback only)."""
+    server = socket.create_server(("127.0.0.1", 0))
+    try:
+        port = server.getsockname()[1]
+        with SerialLink(f"socket://127.0.0.1:{port}") as link:
+            conn, _ = server.accept()
+            with conn:
+                stream = b"".join(bp.encode(bp.Heading(0.25), k, k) for k in range(100))
+                conn.sendall(stream)
+                got = poll_until(link, 100)
+            assert [f.frame.seq for f in got] == list(range(100))
+    finally:
+        server.close()
