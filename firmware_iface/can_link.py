@@ -125,6 +125,11 @@ class CanLink:
         self.consecutive_send_failures = 0
         self.last_error: str | None = None
         self._closed = False
+        # Codecs first: a bad DBC or speed limit must fail before a bus is opened (no leak).
+        db = db if db is not None else load_database()
+        self.encoder = ThrusterCommandEncoder(db, max_speed_rps=max_speed_rps)
+        self.heartbeat_encoder = TopsideHeartbeatEncoder(db)
+        self.decoder = ThrusterBusDecoder(db)
         if bus is None:
             if interface is None:
                 raise ValueError("give interface (and channel) or a bus")
@@ -136,10 +141,6 @@ class CanLink:
             except (can.CanError, OSError, ValueError, ImportError) as exc:
                 raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._bus: can.BusABC = bus
-        db = db if db is not None else load_database()
-        self.encoder = ThrusterCommandEncoder(db, max_speed_rps=max_speed_rps)
-        self.heartbeat_encoder = TopsideHeartbeatEncoder(db)
-        self.decoder = ThrusterBusDecoder(db)
 
     @property
     def fault(self) -> CanFault:
