@@ -74,6 +74,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from controller.config import DOF_NAMES
 from controller.configfile import ConfigValueError, bounded
 from controller.kinematics import STATUS_OK, jacobian_into_nb
 
@@ -94,7 +95,6 @@ log = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 
 STANDARD_GRAVITY_M_S2: float = 9.80665  # g_n, CGPM 1901 (m/s²)
 SEAWATER_DENSITY_KG_M3: float = 1025.0  # typical surface seawater (kg/m³); fresh water: 997

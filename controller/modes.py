@@ -1,0 +1,362 @@
+"""Vehicle modes and the arming/mode state machine of the control service.
+
+Pure and deterministic: time is passed in (s), nothing is read from a clock, no I/O. The
+caller (the control service) gives a :class:`PreArmChecks` snapshot with each request;
+every request returns a :class:`CommandResult` (accepted or refused, why, a code), and
+every state change or refusal is recorded as a :class:`ModeEvent` for the log and,
+later, MAVLink STATUSTEXT (severities use MAVLink's ``MAV_SEVERITY`` numbers).
+
+Modes (DOF order ``x, y, z, roll, pitch, yaw``):
+
+===========  ==============================================================================
+DISARMED     drivers disabled, zero speed; nothing controlled.
+MANUAL       the pilot's forces per DOF, open loop; nothing closed-loop.
+DEPTH_HOLD   z, roll, pitch closed-loop; surge, sway and yaw rate from the pilot.
+             Needs valid depth and attitude (refused otherwise).
+TRACK        every DOF with a valid state follows the trajectory; the others are
+             uncontrolled (zero force) and reported. Refused only if no DOF is valid.
+===========  ==============================================================================
+
+Arming and every change to an armed mode need the drivers answering and no failsafe
+active. Disarming is always accepted. :meth:`ModeManager.update` applies the automatic
+degradations each cycle: failsafe or silent drivers → DISARMED; DEPTH_HOLD without valid
+depth/attitude → MANUAL; TRACK with no valid DOF → MANUAL; TRACK's set of uncontrolled
+DOF changing → a notice.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from controller.config import DOF_NAMES
+
+__all__ = [
+    "CommandResult",
+    "EventKind",
+    "ModeEvent",
+    "ModeManager",
+    "PreArmChecks",
+    "ResultCode",
+    "Severity",
+    "VehicleMode",
+    "controlled_dofs",
+    "pilot_dofs",
+]
+
+BoolArray = npt.NDArray[np.bool_]
+
+_DEPTH_HOLD_DOFS = np.array([False, False, True, True, True, False])
+_DEPTH_HOLD_PILOT = np.array([True, True, False, False, False, True])  # surge, sway, yaw rate
+
+
+class VehicleMode(enum.Enum):
+    """What the control service does with the thrusters."""
+
+    DISARMED = "disarmed"
+    MANUAL = "manual"
+    DEPTH_HOLD = "depth_hold"
+    TRACK = "track"
+
+
+class ResultCode(enum.Enum):
+    """Outcome of a request to :class:`ModeManager`."""
+
+    ACCEPTED = "accepted"
+    UNCHANGED = "unchanged"  # accepted, already in the requested state
+    DENIED_NOT_ARMED = "denied_not_armed"  # a mode change while disarmed: arm first
+    DENIED_DRIVERS = "denied_drivers"  # thruster drivers not answering
+    DENIED_FAILSAFE = "denied_failsafe"  # a failsafe is active
+    DENIED_ESTIMATE = "denied_estimate"  # the state the mode needs is not valid
+    DENIED_BAD_REQUEST = "denied_bad_request"  # e.g. arming into DISARMED
+
+
+class Severity(enum.IntEnum):
+    """MAVLink ``MAV_SEVERITY`` values used by the events."""
+
+    CRITICAL = 2
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+class EventKind(enum.Enum):
+    """What a :class:`ModeEvent` records."""
+
+    ARMED = "armed"
+    DISARMED = "disarmed"
+    MODE_CHANGED = "mode_changed"
+    REFUSED = "refused"
+    DEGRADED = "degraded"  # an automatic change forced by the checks (update)
+    UNCONTROLLED = "uncontrolled"  # TRACK's set of uncontrolled DOF changed
+
+
+@dataclass(frozen=True)
+class PreArmChecks:
+    """A snapshot of what the mode logic needs, taken by the caller.
+
+    Attributes:
+        valid: per-DOF validity of the state estimate (6 bools, ``x … yaw``), e.g.
+            ``tuple(EstimatorOutput.valid)``.
+        drivers_answering: every thruster driver answers on the bus.
+        failsafe_active: a failsafe (pilot link lost, leak, low battery…) is active.
+        failsafe_reason: what the failsafe is, for the messages.
+    """
+
+    valid: tuple[bool, ...]
+    drivers_answering: bool
+    failsafe_active: bool = False
+    failsafe_reason: str = ""
+
+    def __post_init__(self) -> None:
+        if len(self.valid) != 6:
+            raise ValueError(f"valid must have 6 entries (x … yaw), got {len(self.valid)}")
+        object.__setattr__(self, "valid", tuple(bool(v) for v in self.valid))
+
+    @classmethod
+    def from_mask(
+        cls,
+        valid: npt.ArrayLike,
+        drivers_answering: bool,
+        failsafe_active: bool = False,
+        failsafe_reason: str = "",
+    ) -> PreArmChecks:
+        """Build from a (6,) bool array (e.g. ``EstimatorOutput.valid``)."""
+        v = np.asarray(valid, dtype=bool).reshape(-1)
+        return cls(tuple(bool(x) for x in v), drivers_answering, failsafe_active, failsafe_reason)
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """The answer to a request: ``accepted``, a human-readable ``reason`` and a ``code``."""
+
+    accepted: bool
+    reason: str
+    code: ResultCode
+
+
+@dataclass(frozen=True)
+class ModeEvent:
+    """A state change or a refusal, for the log and STATUSTEXT.
+
+    Attributes:
+        t: time (s).
+        kind: what happened.
+        severity: MAVLink severity.
+        mode_from, mode_to: the modes before and after (equal for a refusal).
+        text: a short message.
+    """
+
+    t: float
+    kind: EventKind
+    severity: Severity
+    mode_from: VehicleMode
+    mode_to: VehicleMode
+    text: str
+
+
+def controlled_dofs(mode: VehicleMode, valid: npt.ArrayLike) -> BoolArray:
+    """Which DOF are closed-loop in ``mode`` given the per-DOF state validity.
+
+    Args:
+        mode: the vehicle mode.
+        valid: (6,) bools, the estimate's validity (``x … yaw``).
+
+    Returns:
+        (6,) bool mask: DISARMED, MANUAL: none; DEPTH_HOLD: z, roll, pitch (those valid);
+        TRACK: every valid DOF.
+    """
+    v = np.asarray(valid, dtype=bool)
+    if v.shape != (6,):
+        raise ValueError(f"valid must have shape (6,), got {v.shape}")
+    if mode is VehicleMode.TRACK:
+        return v.copy()
+    if mode is VehicleMode.DEPTH_HOLD:
+        return _DEPTH_HOLD_DOFS & v
+    return np.zeros(6, dtype=bool)
+
+
+def pilot_dofs(mode: VehicleMode) -> BoolArray:
+    """Which DOF take the pilot's input in ``mode``: (6,) bool mask.
+
+    MANUAL: all (forces per DOF); DEPTH_HOLD: x, y (surge, sway) and yaw (rate);
+    DISARMED, TRACK: none.
+    """
+    if mode is VehicleMode.MANUAL:
+        return np.ones(6, dtype=bool)
+    if mode is VehicleMode.DEPTH_HOLD:
+        return _DEPTH_HOLD_PILOT.copy()
+    return np.zeros(6, dtype=bool)
+
+
+def _names(mask: Sequence[bool] | BoolArray) -> str:
+    return ", ".join(n for n, m in zip(DOF_NAMES, mask, strict=True) if m)
+
+
+_ARMED_MODES = (VehicleMode.MANUAL, VehicleMode.DEPTH_HOLD, VehicleMode.TRACK)
+
+
+class ModeManager:
+    """The arming and mode state machine (starts DISARMED).
+
+    Args:
+        max_events: how many events are kept until :meth:`drain_events` (oldest dropped).
+    """
+
+    def __init__(self, max_events: int = 256) -> None:
+        self._mode = VehicleMode.DISARMED
+        self._events: deque[ModeEvent] = deque(maxlen=max_events)
+        self._uncontrolled: tuple[bool, ...] = (False,) * 6
+
+    @property
+    def mode(self) -> VehicleMode:
+        """The current mode."""
+        return self._mode
+
+    @property
+    def armed(self) -> bool:
+        """True in every mode but DISARMED."""
+        return self._mode is not VehicleMode.DISARMED
+
+    def controlled(self, valid: npt.ArrayLike) -> BoolArray:
+        """:func:`controlled_dofs` for the current mode."""
+        return controlled_dofs(self._mode, valid)
+
+    @property
+    def events(self) -> tuple[ModeEvent, ...]:
+        """The events kept so far (oldest first)."""
+        return tuple(self._events)
+
+    def drain_events(self) -> list[ModeEvent]:
+        """Return and forget the events kept so far (oldest first)."""
+        out = list(self._events)
+        self._events.clear()
+        return out
+
+    # ------------------------------------------------------------------ internals
+
+    def _event(
+        self, t: float, kind: EventKind, sev: Severity, to: VehicleMode, text: str
+    ) -> ModeEvent:
+        ev = ModeEvent(t, kind, sev, self._mode, to, text)
+        self._events.append(ev)
+        return ev
+
+    def _refuse(self, t: float, code: ResultCode, reason: str) -> CommandResult:
+        self._event(t, EventKind.REFUSED, Severity.WARNING, self._mode, reason)
+        return CommandResult(False, reason, code)
+
+    @staticmethod
+    def _check(mode: VehicleMode, checks: PreArmChecks) -> tuple[ResultCode, str] | None:
+        """Why ``mode`` cannot be entered now, or None."""
+        if checks.failsafe_active:
+            why = f" ({checks.failsafe_reason})" if checks.failsafe_reason else ""
+            return ResultCode.DENIED_FAILSAFE, f"{mode.name}: failsafe active{why}"
+        if not checks.drivers_answering:
+            return ResultCode.DENIED_DRIVERS, f"{mode.name}: thruster drivers not answering"
+        v = np.array(checks.valid)
+        if mode is VehicleMode.DEPTH_HOLD:
+            missing = _DEPTH_HOLD_DOFS & ~v
+            if missing.any():
+                return ResultCode.DENIED_ESTIMATE, f"DEPTH_HOLD: no valid {_names(missing)}"
+        if mode is VehicleMode.TRACK and not v.any():
+            return ResultCode.DENIED_ESTIMATE, "TRACK: no DOF has a valid state"
+        return None
+
+    def _enter(self, t: float, mode: VehicleMode, checks: PreArmChecks, kind: EventKind) -> str:
+        text = f"{'armed' if kind is EventKind.ARMED else 'mode'}: {mode.name}"
+        if mode is VehicleMode.TRACK:
+            self._uncontrolled = tuple(not x for x in checks.valid)
+            if any(self._uncontrolled):
+                text += f", uncontrolled: {_names(self._uncontrolled)}"
+        self._event(t, kind, Severity.INFO, mode, text)
+        self._mode = mode
+        return text
+
+    # ------------------------------------------------------------------ requests
+
+    def request_arm(
+        self, t: float, checks: PreArmChecks, mode: VehicleMode = VehicleMode.MANUAL
+    ) -> CommandResult:
+        """Arm into ``mode`` (MANUAL by default) at time ``t`` (s) if the checks pass."""
+        if mode not in _ARMED_MODES:
+            return self._refuse(t, ResultCode.DENIED_BAD_REQUEST, f"cannot arm into {mode.name}")
+        if self.armed:
+            if mode is self._mode:
+                return CommandResult(True, f"already armed in {mode.name}", ResultCode.UNCHANGED)
+            return self.request_mode(t, mode, checks)
+        why = self._check(mode, checks)
+        if why is not None:
+            code, reason = why
+            return self._refuse(t, code, f"arming refused: {reason}")
+        text = self._enter(t, mode, checks, EventKind.ARMED)
+        return CommandResult(True, text, ResultCode.ACCEPTED)
+
+    def request_disarm(self, t: float) -> CommandResult:
+        """Disarm at time ``t`` (s): always accepted."""
+        if not self.armed:
+            return CommandResult(True, "already disarmed", ResultCode.UNCHANGED)
+        self._event(t, EventKind.DISARMED, Severity.INFO, VehicleMode.DISARMED, "disarmed")
+        self._mode = VehicleMode.DISARMED
+        return CommandResult(True, "disarmed", ResultCode.ACCEPTED)
+
+    def request_mode(self, t: float, mode: VehicleMode, checks: PreArmChecks) -> CommandResult:
+        """Change to ``mode`` at time ``t`` (s). DISARMED means disarm; arm first otherwise."""
+        if mode is VehicleMode.DISARMED:
+            return self.request_disarm(t)
+        if not self.armed:
+            return self._refuse(t, ResultCode.DENIED_NOT_ARMED, f"{mode.name}: disarmed, arm first")
+        if mode is self._mode:
+            return CommandResult(True, f"already in {mode.name}", ResultCode.UNCHANGED)
+        why = self._check(mode, checks)
+        if why is not None:
+            code, reason = why
+            return self._refuse(t, code, f"mode refused: {reason}")
+        text = self._enter(t, mode, checks, EventKind.MODE_CHANGED)
+        return CommandResult(True, text, ResultCode.ACCEPTED)
+
+    # ------------------------------------------------------------------ monitoring
+
+    def update(self, t: float, checks: PreArmChecks) -> list[ModeEvent]:
+        """Apply the automatic degradations at time ``t`` (s); return the new events.
+
+        Failsafe or silent drivers while armed → DISARMED; DEPTH_HOLD missing depth or
+        attitude → MANUAL; TRACK with no valid DOF → MANUAL; TRACK's uncontrolled DOF
+        changing → a NOTICE event. Cheap when nothing changes (no allocation of events).
+        """
+        if not self.armed:
+            return []
+        if checks.failsafe_active or not checks.drivers_answering:
+            if checks.failsafe_active:
+                why = f"failsafe ({checks.failsafe_reason or 'active'})"
+            else:
+                why = "drivers not answering"
+            return [self._degrade(t, Severity.CRITICAL, VehicleMode.DISARMED, f"{why}: disarmed")]
+        v = checks.valid
+        if self._mode is VehicleMode.DEPTH_HOLD:
+            missing = [d for d in (2, 3, 4) if not v[d]]
+            if missing:
+                names = ", ".join(DOF_NAMES[d] for d in missing)
+                text = f"DEPTH_HOLD lost ({names} invalid): MANUAL"
+                return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
+        elif self._mode is VehicleMode.TRACK:
+            if not any(v):
+                text = "TRACK lost (no valid DOF): MANUAL"
+                return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
+            unc = tuple(not x for x in v)
+            if unc != self._uncontrolled:
+                self._uncontrolled = unc
+                text = f"TRACK uncontrolled: {_names(unc)}" if any(unc) else "TRACK: all DOF"
+                kind, sev = EventKind.UNCONTROLLED, Severity.NOTICE
+                return [self._event(t, kind, sev, VehicleMode.TRACK, text)]
+        return []
+
+    def _degrade(self, t: float, sev: Severity, to: VehicleMode, text: str) -> ModeEvent:
+        ev = self._event(t, EventKind.DEGRADED, sev, to, text)
+        self._mode = to
+        return ev
