@@ -179,8 +179,8 @@ class EstimatorConfig:
     position_noise_m: float = bounded(0.1, gt=0.0)
     # process noise
     accel_noise_density_m_s2_rtHz: float = bounded(0.01, gt=0.0)  # fused vertical accel
-    accel_bias_density_m_s3_rtHz: float = bounded(1e-3, ge=0.0)  # 0: no bias state
-    accel_bias_initial_sigma_m_s2: float = bounded(0.05, ge=0.0)
+    accel_bias_density_m_s3_rtHz: float = bounded(1e-3, ge=0.0)  # bias random walk
+    accel_bias_initial_sigma_m_s2: float = bounded(0.05, ge=0.0)  # both 0: no bias state
     depth_accel_density_m_s2_rtHz: float = bounded(0.2, gt=0.0)  # CV model, accel unused
     angle_accel_density_rad_s2_rtHz: float = bounded(0.5, gt=0.0)
     position_accel_density_m_s2_rtHz: float = bounded(0.1, gt=0.0)
