@@ -74,8 +74,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from controller.config import DOF_NAMES
 from controller.configfile import ConfigValueError, bounded
+from controller.dof import DOF_NAMES
 from controller.kinematics import STATUS_OK, jacobian_into_nb
 
 __all__ = [

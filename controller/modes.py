@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from controller.config import DOF_NAMES
+from controller.dof import DOF_NAMES
 
 __all__ = [
     "CommandResult",

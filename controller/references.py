@@ -29,8 +29,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from controller.config import DOF_NAMES
 from controller.configfile import ConfigValueError, bounded
+from controller.dof import DOF_NAMES
 from controller.estimation import wrap_to_pi
 
 __all__ = [

@@ -1,0 +1,194 @@
+"""Fixed-rate scheduling on absolute deadlines, loop statistics and process tuning.
+
+The loop runs at ``rate_hz`` on deadlines ``t0 + k/rate``. A cycle that wakes up late
+is counted; a cycle whose work overruns past one or more following deadlines makes
+the scheduler skip those (counted as missed) and keep the grid, rather than run a
+burst of catch-up cycles. Time comes from an injected :class:`Clock`, so the same
+scheduler runs on the wall clock or on a simulated one (lockstep HIL).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import logging
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+_PR_SET_TIMERSLACK = 29
+
+
+class Clock(Protocol):
+    """Monotonic time source the loop runs on (seconds)."""
+
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
+
+
+class MonotonicClock:
+    """The host's ``time.monotonic`` with ``time.sleep``."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        dt = t - time.monotonic()
+        if dt > 0.0:
+            time.sleep(dt)
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    """A snapshot of the loop's own timing (µs), readable while it runs."""
+
+    cycles: int
+    late_cycles: int  # woke up more than ``late_threshold_us`` after the deadline
+    missed_deadlines: int  # deadlines skipped because a cycle overran them
+    lateness_us_p50: float
+    lateness_us_p99: float
+    lateness_us_max: float
+    cycle_us_p50: float
+    cycle_us_p99: float
+    cycle_us_max: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return dict(self.__dict__)
+
+
+class LoopStats:
+    """Lateness and cycle time of the last ``window`` cycles in preallocated rings."""
+
+    def __init__(self, window: int = 8192, late_threshold_us: float = 1000.0) -> None:
+        self.window = window
+        self.late_threshold_us = late_threshold_us
+        self._lateness = np.zeros(window)
+        self._cycle = np.zeros(window)
+        self._i = 0
+        self.cycles = 0
+        self.late_cycles = 0
+        self.missed_deadlines = 0
+        self.lateness_max_us = 0.0
+        self.cycle_max_us = 0.0
+        self._lock = threading.Lock()
+
+    def record(self, lateness_us: float, cycle_us: float) -> None:
+        i = self._i
+        self._lateness[i] = lateness_us
+        self._cycle[i] = cycle_us
+        self._i = (i + 1) % self.window
+        self.cycles += 1
+        if lateness_us > self.late_threshold_us:
+            self.late_cycles += 1
+        if lateness_us > self.lateness_max_us:
+            self.lateness_max_us = lateness_us
+        if cycle_us > self.cycle_max_us:
+            self.cycle_max_us = cycle_us
+
+    def snapshot(self) -> LoopFigures:
+        """Percentiles over the window; max over the whole run (off the hot path)."""
+        n = min(self.cycles, self.window)
+        if n == 0:
+            return LoopFigures(0, 0, self.missed_deadlines, *(math.nan,) * 6)
+        lat = self._lateness[:n].copy()
+        cyc = self._cycle[:n].copy()
+        p = np.percentile(lat, [50, 99])
+        c = np.percentile(cyc, [50, 99])
+        return LoopFigures(
+            cycles=self.cycles,
+            late_cycles=self.late_cycles,
+            missed_deadlines=self.missed_deadlines,
+            lateness_us_p50=float(p[0]),
+            lateness_us_p99=float(p[1]),
+            lateness_us_max=self.lateness_max_us,
+            cycle_us_p50=float(c[0]),
+            cycle_us_p99=float(c[1]),
+            cycle_us_max=self.cycle_max_us,
+        )
+
+
+class FixedRateScheduler:
+    """Deadlines ``t0 + k·period`` on ``clock``; see the module docstring."""
+
+    def __init__(self, rate_hz: float, clock: Clock, stats: LoopStats | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.period = 1.0 / rate_hz
+        self.clock = clock
+        self.stats = stats or LoopStats(late_threshold_us=0.25e6 * self.period)
+        self._k = 0
+        self._t0 = clock.now()
+        self.deadline = self._t0
+
+    def reset(self) -> None:
+        self._k = 0
+        self._t0 = self.clock.now()
+        self.deadline = self._t0
+
+    def wait(self) -> tuple[float, float]:
+        """Sleep until the next deadline; returns (deadline, wake-up time)."""
+        self.clock.sleep_until(self.deadline)
+        now = self.clock.now()
+        return self.deadline, now
+
+    def done(self, deadline: float, woke: float) -> None:
+        """Account for the cycle that started at ``woke`` and set the next deadline."""
+        end = self.clock.now()
+        self.stats.record((woke - deadline) * 1e6, (end - woke) * 1e6)
+        self._k += 1
+        nxt = self._t0 + self._k * self.period
+        if end > nxt:
+            # overran: skip the deadlines already past, keep the grid
+            skipped = math.floor((end - nxt) / self.period) + 1
+            self.stats.missed_deadlines += skipped
+            self._k += skipped
+            nxt = self._t0 + self._k * self.period
+        self.deadline = nxt
+
+
+@dataclass(frozen=True)
+class TuningReport:
+    """What the process got when asking the OS for lower jitter."""
+
+    gc_frozen: bool
+    timer_slack_ns: int | None
+    sched_fifo_priority: int | None
+    detail: str
+
+
+def tune_process(fifo_priority: int = 0) -> TuningReport:
+    """gc.freeze(), 1 ns timer slack, SCHED_FIFO when permitted; says what it got.
+
+    Call once after start-up (configuration loaded, buffers allocated).
+    """
+    notes: list[str] = []
+    gc.collect()
+    gc.freeze()
+    slack: int | None = None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+            slack = 1
+        else:
+            notes.append(f"timer slack refused (errno {ctypes.get_errno()})")
+    except (OSError, AttributeError) as exc:
+        notes.append(f"timer slack unavailable ({exc})")
+    prio: int | None = None
+    if fifo_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+            prio = fifo_priority
+        except (PermissionError, OSError, AttributeError) as exc:
+            notes.append(f"SCHED_FIFO {fifo_priority} refused ({exc})")
+    return TuningReport(
+        gc_frozen=True, timer_slack_ns=slack, sched_fifo_priority=prio, detail="; ".join(notes)
+    )

@@ -1,0 +1,132 @@
+"""Fixed-rate scheduling on a simulated clock: no drift, late cycles counted, no catch-up."""
+
+from __future__ import annotations
+
+import os
+import socket
+import tempfile
+
+import pytest
+
+from controller.realtime import FixedRateScheduler, LoopStats, tune_process
+from controller.systemd import SdNotifier
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.work = 0.0  # seconds each cycle "takes"
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        if t > self.t:
+            self.t = t
+
+
+def run(sched: FixedRateScheduler, clock: FakeClock, n: int, work: list[float]) -> list[float]:
+    deadlines = []
+    for i in range(n):
+        deadline, woke = sched.wait()
+        deadlines.append(deadline)
+        clock.t += work[i] if i < len(work) else 0.0
+        sched.done(deadline, woke)
+    return deadlines
+
+
+def test_deadlines_are_absolute_and_do_not_drift() -> None:
+    clock = FakeClock()
+    s = FixedRateScheduler(200.0, clock)
+    d = run(s, clock, 1000, [0.001] * 1000)
+    assert d[-1] == pytest.approx(100.0 + 999 * 0.005, abs=1e-9)
+    assert s.stats.missed_deadlines == 0
+    f = s.stats.snapshot()
+    assert f.cycles == 1000
+    assert f.cycle_us_p50 == pytest.approx(1000.0, rel=1e-6)
+
+
+def test_overrun_skips_deadlines_instead_of_bursting() -> None:
+    clock = FakeClock()
+    s = FixedRateScheduler(100.0, clock)  # 10 ms
+    work = [0.001] * 5 + [0.035] + [0.001] * 5  # one cycle takes 35 ms
+    d = run(s, clock, 11, work)
+    # after the 35 ms cycle that started at k=5 (t0+50 ms), the next is at t0+90 ms
+    assert d[6] - d[5] == pytest.approx(0.040, abs=1e-9)
+    assert s.stats.missed_deadlines == 3
+    # the grid is kept: every deadline is on t0 + k·10 ms
+    for x in d:
+        k = (x - 100.0) / 0.01
+        assert abs(k - round(k)) < 1e-6
+
+
+def test_late_wakeups_are_counted() -> None:
+    class LateClock(FakeClock):
+        def sleep_until(self, t: float) -> None:
+            self.t = max(self.t, t) + 0.004  # always wakes 4 ms late
+
+    clock = LateClock()
+    s = FixedRateScheduler(100.0, clock)
+    run(s, clock, 20, [])
+    f = s.stats.snapshot()
+    assert f.late_cycles == 20  # threshold: a quarter period = 2.5 ms
+    assert f.lateness_us_p50 == pytest.approx(4000.0, rel=1e-6)
+
+
+def test_stats_window_is_bounded() -> None:
+    st = LoopStats(window=16)
+    for i in range(1000):
+        st.record(float(i), 1.0)
+    f = st.snapshot()
+    assert f.cycles == 1000
+    assert f.lateness_us_max == 999.0
+    assert f.lateness_us_p50 > 900.0  # only the last 16 in the percentiles
+
+
+def test_bad_rate_rejected() -> None:
+    with pytest.raises(ValueError, match="rate_hz"):
+        FixedRateScheduler(0.0, FakeClock())
+
+
+def test_tune_process_reports_what_it_got() -> None:
+    rep = tune_process(fifo_priority=0)
+    assert rep.gc_frozen
+    assert rep.sched_fifo_priority is None
+    import gc
+
+    gc.unfreeze()
+
+
+def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "notify")
+        srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        srv.bind(path)
+        srv.settimeout(1.0)
+        try:
+            n = SdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
+            assert n.enabled and n.watchdog_interval_s == pytest.approx(0.2)
+            n.ready("running")
+            assert srv.recv(100) == b"READY=1\nSTATUS=running"
+            for i in range(100):
+                n.watchdog(10.0 + i * 0.005)  # 0.5 s of cycles at 200 Hz
+            srv.setblocking(False)
+            pings = []
+            while True:
+                try:
+                    pings.append(srv.recv(100))
+                except BlockingIOError:
+                    break
+            assert set(pings) == {b"WATCHDOG=1"}
+            assert 4 <= len(pings) <= 6  # every 0.1 s over 0.5 s
+            n.close()
+        finally:
+            srv.close()
+
+
+def test_sd_notify_is_a_no_op_outside_systemd() -> None:
+    n = SdNotifier({})
+    assert not n.enabled
+    n.ready()
+    n.watchdog(0.0)
+    n.stopping()
