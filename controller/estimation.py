@@ -185,6 +185,10 @@ class EstimatorConfig:
     angle_accel_density_rad_s2_rtHz: float = bounded(0.5, gt=0.0)
     position_accel_density_m_s2_rtHz: float = bounded(0.1, gt=0.0)
     initial_rate_sigma: float = bounded(0.5, gt=0.0)  # m/s | rad/s, at (re)start of a filter
+    # a pressure-depth this far (m) from the filter's prediction restarts the depth filter
+    # from the measurement instead of being fused (a jump no vehicle makes between samples;
+    # fusing it would load the accelerometer-bias state and leave a long transient)
+    depth_reset_innovation_m: float = bounded(1.0, gt=0.0)
 
     def __post_init__(self) -> None:
         if self.pressure_min_Pa >= self.pressure_max_Pa:
@@ -541,6 +545,7 @@ class StateEstimator:
         self._Td = np.zeros((3, 3))
         self._t_depth = -math.inf
         self._depth_init = False
+        self.depth_resets = 0  # depth filter restarts on an implausible jump
         self._a_z = 0.0  # held vertical acceleration input (m/s²)
         self._accel_usable = False  # last accel sample could be rotated (attitude valid)
         # angle filters [angle, rate] x 3 and position filters x 2
@@ -643,6 +648,15 @@ class StateEstimator:
         self._ring_t[k] = t
         self._ring_p[k] = pressure_Pa
         self._ring_i += 1
+        if not (restart or not self._depth_init):
+            self._predict_depth(t)
+            if abs(z - self._xd[0]) > cfg.depth_reset_innovation_m:
+                self.depth_resets += 1
+                log.warning(
+                    "depth filter restarted: pressure-depth %.2f m is %.2f m from the "
+                    "prediction", z, z - self._xd[0],
+                )
+                restart = True
         if restart or not self._depth_init:
             self._xd[0] = z
             self._xd[1] = 0.0
@@ -654,7 +668,6 @@ class StateEstimator:
             self._t_depth = t
             self._depth_init = True
             return True
-        self._predict_depth(t)
         _depth_update_nb(self._xd, self._Pd, z, self._r_depth)
         return True
 

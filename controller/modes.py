@@ -74,6 +74,7 @@ class ResultCode(enum.Enum):
     DENIED_FAILSAFE = "denied_failsafe"  # a failsafe is active
     DENIED_ESTIMATE = "denied_estimate"  # the state the mode needs is not valid
     DENIED_BAD_REQUEST = "denied_bad_request"  # e.g. arming into DISARMED
+    DENIED_MODE = "denied_mode"  # the request does not apply in the current mode
 
 
 class Severity(enum.IntEnum):
@@ -206,9 +207,22 @@ class ModeManager:
 
     Args:
         max_events: how many events are kept until :meth:`drain_events` (oldest dropped).
+        disarm_on_failsafe: :meth:`update` disarms while a failsafe is active. The control
+            service passes False: its failsafes neutralise the affected DOF and clear by
+            themselves, the vehicle stays armed (docs/service.md).
+        degrade_on_sensor_loss: :meth:`update` drops DEPTH_HOLD/TRACK to MANUAL when their
+            estimates are lost. The service passes False for the same reason.
     """
 
-    def __init__(self, max_events: int = 256) -> None:
+    def __init__(
+        self,
+        max_events: int = 256,
+        *,
+        disarm_on_failsafe: bool = True,
+        degrade_on_sensor_loss: bool = True,
+    ) -> None:
+        self.disarm_on_failsafe = disarm_on_failsafe
+        self.degrade_on_sensor_loss = degrade_on_sensor_loss
         self._mode = VehicleMode.DISARMED
         self._events: deque[ModeEvent] = deque(maxlen=max_events)
         self._uncontrolled: tuple[bool, ...] = (False,) * 6
@@ -331,21 +345,21 @@ class ModeManager:
         """
         if not self.armed:
             return []
-        if checks.failsafe_active or not checks.drivers_answering:
+        if (checks.failsafe_active and self.disarm_on_failsafe) or not checks.drivers_answering:
             if checks.failsafe_active:
                 why = f"failsafe ({checks.failsafe_reason or 'active'})"
             else:
                 why = "drivers not answering"
             return [self._degrade(t, Severity.CRITICAL, VehicleMode.DISARMED, f"{why}: disarmed")]
         v = checks.valid
-        if self._mode is VehicleMode.DEPTH_HOLD:
+        if self._mode is VehicleMode.DEPTH_HOLD and self.degrade_on_sensor_loss:
             missing = [d for d in (2, 3, 4) if not v[d]]
             if missing:
                 names = ", ".join(DOF_NAMES[d] for d in missing)
                 text = f"DEPTH_HOLD lost ({names} invalid): MANUAL"
                 return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
         elif self._mode is VehicleMode.TRACK:
-            if not any(v):
+            if not any(v) and self.degrade_on_sensor_loss:
                 text = "TRACK lost (no valid DOF): MANUAL"
                 return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
             unc = tuple(not x for x in v)

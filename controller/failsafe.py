@@ -1,0 +1,126 @@
+"""Failsafe bookkeeping: each trigger raised at once, cleared only after it stayed clear.
+
+The service evaluates every trigger each cycle and calls :meth:`FailsafeMonitor.observe`;
+the monitor turns those observations into activations and clearings (with a hold-off
+of ``clear_after_s`` before clearing, so a flickering input does not toggle the vehicle),
+and into :class:`FailsafeEvent` records for the log and for STATUSTEXT. What each
+failsafe *does* is the service's business (docs/service.md has the table).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+
+class Failsafe(enum.Enum):
+    """Every failsafe the service knows (value: the name used in logs and telemetry)."""
+
+    BOARD_LINK = "board_link"  # serial port down or no valid board frame for a while
+    DEPTH = "depth"  # depth estimate invalid: pressure stale or out of range
+    ATTITUDE = "attitude"  # roll/pitch estimate invalid
+    HEADING = "heading"  # yaw estimate invalid
+    POSITION = "position"  # the position source was seen and is now stale
+    DRIVER = "driver"  # a thruster driver silent or faulted
+    CAN_SEND = "can_send"  # command frames could not be sent
+    MAX_DEPTH = "max_depth"  # deeper than the configured maximum
+    NON_FINITE = "non_finite"  # NaN/inf on the control path: neutral this cycle
+    SINGULAR = "singular"  # pitch at ±90°: J(η) singular
+    LOOP_STALL = "loop_stall"  # the loop missed its stall deadline (stall watchdog acted)
+
+
+class Severity(enum.IntEnum):
+    """MAVLink MAV_SEVERITY values."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+@dataclass(frozen=True)
+class FailsafeEvent:
+    """A failsafe raised (``active``) or cleared, with a one-line text."""
+
+    t: float
+    failsafe: Failsafe
+    active: bool
+    text: str
+    severity: Severity
+
+
+class FailsafeMonitor:
+    """Active failsafes with their start times; bounded event history."""
+
+    def __init__(self, clear_after_s: float, max_events: int = 512) -> None:
+        self.clear_after_s = clear_after_s
+        self.active: dict[Failsafe, float] = {}  # failsafe -> time raised
+        self.detail: dict[Failsafe, str] = {}
+        self._clear_since: dict[Failsafe, float] = {}
+        self.events: deque[FailsafeEvent] = deque(maxlen=max_events)
+        self._pending: deque[FailsafeEvent] = deque(maxlen=max_events)
+        self.counts: dict[Failsafe, int] = dict.fromkeys(Failsafe, 0)
+
+    def observe(self, t: float, fs: Failsafe, triggered: bool, detail: str = "") -> None:
+        """The trigger of ``fs`` is (not) met at ``t``: raise at once, clear after the hold-off."""
+        if triggered:
+            self._clear_since.pop(fs, None)
+            if fs not in self.active:
+                self.active[fs] = t
+                self.detail[fs] = detail
+                self.counts[fs] += 1
+                self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}" if detail else
+                           f"FAILSAFE {fs.value}")  # fmt: skip
+            return
+        if fs not in self.active:
+            return
+        since = self._clear_since.setdefault(fs, t)
+        if t - since >= self.clear_after_s:
+            raised = self.active.pop(fs)
+            self._clear_since.pop(fs, None)
+            self.detail.pop(fs, None)
+            self._emit(t, fs, False, f"failsafe {fs.value} cleared after {t - raised:.2f} s")
+
+    def raise_once(self, t: float, fs: Failsafe, detail: str) -> None:
+        """A one-cycle failsafe (NON_FINITE): an event, no lasting state."""
+        self.counts[fs] += 1
+        self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}")
+
+    def is_active(self, fs: Failsafe) -> bool:
+        return fs in self.active
+
+    @property
+    def any_active(self) -> bool:
+        return bool(self.active)
+
+    def reason(self) -> str:
+        return ", ".join(
+            f"{fs.value} ({self.detail[fs]})" if self.detail.get(fs) else fs.value
+            for fs in self.active
+        )
+
+    def drain(self) -> list[FailsafeEvent]:
+        """Events since the last drain (for the log and telemetry)."""
+        out = list(self._pending)
+        self._pending.clear()
+        return out
+
+    def _emit(self, t: float, fs: Failsafe, active: bool, text: str) -> None:
+        sev = Severity.CRITICAL if active else Severity.NOTICE
+        if fs in (Failsafe.POSITION, Failsafe.HEADING, Failsafe.CAN_SEND) and active:
+            sev = Severity.WARNING
+        ev = FailsafeEvent(t, fs, active, text, sev)
+        self.events.append(ev)
+        self._pending.append(ev)
+
+
+def fmt_time(t: float) -> str:
+    return f"{t:.3f}" if math.isfinite(t) else "never"

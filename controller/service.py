@@ -1,0 +1,671 @@
+"""The control service: a fixed-rate loop from board frames to thruster commands.
+
+Each cycle, on the injected clock (docs/service.md):
+
+1. run the commands queued by other threads (arm, mode, target, pilot input);
+2. take the newest board frames (serial) and map them to the estimator;
+3. take the drivers' status frames (CAN);
+4. estimate the state at the cycle time;
+5. evaluate the failsafes;
+6. sample the reference, run the pipeline (law → Jᵀ → allocation → speeds);
+7. send the command frames (and the 10 Hz heartbeat);
+8. hand a record row to the writer thread, ping systemd's watchdog.
+
+Nothing on this path waits on disk or telemetry. A stall watchdog thread outside the
+loop sends disarmed neutral commands when no cycle completed within
+``service.stall_timeout_s``; SIGINT/SIGTERM make :meth:`ControlService.run` return
+after sending neutral commands.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from controller.config import SystemConfig
+from controller.dof import DOF_NAMES
+from controller.drivers import DriverMonitor
+from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError, wrap_to_pi
+from controller.failsafe import Failsafe, FailsafeEvent, FailsafeMonitor
+from controller.modes import (
+    CommandResult,
+    ModeEvent,
+    ModeManager,
+    PreArmChecks,
+    ResultCode,
+    VehicleMode,
+)
+from controller.pipeline import ControlPipeline, CycleStatus
+from controller.realtime import Clock, FixedRateScheduler, LoopStats, MonotonicClock
+from controller.references import Hold, Reference, SetpointFollower, SetpointOutOfBoundsError
+from controller.systemd import SdNotifier
+from firmware_iface.board_protocol import (
+    Accel,
+    AngularRate,
+    Attitude,
+    BoardFrame,
+    BoardStatus,
+    BoardTimeUnwrapper,
+    Heading,
+    PositionFix,
+    Pressure,
+)
+from firmware_iface.can_link import CanLink, SendResult
+from firmware_iface.serial_link import SerialLink
+from firmware_iface.thruster_protocol import TopsideState
+
+log = logging.getLogger("rov.service")
+
+T = TypeVar("T")
+
+#: No valid board frame for this long: the board link is lost (docs/protocol.md §1.7).
+BOARD_LINK_TIMEOUT_S = 0.5
+#: A closed port is reopened at most this often.
+REOPEN_PERIOD_S = 1.0
+#: TOPSIDE_HEARTBEAT period (docs/protocol.md §2.2).
+HEARTBEAT_PERIOD_S = 0.1
+#: Consecutive failed command sends before the CAN_SEND failsafe is raised.
+CAN_FAIL_LIMIT = 3
+#: A driver WATCHDOG is answered with one disarmed cycle at most this often.
+RESYNC_PERIOD_S = 0.5
+
+#: Run-record columns, in order (units in docs/service.md).
+def _per_dof(prefix: str) -> tuple[str, ...]:
+    return tuple(f"{prefix}_{n}" for n in DOF_NAMES)
+
+
+RECORD_COLUMNS: tuple[str, ...] = (
+    "t", "mode", "armed", "status", "lateness_us",
+    *_per_dof("eta"), *_per_dof("eta_dot"), *_per_dof("valid"),
+    *_per_dof("eta_d"), *_per_dof("eta_d_dot"),
+    *_per_dof("tau_bar"), *_per_dof("tau_body"),
+    *_per_dof("s"), *_per_dof("f_hat"), *_per_dof("g_hat"), *_per_dof("sigma"),
+    *(f"force_T{i + 1}" for i in range(8)), *(f"speed_T{i + 1}" for i in range(8)),
+    "failsafes",
+)  # fmt: skip
+
+_MODE_CODE = {m: i for i, m in enumerate(VehicleMode)}
+_STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
+_FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
+
+
+class RecordSink:
+    """Where record rows go (controller.records.RunRecorder has this shape)."""
+
+    def record(self, row: np.ndarray) -> bool:  # pragma: no cover - interface
+        return True
+
+
+@dataclass(frozen=True)
+class ServiceStatus:
+    """A snapshot for telemetry and tests (built off the hot path)."""
+
+    t: float
+    mode: VehicleMode
+    armed: bool
+    failsafes: tuple[Failsafe, ...]
+    eta: tuple[float, ...]
+    eta_dot: tuple[float, ...]
+    valid: tuple[bool, ...]
+    eta_d: tuple[float, ...]
+    speeds_rps: tuple[float, ...]
+    cycle_status: CycleStatus
+
+
+class BoardClockMapper:
+    """Board time (µs, wrapping) → host time (s): offset = the smallest host − board seen.
+
+    The smallest observed delay is the transport's fixed latency; it is allowed to grow
+    by ``drift_ppm`` so that a board clock slower than the host is followed.
+    """
+
+    def __init__(self, drift_ppm: float = 200.0) -> None:
+        self._unwrap = BoardTimeUnwrapper()
+        self._offset = math.inf
+        self._last_host = -math.inf
+        self._drift = drift_ppm * 1e-6
+
+    def host_time(self, board_time_us: int, host_rx_s: float) -> float:
+        b = self._unwrap.unwrap(board_time_us) * 1e-6
+        if math.isfinite(self._last_host):
+            self._offset += self._drift * max(0.0, host_rx_s - self._last_host)
+        self._last_host = host_rx_s
+        off = host_rx_s - b
+        if off < self._offset:
+            self._offset = off
+        return min(b + self._offset, host_rx_s)
+
+    def reset(self) -> None:
+        self.__init__(self._drift * 1e6)  # type: ignore[misc]
+
+
+class ControlService:
+    """The onboard loop. Links and clock are injected: hardware, HIL simulator or tests."""
+
+    def __init__(
+        self,
+        cfg: SystemConfig,
+        board: SerialLink,
+        can_link: CanLink,
+        clock: Clock | None = None,
+        recorder: RecordSink | None = None,
+        notifier: SdNotifier | None = None,
+        on_can_frame: Callable[[int, bytes, float], None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.board = board
+        self.can = can_link
+        self.clock: Clock = clock or MonotonicClock()
+        self.recorder = recorder
+        self.notifier = notifier or SdNotifier({})
+        self.rate_hz = cfg.service.rate_hz
+        self.dt = 1.0 / self.rate_hz
+        self.stats = LoopStats(late_threshold_us=0.25e6 * self.dt)
+        self.estimator = StateEstimator(cfg.estimator)
+        self.pipeline = ControlPipeline(cfg)
+        self.modes = ModeManager(degrade_on_sensor_loss=False, disarm_on_failsafe=False)
+        self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
+        node_ids = tuple(t.node_id for t in cfg.vehicle.thrusters)
+        self.drivers = DriverMonitor(node_ids, cfg.failsafe.driver_timeout_s)
+        self.board_clock = BoardClockMapper()
+        self.board_status: BoardStatus | None = None
+        self.last_board_frame_t = -math.inf
+        self._reopen_t = -math.inf
+        self.reference: Reference = Hold(np.zeros(6))
+        self.eta_d = np.zeros(6)
+        self.eta_d_dot = np.zeros(6)
+        self.eta_d_ddot = np.zeros(6)
+        self.pilot = np.zeros(6)
+        self.pilot_t = -math.inf
+        self.cycle_status = CycleStatus.DISARMED
+        self.armed_on_bus = False
+        self._available = np.ones(len(node_ids), dtype=bool)
+        self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
+        self._last_heartbeat = -math.inf
+        self._last_resync = -math.inf
+        self._send_failures = 0
+        self._last_cycle_t = -math.inf
+        self._surface_captured = not cfg.service.capture_surface_pressure
+        self._start_t = math.nan
+        self._row = np.zeros(len(RECORD_COLUMNS))
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._stall_thread: threading.Thread | None = None
+        self._last_done_mono = time.monotonic()
+        self.stall_events = 0
+        self._status_log_t = -math.inf
+        self._lateness_us = 0.0
+        self.on_can_frame = on_can_frame
+        self.event_log: deque[FailsafeEvent | ModeEvent] = deque(maxlen=1024)
+        self._dof_notice_logged = False
+
+    # ------------------------------------------------------------------ commands (any thread)
+
+    def submit(self, fn: Callable[[float], T]) -> Future[T]:
+        """Queue ``fn(t)`` to run at the start of the next cycle, on the loop's thread."""
+        fut: Future[T] = Future()
+        self._commands.append((fn, fut))
+        return fut
+
+    def _checks(self, t: float, for_arming: bool) -> PreArmChecks:
+        est = self.estimator.output
+        answering = self.drivers.all_answering() if for_arming else self.drivers.any_answering()
+        blocking = [fs for fs in self.failsafes.active if fs is not Failsafe.POSITION]
+        return PreArmChecks.from_mask(
+            est.valid,
+            answering,
+            failsafe_active=bool(blocking),
+            failsafe_reason=self.failsafes.reason(),
+        )
+
+    def request_arm(self, mode: VehicleMode = VehicleMode.MANUAL) -> Future[CommandResult]:
+        def run(t: float) -> CommandResult:
+            res = self.modes.request_arm(t, self._checks(t, True), mode)
+            if res.accepted and res.code is ResultCode.ACCEPTED:
+                self.pipeline.reset()
+                self._enter_mode(t, mode)
+            return res
+
+        return self.submit(run)
+
+    def request_disarm(self) -> Future[CommandResult]:
+        return self.submit(lambda t: self.modes.request_disarm(t))
+
+    def request_mode(self, mode: VehicleMode) -> Future[CommandResult]:
+        def run(t: float) -> CommandResult:
+            res = self.modes.request_mode(t, mode, self._checks(t, True))
+            if res.accepted and res.code is ResultCode.ACCEPTED:
+                self._enter_mode(t, mode)
+            return res
+
+        return self.submit(run)
+
+    def set_reference(self, ref: Reference) -> Future[CommandResult]:
+        """Use ``ref`` (η_d, η̇_d, η̈_d) in TRACK from the next cycle."""
+
+        def run(t: float) -> CommandResult:
+            self.reference = ref
+            return CommandResult(True, f"reference {type(ref).__name__}", ResultCode.ACCEPTED)
+
+        return self.submit(run)
+
+    def set_target(
+        self, eta: tuple[float, ...], mask: tuple[bool, ...] | None = None
+    ) -> Future[CommandResult]:
+        """A new TRACK target, reached smoothly; refused (not clamped) outside the bounds."""
+
+        def run(t: float) -> CommandResult:
+            if self.modes.mode is not VehicleMode.TRACK:
+                return CommandResult(False, "target refused: not in TRACK", ResultCode.DENIED_MODE)
+            ref = self.reference
+            if not isinstance(ref, SetpointFollower):
+                ref = SetpointFollower(self.cfg.setpoint, self.eta_d, t)
+                self.reference = ref
+            try:
+                dur = ref.set_target(t, np.asarray(eta, dtype=float), mask)
+            except SetpointOutOfBoundsError as exc:
+                return CommandResult(False, f"target refused: {exc}", ResultCode.DENIED_BAD_REQUEST)
+            return CommandResult(
+                True, f"target accepted, arrival in {dur:.1f} s", ResultCode.ACCEPTED
+            )
+
+        return self.submit(run)
+
+    def set_pilot(self, inputs: tuple[float, ...]) -> Future[CommandResult]:
+        """Pilot inputs in [-1, 1] for surge, sway, heave, roll, pitch, yaw (body frame)."""
+        v = np.asarray(inputs, dtype=float)
+        if v.shape != (6,) or not np.isfinite(v).all() or (np.abs(v) > 1.0).any():
+            fut: Future[CommandResult] = Future()
+            fut.set_result(
+                CommandResult(
+                    False,
+                    "pilot input refused: need 6 finite values in [-1, 1]",
+                    ResultCode.DENIED_BAD_REQUEST,
+                )
+            )
+            return fut
+
+        def run(t: float) -> CommandResult:
+            self.pilot[:] = v
+            self.pilot_t = t
+            return CommandResult(True, "pilot input", ResultCode.ACCEPTED)
+
+        return self.submit(run)
+
+    def _enter_mode(self, t: float, mode: VehicleMode) -> None:
+        est = self.estimator.output
+        if mode is VehicleMode.DEPTH_HOLD:
+            hold = np.zeros(6)
+            hold[2] = est.eta[2]
+            hold[5] = est.eta[5]
+            self.reference = Hold(hold)
+        elif mode is VehicleMode.TRACK and isinstance(self.reference, Hold):
+            start = est.eta.copy()
+            start[3:5] = 0.0
+            self.reference = SetpointFollower(self.cfg.setpoint, start, t)
+        if mode is VehicleMode.TRACK:
+            bad = self.estimator.invalid_dofs(t)
+            if bad:
+                log.warning(
+                    "TRACK: %s not tracked: %s", ", ".join(bad), self.estimator.invalid_reason(t)
+                )
+
+    def _run_commands(self, t: float) -> None:
+        while self._commands:
+            fn, fut = self._commands.popleft()
+            try:
+                fut.set_result(fn(t))
+            except Exception as exc:  # a command must never take the loop down
+                log.exception("command failed")
+                fut.set_exception(exc)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _on_board_frame(self, host_t: float, frame: BoardFrame) -> None:
+        t = self.board_clock.host_time(frame.board_time_us, host_t)
+        m = frame.message
+        est = self.estimator
+        if isinstance(m, Attitude):
+            est.on_attitude(t, m.roll_rad, m.pitch_rad)
+        elif isinstance(m, Heading):
+            est.on_heading(t, wrap_to_pi(m.heading_rad))
+        elif isinstance(m, Accel):
+            est.on_accel(t, m.fx_mps2, m.fy_mps2, m.fz_mps2)
+        elif isinstance(m, Pressure):
+            est.on_pressure(t, m.pressure_Pa, m.temperature_C)
+        elif isinstance(m, AngularRate):
+            est.on_angular_rate(t, m.p_radps, m.q_radps, m.r_radps)
+        elif isinstance(m, PositionFix):
+            est.on_position(t, m.x_m, m.y_m)
+        elif isinstance(m, BoardStatus):
+            self.board_status = m
+        self.last_board_frame_t = host_t
+
+    def _poll_board(self, now: float) -> None:
+        if not self.board.link_up:
+            if now - self._reopen_t >= REOPEN_PERIOD_S:
+                self._reopen_t = now
+                if self.board.reopen():
+                    log.info("board link: port reopened")
+            return
+        for tf in self.board.poll(now):
+            self._on_board_frame(tf.host_time_s, tf.frame)
+
+    def _poll_can(self, now: float) -> None:
+        for host_t, msg in self.can.poll(now):
+            if hasattr(msg, "node") and hasattr(msg, "state"):
+                self.drivers.on_status(host_t, msg)  # type: ignore[arg-type]
+        self.drivers.update(now)
+        avail = self.drivers.available
+        if not np.array_equal(avail, self._available):
+            self._available[:] = avail
+            self.pipeline.set_available(avail if avail.any() else np.ones_like(avail))
+
+    # ------------------------------------------------------------------ failsafes
+
+    def _evaluate_failsafes(self, now: float) -> None:
+        est = self.estimator.output
+        fs = self.failsafes
+        seen = now - self.last_board_frame_t
+        fs.observe(
+            now,
+            Failsafe.BOARD_LINK,
+            (not self.board.link_up) or seen > BOARD_LINK_TIMEOUT_S,
+            "serial port down"
+            if not self.board.link_up
+            else f"no valid board frame for {seen:.2f} s",
+        )
+        st = est.status
+        for f, src, name in (
+            (Failsafe.DEPTH, 0, "pressure"),
+            (Failsafe.ATTITUDE, 1, "attitude"),
+            (Failsafe.HEADING, 2, "heading"),
+        ):
+            bad = st[src] is not SourceStatus.OK
+            fs.observe(now, f, bad, f"{name} {st[src].value}" if bad else "")
+        fs.observe(
+            now,
+            Failsafe.POSITION,
+            st[5] in (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE),
+            f"position {st[5].value}",
+        )
+        silent = self.drivers.silent
+        faulted = self.drivers.faulted
+        bad_drivers = silent | faulted
+        fs.observe(
+            now, Failsafe.DRIVER, bool(bad_drivers.any()), self._driver_text(silent, faulted)
+        )
+        fs.observe(
+            now,
+            Failsafe.CAN_SEND,
+            self._send_failures >= CAN_FAIL_LIMIT,
+            f"{self._send_failures} consecutive sends failed ({self.can.fault.value})",
+        )
+        limit = self.cfg.failsafe.max_depth_m
+        z = est.eta[2]
+        too_deep = bool(est.valid[2]) and (
+            z > limit
+            or (
+                fs.is_active(Failsafe.MAX_DEPTH)
+                and z > limit - self.cfg.failsafe.max_depth_hysteresis_m
+            )
+        )
+        fs.observe(now, Failsafe.MAX_DEPTH, too_deep, f"depth {z:.2f} m > {limit:.2f} m")
+
+    def _driver_text(self, silent: np.ndarray, faulted: np.ndarray) -> str:
+        parts = []
+        for i, n in enumerate(self.drivers.node_ids):
+            if silent[i]:
+                parts.append(f"T{n} silent")
+            elif faulted[i]:
+                parts.append(f"T{n} fault {self.drivers.faults[i]!s}")
+        return ", ".join(parts)
+
+    # ------------------------------------------------------------------ the cycle
+
+    def cycle(self, lateness_us: float = 0.0) -> CycleStatus:
+        """One control cycle at ``clock.now()``."""
+        now = self.clock.now()
+        if math.isnan(self._start_t):
+            self._start_t = now
+            self.drivers.last_seen[:] = now  # a start-up grace of one driver timeout
+        dt = self.dt if math.isfinite(self._last_cycle_t) else 0.0
+        dt = min(max(now - self._last_cycle_t, 0.0), 5.0 * self.dt) if dt else 0.0
+        self._last_cycle_t = now
+        self._run_commands(now)
+        self._poll_board(now)
+        self._poll_can(now)
+        est = self.estimator.estimate(now)
+        self._maybe_capture_surface(now)
+        self._evaluate_failsafes(now)
+        self.modes.update(now, self._checks(now, False))
+        mode = self.modes.mode
+        if mode is VehicleMode.TRACK or mode is VehicleMode.DEPTH_HOLD:
+            self.reference.sample(now, self.eta_d, self.eta_d_dot, self.eta_d_ddot)
+        else:
+            self.eta_d[:] = est.eta
+            self.eta_d_dot[:] = 0.0
+            self.eta_d_ddot[:] = 0.0
+        fs = self.failsafes.active
+        closed_loop = mode in (VehicleMode.TRACK, VehicleMode.DEPTH_HOLD)
+        neutral_all = closed_loop and (
+            Failsafe.BOARD_LINK in fs or Failsafe.DEPTH in fs or Failsafe.ATTITUDE in fs
+        )
+        neutral_dof = ~est.valid
+        pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
+        status = self.pipeline.compute(
+            now,
+            dt,
+            mode,
+            est.eta,
+            est.eta_dot,
+            est.valid,
+            self.eta_d,
+            self.eta_d_dot,
+            self.eta_d_ddot,
+            self.pilot,
+            pilot_fresh,
+            neutral_dof,
+            neutral_all,
+            Failsafe.MAX_DEPTH in fs,
+        )
+        if status in (CycleStatus.NON_FINITE, CycleStatus.SINGULAR):
+            self.failsafes.raise_once(
+                now,
+                Failsafe.NON_FINITE if status is CycleStatus.NON_FINITE else Failsafe.SINGULAR,
+                "speeds forced to zero",
+            )
+        self.cycle_status = status
+        armed = self.modes.armed
+        if armed and self.drivers.tripped() and now - self._last_resync >= RESYNC_PERIOD_S:
+            self._last_resync = now
+            armed = False  # one disarmed cycle: the drivers' re-arm sequence
+            log.warning("driver watchdog tripped: sending a disarmed cycle to re-arm")
+        self._send(now, armed)
+        self._record(now, status, lateness_us)
+        self._drain_events()
+        self.notifier.watchdog(now)
+        self._last_done_mono = time.monotonic()
+        return status
+
+    def _maybe_capture_surface(self, now: float) -> None:
+        if self._surface_captured or self.modes.armed:
+            return
+        if now - self._start_t < self.cfg.estimator.surface_capture_window_s:
+            return
+        try:
+            p = self.estimator.capture_surface_pressure(now)
+        except SurfaceCaptureError as exc:
+            if now - self._start_t > 4 * self.cfg.estimator.surface_capture_window_s:
+                log.warning(
+                    "surface pressure not captured (%s); using %.0f Pa",
+                    exc,
+                    self.estimator.surface_pressure_Pa,
+                )
+                self._surface_captured = True
+            return
+        self._surface_captured = True
+        log.info("surface pressure captured: %.0f Pa", p)
+
+    def _send(self, now: float, armed: bool) -> None:
+        speeds = self.pipeline.speeds
+        with self._send_lock:
+            if self._stop.is_set():
+                return
+            res = self.can.send_command(speeds if armed else np.zeros_like(speeds), armed)
+            self.armed_on_bus = armed and res is SendResult.OK
+            if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
+                self._last_heartbeat = now
+                state = TopsideState.ACTIVE if armed else TopsideState.STANDBY
+                self.can.send_heartbeat(state)
+        self._send_failures = 0 if res is SendResult.OK else self._send_failures + 1
+
+    def _record(self, now: float, status: CycleStatus, lateness_us: float) -> None:
+        if self.recorder is None:
+            return
+        est = self.estimator.output
+        sig = self.pipeline.law.signals
+        r = self._row
+        r[0] = now
+        r[1] = _MODE_CODE[self.modes.mode]
+        r[2] = 1.0 if self.modes.armed else 0.0
+        r[3] = _STATUS_CODE[status]
+        r[4] = lateness_us
+        r[5:11] = est.eta
+        r[11:17] = est.eta_dot
+        r[17:23] = est.valid
+        r[23:29] = self.eta_d
+        r[29:35] = self.eta_d_dot
+        r[35:41] = self.pipeline.tau_bar
+        r[41:47] = self.pipeline.tau_body
+        r[47:53] = sig["s"]
+        r[53:59] = sig.get("f_hat", 0.0)
+        r[59:65] = sig.get("g_hat", 0.0)
+        r[65:71] = sig.get("sigma", 0.0)
+        r[71:79] = self.pipeline.alloc.forces
+        r[79:87] = self.pipeline.speeds
+        bits = 0
+        for f in self.failsafes.active:
+            bits |= _FS_BIT[f]
+        r[87] = bits
+        self.recorder.record(r)
+
+    def _drain_events(self) -> None:
+        for ev in self.failsafes.drain():
+            self.event_log.append(ev)
+            (log.warning if ev.active else log.info)("%s", ev.text)
+        for mev in self.modes.drain_events():
+            self.event_log.append(mev)
+            log.info("%s", mev.text)
+
+    # ------------------------------------------------------------------ status
+
+    def status(self) -> ServiceStatus:
+        est = self.estimator.output
+        return ServiceStatus(
+            t=self._last_cycle_t,
+            mode=self.modes.mode,
+            armed=self.modes.armed,
+            failsafes=tuple(self.failsafes.active),
+            eta=tuple(float(x) for x in est.eta),
+            eta_dot=tuple(float(x) for x in est.eta_dot),
+            valid=tuple(bool(x) for x in est.valid),
+            eta_d=tuple(float(x) for x in self.eta_d),
+            speeds_rps=tuple(float(x) for x in self.pipeline.speeds),
+            cycle_status=self.cycle_status,
+        )
+
+    # ------------------------------------------------------------------ running
+
+    def send_neutral(self, repeats: int = 3) -> None:
+        """Disarmed zero-speed commands (shutdown, stall watchdog)."""
+        with self._send_lock:
+            for _ in range(repeats):
+                self.can.send_command(np.zeros(len(self._available)), False)
+            self.can.send_heartbeat(TopsideState.STANDBY)
+        self.armed_on_bus = False
+
+    def _stall_watchdog(self) -> None:
+        timeout = self.cfg.service.stall_timeout_s
+        stalled = False
+        while not self._stop.wait(timeout / 4.0):
+            late = time.monotonic() - self._last_done_mono
+            if late > timeout:
+                if not stalled:
+                    stalled = True
+                    self.stall_events += 1
+                    log.error(
+                        "FAILSAFE loop_stall: no cycle for %.3f s, neutral commands sent "
+                        "by the stall watchdog",
+                        late,
+                    )
+                    self.failsafes.raise_once(
+                        self._last_cycle_t, Failsafe.LOOP_STALL, f"no cycle for {late:.3f} s"
+                    )
+                self.send_neutral(1)
+            elif stalled:
+                stalled = False
+                log.info("loop_stall cleared: cycles resumed")
+
+    def start_watchdog(self) -> None:
+        if self._stall_thread is None:
+            self._last_done_mono = time.monotonic()
+            self._stall_thread = threading.Thread(
+                target=self._stall_watchdog, name="stall-watchdog", daemon=True
+            )
+            self._stall_thread.start()
+
+    def run(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
+        """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed."""
+        stop = stop or threading.Event()
+        sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
+        t_end = math.inf if duration_s is None else self.clock.now() + duration_s
+        self.start_watchdog()
+        self.notifier.ready(f"running at {self.rate_hz:g} Hz")
+        try:
+            while not stop.is_set():
+                deadline, woke = sched.wait()
+                if woke >= t_end:
+                    break
+                self.cycle((woke - deadline) * 1e6)
+                sched.done(deadline, woke)
+                if woke - self._status_log_t >= self.cfg.service.status_log_period_s:
+                    self._status_log_t = woke
+                    self._log_status()
+        finally:
+            self.shutdown()
+
+    def _log_status(self) -> None:
+        f = self.stats.snapshot()
+        log.info(
+            "loop: %d cycles, lateness p50 %.0f µs p99 %.0f µs max %.0f µs, cycle p99 "
+            "%.0f µs, %d missed; mode %s%s",
+            f.cycles,
+            f.lateness_us_p50,
+            f.lateness_us_p99,
+            f.lateness_us_max,
+            f.cycle_us_p99,
+            f.missed_deadlines,
+            self.modes.mode.name,
+            f", failsafes: {self.failsafes.reason()}" if self.failsafes.any_active else "",
+        )
+
+    def shutdown(self) -> None:
+        """Neutral commands first, then stop the watchdog; idempotent."""
+        if self._stop.is_set():
+            return
+        self.notifier.stopping()
+        self.send_neutral(3)
+        self._stop.set()
+        if self._stall_thread is not None:
+            self._stall_thread.join(timeout=1.0)
+        log.info("service stopped: neutral commands sent")

@@ -1,0 +1,210 @@
+"""A scripted board on a real pseudo-terminal and emulated drivers on a python-can
+``virtual`` bus, around a real :class:`ControlService` on a stepped clock."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import itertools
+import math
+import os
+import termios
+import time
+import tty
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from controller.config import SystemConfig, load_system_config
+from controller.service import ControlService
+from firmware_iface.board_protocol import (
+    Accel,
+    Attitude,
+    BoardMessage,
+    Heading,
+    PositionFix,
+    PositionSource,
+    Pressure,
+    encode,
+)
+from firmware_iface.can_link import CanLink
+from firmware_iface.serial_link import SerialLink
+from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
+from hil_sim.driver_emulation import DriverEmulation
+
+_ids = itertools.count()
+RHO_G = 1025.0 * 9.80665
+P_SURFACE = 101325.0
+
+
+class StepClock:
+    """The service's clock, stepped by the test."""
+
+    def __init__(self, t: float = 1000.0) -> None:
+        self.t = t
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+
+class PtyBoard:
+    """The board's end of a pseudo-terminal: frames written here reach the service's port."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.seq = 0
+        self.written = 0
+
+    def send(self, msg: BoardMessage, t: float) -> None:
+        data = encode(msg, self.seq, int(t * 1e6) & 0xFFFFFFFF)
+        self.seq = (self.seq + 1) & 0xFFFF
+        os.write(self.master, data)
+        self.written += len(data)
+
+    def send_raw(self, data: bytes) -> None:
+        os.write(self.master, data)
+
+    def pending(self) -> int:
+        """Bytes waiting in the tty input queue (not yet read by the service)."""
+        buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, "little")
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+@dataclass
+class Truth:
+    """What the scripted board reports (the 'vehicle')."""
+
+    depth_m: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    heading: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    send: dict[str, bool] = field(
+        default_factory=lambda: {
+            "pressure": True, "attitude": True, "heading": True, "accel": True,
+            "position": True,
+        }
+    )  # fmt: skip
+    pressure_override_Pa: float | None = None
+
+
+class Harness:
+    """Service + board + drivers, advanced in lockstep by :meth:`step`."""
+
+    def __init__(self, cfg: SystemConfig | None = None, **service_overrides: object) -> None:
+        base = cfg or load_system_config()
+        channel = f"svc-{os.getpid()}-{next(_ids)}"
+        svc_cfg = dataclasses.replace(
+            base.service, capture_surface_pressure=False, **service_overrides
+        )
+        self.cfg = dataclasses.replace(
+            base,
+            service=svc_cfg,
+            can=dataclasses.replace(base.can, interface="virtual", channel=channel),
+        )
+        self.clock = StepClock()
+        self.board = PtyBoard()
+        self.serial = SerialLink(self.board.path, 921600)
+        self.can = CanLink("virtual", channel, send_timeout_s=0.01)
+        self.driver_bus = can.Bus(interface="virtual", channel=channel)
+        self.sniffer = can.Bus(interface="virtual", channel=channel)
+        self.drivers = DriverEmulation(self.driver_bus, self.cfg.vehicle.thrusters)
+        self.service = ControlService(self.cfg, self.serial, self.can, self.clock)
+        self.truth = Truth()
+        self.decoder = ThrusterBusDecoder()
+        self.commands: list[tuple[float, ThrusterCommand]] = []
+        self.k = 0  # board ticks (100 Hz)
+        self.cycles = 0
+
+    # the board's streams at 100 Hz (attitude, accel, position) and 50 Hz (pressure, heading)
+    def _board_frames(self, t: float) -> None:
+        tr, s = self.truth, self.truth.send
+        if s["attitude"]:
+            self.board.send(Attitude(tr.roll, tr.pitch), t)
+        if s["accel"]:
+            self.board.send(Accel(0.0, 0.0, -9.80665), t)
+        if s["position"] and self.k % 10 == 0:
+            self.board.send(PositionFix(tr.x, tr.y, 0.1, PositionSource.USBL, 90), t)
+        if self.k % 2 == 0:
+            if s["pressure"]:
+                p = tr.pressure_override_Pa
+                if p is None:
+                    p = P_SURFACE + RHO_G * tr.depth_m
+                self.board.send(Pressure(p, 12.0), t)
+            if s["heading"]:
+                self.board.send(Heading(tr.heading % (2 * math.pi)), t)
+
+    def step(self, n: int = 1) -> None:
+        """n control cycles at the service's rate, board at 100 Hz, drivers every cycle."""
+        dt = self.service.dt
+        every = max(1, round(self.service.rate_hz / 100.0))
+        for _ in range(n):
+            t = self.clock.t
+            before = self.board.written
+            if self.cycles % every == 0:
+                self._board_frames(t)
+                self.k += 1
+            self.cycles += 1
+            if self.board.written > before:
+                self._wait_delivered()
+            self.service.cycle()
+            self.drivers.step(t, dt)
+            self._sniff(t)
+            self.clock.t = t + dt
+
+    def _wait_delivered(self) -> None:
+        t_end = time.monotonic() + 0.5
+        # the pty hands bytes over asynchronously: wait until nothing is in flight
+        while time.monotonic() < t_end:
+            if self.board.pending() > 0:
+                return
+            time.sleep(0.0002)
+
+    def _sniff(self, t: float) -> None:
+        while True:
+            m = self.sniffer.recv(timeout=0.0)
+            if m is None:
+                return
+            if m.arbitration_id in (CMD_A_ID, CMD_B_ID):
+                c = self.decoder.decode(m.arbitration_id, bytes(m.data))
+                if isinstance(c, ThrusterCommand):
+                    self.commands.append((t, c))
+
+    def last_speeds(self) -> tuple[np.ndarray, bool]:
+        """The speeds (rev/s, T1..T8) and arm flag of the last cycle's two frames."""
+        a = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_A_ID)
+        b = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_B_ID)
+        return np.array(a.speeds_rps + b.speeds_rps), a.armed and b.armed
+
+    def settle(self, seconds: float = 1.0) -> None:
+        self.step(round(seconds * self.service.rate_hz))
+
+    def arm(self, mode_name: str = "manual") -> None:
+        from controller.modes import VehicleMode
+
+        fut = self.service.request_arm(VehicleMode(mode_name))
+        self.step()
+        res = fut.result(timeout=1.0)
+        assert res.accepted, res.reason
+
+    def close(self) -> None:
+        self.service.shutdown()
+        self._sniff(self.clock.t)
+        self.can.shutdown()
+        self.driver_bus.shutdown()
+        self.sniffer.shutdown()
+        self.serial.close()
+        self.board.close()
