@@ -624,9 +624,28 @@ class ControlService:
             )
             self._stall_thread.start()
 
+    def warm_up(self) -> None:
+        """Run every kernel of the cycle once (numba compilation or cache load) off the loop.
+
+        Leaves no trace: the law's adaptation does not run at dt = 0 and is reset after.
+        """
+        z = np.zeros(6)
+        on = np.ones(6, dtype=bool)
+        t0 = time.perf_counter()
+        self.pipeline.law.step(0.0, 0.0, z, z, z, z, z, on)
+        self.pipeline.law.reset()
+        self.pipeline.alloc.allocate(z)
+        self.pipeline.alloc.forces_to_speeds()
+        self.pipeline.alloc.speeds[:] = 0.0
+        self.pipeline.alloc.forces[:] = 0.0
+        self.estimator.estimate(self.clock.now())
+        log.info("warm-up: %.0f ms", (time.perf_counter() - t0) * 1e3)
+
     def run(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
         """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed."""
         stop = stop or threading.Event()
+        self.warm_up()
+        self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
         t_end = math.inf if duration_s is None else self.clock.now() + duration_s
         self.start_watchdog()
