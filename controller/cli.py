@@ -125,7 +125,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                       bitrate=cfg.can.bitrate, **bus_kwargs)  # fmt: skip
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         board.close()
-        raise LinkError(f"cannot open CAN bus {cfg.can.interface}:{cfg.can.channel}: {exc}") from exc
+        where = f"{cfg.can.interface}:{cfg.can.channel}"
+        raise LinkError(f"cannot open CAN bus {where}: {exc}") from exc
     if can_log is not None:
         bus = LoggingBus(bus, can_log, clock.now)
     link = CanLink(bus=bus, send_timeout_s=cfg.can.send_timeout_s)
@@ -139,9 +140,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     rep = tune_process(cfg.service.fifo_priority)
-    log.info("real-time: gc frozen, timer slack %s, SCHED_FIFO %s%s",
-             f"{rep.timer_slack_ns} ns" if rep.timer_slack_ns else "default",
-             rep.sched_fifo_priority or "off", f" ({rep.detail})" if rep.detail else "")  # fmt: skip
+    slack = f"{rep.timer_slack_ns} ns" if rep.timer_slack_ns else "default"
+    detail = f" ({rep.detail})" if rep.detail else ""
+    log.info("real-time: gc frozen, timer slack %s, SCHED_FIFO %s%s", slack,
+             rep.sched_fifo_priority or "off", detail)  # fmt: skip
     log.info("control service: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s",
              cfg.vehicle.name, cfg.controller.kind.value, cfg.service.rate_hz, cfg.serial.url,
              cfg.serial.baudrate, cfg.can.interface, cfg.can.channel)  # fmt: skip
