@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -98,11 +98,10 @@ _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
 
 
-class RecordSink:
+class RecordSink(Protocol):
     """Where record rows go (controller.records.RunRecorder has this shape)."""
 
-    def record(self, row: np.ndarray) -> bool:  # pragma: no cover - interface
-        return True
+    def record(self, row: np.ndarray) -> bool: ...
 
 
 @dataclass(frozen=True)
