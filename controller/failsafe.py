@@ -32,6 +32,7 @@ class Failsafe(enum.Enum):
     NON_FINITE = "non_finite"  # NaN/inf on the control path: neutral this cycle
     SINGULAR = "singular"  # pitch at ±90°: J(η) singular
     LOOP_STALL = "loop_stall"  # the loop missed its stall deadline (stall watchdog acted)
+    GCS_LINK = "gcs_link"  # no ground-station heartbeat for the configured timeout
 
 
 class Severity(enum.IntEnum):

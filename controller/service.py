@@ -205,6 +205,11 @@ class ControlService:
         self._lateness_us = 0.0
         self.on_can_frame = on_can_frame
         self.event_log: deque[FailsafeEvent | ModeEvent] = deque(maxlen=1024)
+        #: called at the end of every cycle with the cycle time, on the loop's thread: an
+        #: observer (telemetry) copies what it needs and returns; it must never block.
+        self.cycle_hooks: list[Callable[[float], None]] = []
+        #: called with each new failsafe or mode event, on the loop's thread (never block).
+        self.event_hooks: list[Callable[[FailsafeEvent | ModeEvent], None]] = []
         self._dof_notice_logged = False
 
     # ------------------------------------------------------------------ commands (any thread)
@@ -492,6 +497,8 @@ class ControlService:
         self._send(now, armed)
         self._record(now, status, lateness_us)
         self._drain_events()
+        for cycle_hook in self.cycle_hooks:
+            cycle_hook(now)
         self.notifier.watchdog(now)
         self._last_done_mono = time.monotonic()
         return status
@@ -562,9 +569,13 @@ class ControlService:
         for ev in self.failsafes.drain():
             self.event_log.append(ev)
             (log.warning if ev.active else log.info)("%s", ev.text)
+            for hook in self.event_hooks:
+                hook(ev)
         for mev in self.modes.drain_events():
             self.event_log.append(mev)
             log.info("%s", mev.text)
+            for hook in self.event_hooks:
+                hook(mev)
 
     # ------------------------------------------------------------------ status
 
