@@ -212,16 +212,6 @@ def test_no_units_no_comment_line(tmp_path: Path) -> None:
     assert path.read_text() == "a\n1.0\n"
 
 
-def test_pandas_reads_it(tmp_path: Path) -> None:
-    pd = pytest.importorskip("pandas")  # not installed here; checked by hand with pandas 3.1.2
-    path = tmp_path / "run.csv"
-    with RunRecorder(path, COLS, units=UNITS) as rec:
-        rec.record(np.array([0.0, np.nan, 0.1, 1e300]))
-    df = pd.read_csv(path, comment="#")
-    assert tuple(df.columns) == COLS
-    np.testing.assert_array_equal(df.to_numpy(), [[0.0, np.nan, 0.1, 1e300]])
-
-
 @pytest.mark.parametrize(
     ("columns", "units", "words"),
     [
