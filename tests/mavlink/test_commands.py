@@ -1,0 +1,169 @@
+"""Commands from the ground station: arming, modes, setpoints, pilot input, refusals."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from controller.modes import VehicleMode
+from tests.mavlink.conftest import Rig
+from tests.mavlink.gcs import M
+
+ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+Z_ONLY = (
+    M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)  # fmt: skip
+
+
+def heartbeat_after(rig: Rig, since: float) -> Any:
+    rig.until(lambda: rig.gcs.messages("HEARTBEAT", since), 2.0, "a heartbeat")
+    return rig.gcs.messages("HEARTBEAT", since)[-1]
+
+
+def test_arm_is_acknowledged_and_shown_in_the_heartbeat(rig: Rig) -> None:
+    ack = rig.arm()
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert (ack.target_system, ack.target_component) == (255, 190)
+    assert rig.svc.modes.mode is VehicleMode.MANUAL
+    hb = heartbeat_after(rig, time.monotonic())
+    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == 19 and hb.system_status == M.MAV_STATE_ACTIVE
+    rig.wait_text("armed: MANUAL")
+    ack = rig.command(ARM, 0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED and not rig.svc.modes.armed
+
+
+def test_mode_changes_by_command_and_by_set_mode(rig: Rig) -> None:
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    assert rig.set_mode(2).result == M.MAV_RESULT_ACCEPTED  # ALT_HOLD
+    assert rig.svc.modes.mode is VehicleMode.DEPTH_HOLD
+    assert heartbeat_after(rig, time.monotonic()).custom_mode == 2
+    since = time.monotonic()
+    rig.gcs.send(rig.gcs.mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4))
+    ack = rig.ack(M.MAVLINK_MSG_ID_SET_MODE, since)  # as ArduPilot: command = 11
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.TRACK
+    hb = heartbeat_after(rig, time.monotonic())
+    assert hb.custom_mode == 4 and hb.base_mode & M.MAV_MODE_FLAG_GUIDED_ENABLED
+
+
+def test_a_mode_set_while_disarmed_is_the_one_arming_enters(rig: Rig) -> None:
+    assert rig.set_mode(2).result == M.MAV_RESULT_ACCEPTED
+    assert not rig.svc.modes.armed
+    hb = heartbeat_after(rig, time.monotonic())
+    assert hb.custom_mode == 2 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.DEPTH_HOLD
+
+
+def test_unsupported_mode_and_command(rig: Rig) -> None:
+    since = time.monotonic()
+    assert rig.set_mode(0).result == M.MAV_RESULT_UNSUPPORTED  # STABILIZE
+    assert "STABILIZE" in rig.wait_text("not supported", since)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, 0, 19).result == M.MAV_RESULT_UNSUPPORTED
+    assert rig.command(M.MAV_CMD_NAV_TAKEOFF).result == M.MAV_RESULT_UNSUPPORTED
+    assert rig.command(ARM, 7).result == M.MAV_RESULT_DENIED
+    assert not rig.svc.modes.armed
+
+
+def test_arming_refused_is_denied_with_the_reason(rig: Rig) -> None:
+    rig.h.drivers.faults.silent.add(3)
+    rig.run(0.5)
+    since = time.monotonic()
+    ack = rig.arm()
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert "driver" in rig.wait_text("arming refused", since)
+    assert not rig.svc.modes.armed
+
+
+def test_a_mode_refused_is_denied_with_the_reason(rig: Rig) -> None:
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    rig.h.truth.send["pressure"] = False
+    rig.until(lambda: not rig.svc.estimator.output.valid[2], 2.0, "depth invalid")
+    since = time.monotonic()
+    assert rig.set_mode(2).result == M.MAV_RESULT_DENIED
+    rig.wait_text("mode refused", since)
+    assert rig.svc.modes.mode is VehicleMode.MANUAL
+
+
+def test_a_setpoint_in_track_moves_the_target(rig: Rig) -> None:
+    assert rig.set_mode(4).result == M.MAV_RESULT_ACCEPTED
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.TRACK
+    rig.run(0.3)
+    z0 = rig.gcs.messages("POSITION_TARGET_LOCAL_NED")[-1].z
+    assert z0 == pytest.approx(2.0, abs=0.05)
+    since = time.monotonic()
+    rig.gcs.send(rig.gcs.mav.set_position_target_local_ned_encode(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, Z_ONLY, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    rig.run(2.0)
+    zs = [m.z for m in rig.gcs.messages("POSITION_TARGET_LOCAL_NED", since)]
+    assert zs[-1] > 2.1 and all(b >= a - 1e-6 for a, b in itertools.pairwise(zs))
+    assert rig.svc.eta_d[2] == pytest.approx(zs[-1], abs=0.05)
+    pt = rig.gcs.messages("POSITION_TARGET_LOCAL_NED", since)[-1]
+    assert pt.coordinate_frame == M.MAV_FRAME_LOCAL_NED
+    assert pt.type_mask & M.POSITION_TARGET_TYPEMASK_AZ_IGNORE  # accelerations not given
+    assert not pt.type_mask & M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    # out of bounds (above the surface): refused with the reason, target unchanged
+    target = rig.svc.reference.target.copy()
+    since = time.monotonic()
+    rig.gcs.send(rig.gcs.mav.set_position_target_local_ned_encode(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, Z_ONLY, 0, 0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    assert "z" in rig.wait_text("target refused", since)
+    np.testing.assert_array_equal(rig.svc.reference.target, target)
+
+
+def test_a_setpoint_outside_track_is_refused(rig: Rig) -> None:
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    since = time.monotonic()
+    rig.gcs.send(rig.gcs.mav.set_position_target_local_ned_encode(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, Z_ONLY, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    rig.wait_text("not in TRACK", since)
+    rig.gcs.send(rig.gcs.mav.set_position_target_local_ned_encode(
+        0, 1, 1, M.MAV_FRAME_BODY_NED, Z_ONLY, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    rig.wait_text("LOCAL_NED", since)
+
+
+def test_manual_control_moves_the_thrusters_then_times_out(rig: Rig) -> None:
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    mav = rig.gcs.mav
+
+    def stream(x: int, z: int, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            rig.gcs.send(mav.manual_control_encode(1, x, 0, z, 0, 0))
+            rig.run(0.05)
+
+    stream(800, 500, 0.5)  # forward, heave neutral
+    speeds, armed = rig.h.last_speeds()
+    assert armed and speeds[0] > 1.0 and speeds[1] > 1.0  # T1, T2 surge forward
+    assert np.allclose(speeds[4:], 0.0, atol=1e-6)
+    stream(0, 1000, 0.5)  # full up: the vertical thrusters push up (−z)
+    speeds, _ = rig.h.last_speeds()
+    assert (speeds[4:] < -1.0).all() and abs(speeds[0]) < 1e-6
+    rig.run(0.5 + 0.2)  # no input for longer than pilot_input_timeout_s
+    speeds, armed = rig.h.last_speeds()
+    assert armed and np.allclose(speeds, 0.0)
+
+
+def test_a_command_the_stalled_loop_did_not_run_fails_and_never_runs(
+    make_rig: Callable[..., Rig],
+) -> None:
+    rig: Rig = make_rig(command_timeout_s=0.3)
+    since = time.monotonic()
+    rig.gcs.send(rig.gcs.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    time.sleep(0.8)  # the loop does not run
+    acks = [a for a in rig.gcs.messages("COMMAND_ACK", since) if a.command == ARM]
+    assert [a.result for a in acks] == [M.MAV_RESULT_FAILED]
+    rig.run(0.5)  # the loop resumes and finds the stale request: dropped
+    assert not rig.svc.modes.armed
+    assert rig.bridge.counters.commands_failed == 1

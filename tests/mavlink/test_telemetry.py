@@ -1,0 +1,136 @@
+"""Telemetry a ground station sees, at its rates, with the values of the loop."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+
+import pytest
+
+from tests.mavlink.conftest import TEST_RATES, Rig
+from tests.mavlink.gcs import M
+from tests.service.harness import P_SURFACE, RHO_G
+
+#: message type → its rate key in TEST_RATES
+RATE_OF = {
+    "HEARTBEAT": "heartbeat_hz", "ATTITUDE": "attitude_hz",
+    "SCALED_PRESSURE": "scaled_pressure_hz", "LOCAL_POSITION_NED": "local_position_hz",
+    "VFR_HUD": "vfr_hud_hz", "SYS_STATUS": "sys_status_hz",
+    "SERVO_OUTPUT_RAW": "servo_output_hz",
+}  # fmt: skip
+
+
+def test_every_message_arrives_at_about_its_rate(rig: Rig) -> None:
+    """Counted on the GCS's wall clock over 3 s (the bridge schedules on its own wall clock;
+    the loop is stepped in real time so that its snapshot stays fresh)."""
+    rig.h.truth.roll = 0.1
+    t0 = time.monotonic()
+    rig.run(3.0)
+    dt = time.monotonic() - t0
+    counts = Counter(m.get_type() for _, m in rig.gcs.received if _ >= t0)
+    for typ, key in RATE_OF.items():
+        expected = TEST_RATES[key] * dt
+        assert 0.7 * expected - 1 <= counts[typ] <= 1.3 * expected + 1, (typ, counts[typ], expected)
+    # named values: each name at named_value_hz
+    names = Counter(m.name for m in rig.gcs.messages("NAMED_VALUE_FLOAT", t0))
+    expected = TEST_RATES["named_value_hz"] * dt
+    for name in ("s_z", "fhat_z", "ghat_z", "sig_z", "tau_z", "s_pitch", "sig_yaw"):
+        assert 0.7 * expected - 1 <= names[name] <= 1.3 * expected + 1, (name, names[name])
+    assert "int_z" not in names  # RAFSMC has no integral term
+    assert all(len(n) <= 10 for n in names)
+    # disarmed: no target is shown
+    assert counts["POSITION_TARGET_LOCAL_NED"] == 0
+
+
+def test_heartbeat_says_ardusub_submarine_standby(rig: Rig) -> None:
+    rig.run(0.5)
+    hb = rig.gcs.messages("HEARTBEAT")[-1]
+    assert hb.type == M.MAV_TYPE_SUBMARINE
+    assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == 19  # MANUAL: what arming enters
+    assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.system_status == M.MAV_STATE_STANDBY
+    assert rig.gcs.conn.WIRE_PROTOCOL_VERSION == "2.0"
+
+
+def test_values_follow_the_vehicle(rig: Rig) -> None:
+    rig.h.truth.roll = 0.1
+    rig.h.truth.pitch = -0.05
+    rig.h.truth.heading = 1.0
+    rig.h.truth.depth_m = 3.0
+    rig.run(1.5)
+    since = time.monotonic()
+    rig.run(0.6)
+    att = rig.gcs.messages("ATTITUDE", since)[-1]
+    assert att.roll == pytest.approx(0.1, abs=0.01)
+    assert att.pitch == pytest.approx(-0.05, abs=0.01)
+    assert att.yaw == pytest.approx(1.0, abs=0.02)
+    sp = rig.gcs.messages("SCALED_PRESSURE", since)[-1]
+    assert sp.press_abs == pytest.approx((P_SURFACE + RHO_G * 3.0) / 100.0, rel=1e-4)
+    assert sp.temperature == 1200  # 12 °C in cdegC
+    hud = rig.gcs.messages("VFR_HUD", since)[-1]
+    assert hud.alt == pytest.approx(-3.0, abs=0.05)
+    assert hud.heading == round(math.degrees(1.0))
+    lp = rig.gcs.messages("LOCAL_POSITION_NED", since)[-1]
+    assert lp.z == pytest.approx(3.0, abs=0.05)
+    servo = rig.gcs.messages("SERVO_OUTPUT_RAW", since)[-1]
+    assert [getattr(servo, f"servo{i}_raw") for i in range(1, 9)] == [1500] * 8
+
+
+def test_sys_status_health_follows_the_sources(rig: Rig) -> None:
+    rig.run(0.6)
+    st = rig.gcs.messages("SYS_STATUS")[-1]
+    baro, mag = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    prearm = M.MAV_SYS_STATUS_PREARM_CHECK
+    for bit in (baro, mag, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+                M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS, prearm):  # fmt: skip
+        assert st.onboard_control_sensors_present & bit
+        assert st.onboard_control_sensors_health & bit
+    assert st.voltage_battery > 0  # the drivers' supply
+    rig.h.truth.send["heading"] = False  # compass lost: MAG unhealthy, yaw NaN, failsafe
+    rig.until(lambda: rig.svc.failsafes.active, 2.0, "heading failsafe")
+    since = time.monotonic()
+    rig.run(0.8)
+    st = rig.gcs.messages("SYS_STATUS", since)[-1]
+    assert not st.onboard_control_sensors_health & mag
+    assert st.onboard_control_sensors_health & baro
+    att = rig.gcs.messages("ATTITUDE", since)[-1]
+    assert math.isnan(att.yaw) and math.isfinite(att.roll)
+    hb = rig.gcs.messages("HEARTBEAT", since)[-1]
+    assert hb.system_status == M.MAV_STATE_CRITICAL  # a failsafe is active
+    assert any("FAILSAFE heading" in t for t in rig.gcs.texts())
+
+
+def test_a_stalled_loop_is_reported_and_state_messages_stop(make_rig: Callable[..., Rig]) -> None:
+    rig: Rig = make_rig(stale_after_s=0.3)
+    rig.run(0.5)
+    stop = time.monotonic()
+    time.sleep(1.2)  # the loop does not run
+    hbs = [m for t, m in rig.gcs.stamped("HEARTBEAT", stop) if t > stop + 0.45]
+    assert hbs and all(m.system_status == M.MAV_STATE_EMERGENCY for m in hbs)
+    late_att = [t for t, _ in rig.gcs.stamped("ATTITUDE", stop + 0.45)]
+    assert not late_att  # a stale attitude is not shown as current
+    assert any("stalled" in t for t in rig.gcs.texts(stop))
+    resumed = time.monotonic()
+    rig.run(0.8)
+    assert rig.gcs.messages("HEARTBEAT", resumed)[-1].system_status == M.MAV_STATE_STANDBY
+    assert rig.gcs.messages("ATTITUDE", resumed)
+
+
+def test_the_hook_costs_the_loop_little(rig: Rig) -> None:
+    rig.run(2.0)
+    st = rig.bridge.hook_stats
+    assert st.calls >= 200 and st.copies >= 0.5 * 2.0 * 2 * max(TEST_RATES.values())
+    assert st.mean_us < 50.0, st  # loose: measured ≈ 1-4 µs (docs/mavlink.md)
+    # measured alone, the copy itself
+    b = rig.bridge
+    b._copy_period = 0.0
+    n = 2000
+    t0 = time.perf_counter()
+    for i in range(n):
+        b._on_cycle(1e6 + i)
+    per_call_us = (time.perf_counter() - t0) / n * 1e6
+    assert per_call_us < 50.0, per_call_us
