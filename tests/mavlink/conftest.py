@@ -18,7 +18,7 @@ from tests.mavlink.gcs import GcsClient, Injector, M, Pacer
 from tests.service.harness import Harness
 
 #: Test rates (Hz): high enough that a 3 s window counts enough of each message.
-TEST_RATES = dict(
+TEST_RATES: dict[str, Any] = dict(
     heartbeat_hz=4.0, attitude_hz=20.0, scaled_pressure_hz=10.0, local_position_hz=10.0,
     vfr_hud_hz=8.0, sys_status_hz=4.0, servo_output_hz=8.0, position_target_hz=10.0,
     named_value_hz=4.0,
@@ -53,7 +53,11 @@ class Rig:
 
     def ack(self, cmd: int, since: float, timeout: float = 3.0) -> Any:
         def got() -> list[Any]:
-            return [a for a in self.gcs.messages("COMMAND_ACK", since) if a.command == cmd]
+            return [
+                a
+                for a in self.gcs.messages("COMMAND_ACK", since)
+                if a.command == cmd and (a.target_system, a.target_component) == self.gcs.ids
+            ]
 
         self.until(got, timeout, f"COMMAND_ACK {cmd}")
         return got()[0]

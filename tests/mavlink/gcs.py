@@ -37,6 +37,7 @@ class GcsClient:
         )  # fmt: skip
         assert isinstance(self.conn.mav, mavlink2.MAVLink)
         self.port: int = self.conn.port.getsockname()[1]
+        self.ids = (sysid, compid)
         if key is not None:
             cb = (lambda mav, msg_id: True) if accept_unsigned else None
             self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=cb)

@@ -1,0 +1,112 @@
+"""The ground-station heartbeat failsafe: raised within its deadline after the GCS falls
+silent (once one was seen), its action taken, cleared when heartbeats return."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import pytest
+
+from controller.failsafe import Failsafe
+from controller.mavlink_config import GcsLossAction
+from controller.modes import VehicleMode
+from tests.mavlink.conftest import Rig
+from tests.mavlink.gcs import GcsClient, M
+
+TIMEOUT_S = 0.5
+GCS = Failsafe.GCS_LINK
+
+
+def active(rig: Rig) -> bool:
+    return GCS in rig.svc.failsafes.active
+
+
+def lose_gcs(rig: Rig) -> float:
+    """Stop the GCS heartbeat; returns how long after the last one the failsafe rose."""
+    rig.gcs.heartbeat = False
+    time.sleep(0.01)
+    last = rig.gcs.last_heartbeat_sent
+    rig.until(lambda: active(rig), TIMEOUT_S + 2.0, "gcs_link failsafe")
+    return time.monotonic() - last
+
+
+@pytest.mark.parametrize(
+    ("action", "mode_after"),
+    [
+        (GcsLossAction.DEPTH_HOLD, VehicleMode.DEPTH_HOLD),
+        (GcsLossAction.SURFACE, VehicleMode.TRACK),
+        (GcsLossAction.DISARM, VehicleMode.DISARMED),
+        (GcsLossAction.WARN, VehicleMode.MANUAL),
+    ],
+)
+def test_gcs_loss_raises_the_failsafe_in_time_and_acts(
+    make_rig: Callable[..., Rig], action: GcsLossAction, mode_after: VehicleMode
+) -> None:
+    rig = make_rig(gcs_timeout_s=TIMEOUT_S, gcs_loss_action=action)
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    since = time.monotonic()
+    late = lose_gcs(rig)
+    # timeout + the GCS's heartbeat period slack is not in it: measured from the last one
+    # sent; + the bridge's 10 ms poll + a cycle + the pacer's scheduling on a loaded machine
+    assert TIMEOUT_S <= late <= TIMEOUT_S + 0.25, late
+    rig.run(0.1)
+    assert rig.svc.modes.mode is mode_after
+    assert rig.bridge.counters.gcs_losses == 1
+    if action is GcsLossAction.SURFACE:
+        rig.run(1.0)
+        assert rig.svc.reference.target[2] == 0.0
+        assert rig.svc.eta_d[2] < 2.0 - 0.01  # heading up
+    texts = rig.gcs.texts(since)  # sent while lost: the GCS still listens in this test
+    assert any("FAILSAFE gcs_link" in t for t in texts), texts
+    # heartbeats return: the failsafe clears after the service's hold-off
+    since = time.monotonic()
+    rig.gcs.heartbeat = True
+    took = rig.pacer.until(lambda: not active(rig), 3.0, "gcs_link cleared")
+    assert took >= rig.svc.cfg.failsafe.clear_after_s - 0.05
+    rig.wait_text("failsafe gcs_link cleared", since)
+    assert rig.svc.modes.mode is mode_after  # the mode is not restored (as ArduSub)
+
+
+def test_an_active_gcs_failsafe_refuses_arming_until_cleared(
+    make_rig: Callable[..., Rig],
+) -> None:
+    rig = make_rig(gcs_timeout_s=TIMEOUT_S)
+    lose_gcs(rig)
+    assert not rig.svc.modes.armed
+    rig.gcs.heartbeat = True
+    since = time.monotonic()
+    # the first ARM may come before the hold-off ends: refused, the reason says why
+    ack = rig.arm()
+    if ack.result != M.MAV_RESULT_ACCEPTED:
+        assert "gcs_link" in rig.wait_text("arming refused", since)
+        rig.until(lambda: not active(rig), 3.0, "gcs_link cleared")
+        assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+
+
+def test_no_failsafe_before_a_gcs_was_ever_seen(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig(gcs_timeout_s=TIMEOUT_S)
+    other = GcsClient(heartbeat_hz=2.0)
+    other.heartbeat = False  # a GCS that never sends a heartbeat
+    rig.bridge.close()
+    from controller.mavlink_gcs import MavlinkBridge
+
+    cfg = rig.cfg.__class__(**{**rig.cfg.__dict__, "address": other.address})
+    bridge = MavlinkBridge(rig.svc, cfg)
+    bridge.start()
+    try:
+        rig.run(TIMEOUT_S * 3)
+        assert other.messages("HEARTBEAT")  # telemetry flows
+        assert not active(rig) and bridge.counters.gcs_losses == 0
+    finally:
+        bridge.close()
+        other.close()
+
+
+def test_a_closed_bridge_leaves_no_failsafe_behind(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig(gcs_timeout_s=TIMEOUT_S)
+    lose_gcs(rig)
+    rig.bridge.close()
+    rig.until(lambda: not active(rig), 3.0, "gcs_link cleared after close")
+    rig.run(0.1)
+    assert rig.bridge._on_cycle not in rig.svc.cycle_hooks
