@@ -134,3 +134,17 @@ def test_the_hook_costs_the_loop_little(rig: Rig) -> None:
         b._on_cycle(1e6 + i)
     per_call_us = (time.perf_counter() - t0) / n * 1e6
     assert per_call_us < 50.0, per_call_us
+
+
+def test_the_hook_never_waits_for_the_bridge(rig: Rig) -> None:
+    """While the bridge's thread holds the snapshot lock, the hook skips its copy."""
+    b = rig.bridge
+    b._copy_period = 0.0
+    before = b.hook_stats
+    with b._snap_lock:
+        t0 = time.perf_counter()
+        b._on_cycle(1e7)
+        took = time.perf_counter() - t0
+    after = b.hook_stats
+    assert after.skipped == before.skipped + 1 and after.copies == before.copies
+    assert took < 0.01
