@@ -88,6 +88,8 @@ MAX_RX_PER_WAKE = 256
 MAX_PENDING = 16
 #: The FAILED answer waits this much longer than the guard that drops the command, s.
 ANSWER_MARGIN_S = 0.25
+#: The hook keeps its last this many call times for percentiles.
+HOOK_WINDOW = 1024
 #: Security notices (rejected packets) at most this often, s.
 SECURITY_NOTICE_PERIOD_S = 5.0
 #: MAVLink signing timestamps count 10 µs units from 2015-01-01 00:00 UTC.
@@ -145,6 +147,8 @@ class HookStats:
     skipped: int  # copies skipped because the bridge's thread held the snapshot lock
     mean_us: float  # over all calls
     max_us: float
+    p50_us: float  # over the last HOOK_WINDOW calls
+    p99_us: float
 
 
 @dataclass
@@ -232,6 +236,7 @@ class MavlinkBridge:
         self._hook_skipped = 0
         self._hook_ns_total = 0
         self._hook_ns_max = 0
+        self._hook_ns_ring = [0] * HOOK_WINDOW
         self._outbox: deque[FailsafeEvent | ModeEvent | tuple[int, str]] = deque(maxlen=512)
         # ---- GCS link (bridge thread state; _gcs_fs_on is read by the hook)
         self._gcs_seen = False
@@ -370,7 +375,8 @@ class MavlinkBridge:
         self._hook_calls += 1
         svc = self.service
         fsm = svc.failsafes
-        if self._gcs_fs_on or Failsafe.GCS_LINK in fsm.active:
+        active = fsm.active
+        if self._gcs_fs_on or (active and Failsafe.GCS_LINK in active):  # (an Enum hash: slow)
             fsm.observe(t, Failsafe.GCS_LINK, self._gcs_fs_on, self._gcs_detail)
         elif self._closing:
             self._closing = False
@@ -386,7 +392,7 @@ class MavlinkBridge:
                     h[H_MODE] = svc.modes.mode
                     h[H_ARMED] = svc.modes.armed
                     h[H_CYCLE] = svc.cycle_status
-                    h[H_FAILSAFES] = tuple(fsm.active)
+                    h[H_FAILSAFES] = tuple(active)
                     est = self._est
                     h[H_SOURCES] = tuple(est.status)
                     h[H_SURFACE] = est.surface_pressure_Pa
@@ -399,6 +405,7 @@ class MavlinkBridge:
                 self._hook_skipped += 1
         dt = time.perf_counter_ns() - t_ns
         self._hook_ns_total += dt
+        self._hook_ns_ring[self._hook_calls % HOOK_WINDOW] = dt
         if dt > self._hook_ns_max:
             self._hook_ns_max = dt
 
@@ -409,12 +416,16 @@ class MavlinkBridge:
     @property
     def hook_stats(self) -> HookStats:
         calls = self._hook_calls
+        ring = np.array(self._hook_ns_ring[: min(calls, HOOK_WINDOW)], dtype=float) / 1e3
+        p50, p99 = np.percentile(ring, [50, 99]) if ring.size else (0.0, 0.0)
         return HookStats(
             calls,
             self._hook_copies,
             self._hook_skipped,
             self._hook_ns_total / calls / 1e3 if calls else 0.0,
             self._hook_ns_max / 1e3,
+            float(p50),
+            float(p99),
         )
 
     # ------------------------------------------------------------------ status

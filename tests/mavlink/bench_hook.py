@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from controller.mavlink_config import MavlinkConfig
-from controller.mavlink_gcs import MavlinkBridge
+from controller.mavlink_gcs import HOOK_WINDOW, MavlinkBridge
+from controller.pipeline import CycleStatus
 from tests.mavlink.gcs import GcsClient, Pacer
 from tests.service.harness import Harness
 
@@ -45,7 +46,7 @@ def timed_cycles(h: Harness) -> list[float]:
     cost: list[float] = []
     cycle = h.service.cycle
 
-    def wrapped(lateness_us: float = 0.0) -> object:
+    def wrapped(lateness_us: float = 0.0) -> CycleStatus:
         t0 = time.perf_counter_ns()
         r = cycle(lateness_us)
         cost.append((time.perf_counter_ns() - t0) / 1e3)
@@ -97,7 +98,8 @@ def in_situ(seconds: float) -> None:
         if with_bridge:
             st = bridge.hook_stats
             print(
-                f"hook in situ: mean {st.mean_us:.2f} µs, max {st.max_us:.1f} µs over "
+                f"hook in situ: mean {st.mean_us:.2f} µs, p50 {st.p50_us:.2f} µs, p99 "
+                f"{st.p99_us:.2f} µs (last {HOOK_WINDOW}), max {st.max_us:.1f} µs over "
                 f"{st.calls} cycles, {st.copies} copies, {st.skipped} skipped"
             )
             pacer.run(2.5)

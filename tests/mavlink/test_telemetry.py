@@ -124,7 +124,7 @@ def test_the_hook_costs_the_loop_little(rig: Rig) -> None:
     rig.run(2.0)
     st = rig.bridge.hook_stats
     assert st.calls >= 200 and st.copies >= 0.5 * 2.0 * 2 * max(TEST_RATES.values())
-    assert st.mean_us < 50.0, st  # loose: measured ≈ 1-4 µs (docs/mavlink.md)
+    assert st.mean_us < 50.0 and st.p50_us < 20.0, st  # loose: measured p50 ≈ 2.4 µs
     # measured alone, the copy itself
     b = rig.bridge
     b._copy_period = 0.0
