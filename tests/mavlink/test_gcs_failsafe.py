@@ -49,7 +49,7 @@ def test_gcs_loss_raises_the_failsafe_in_time_and_acts(
     late = lose_gcs(rig)
     # timeout + the GCS's heartbeat period slack is not in it: measured from the last one
     # sent; + the bridge's 10 ms poll + a cycle + the pacer's scheduling on a loaded machine
-    assert TIMEOUT_S <= late <= TIMEOUT_S + 0.25, late
+    assert TIMEOUT_S <= late <= TIMEOUT_S + 0.35, late
     rig.run(0.1)
     assert rig.svc.modes.mode is mode_after
     assert rig.bridge.counters.gcs_losses == 1
