@@ -139,6 +139,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    if args.scenario:
+        _schedule_scenario(service, args.scenario, stop)
     rep = tune_process(cfg.service.fifo_priority)
     slack = f"{rep.timer_slack_ns} ns" if rep.timer_slack_ns else "default"
     detail = f" ({rep.detail})" if rep.detail else ""
@@ -161,6 +163,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _schedule_scenario(service: Any, name: str, stop: threading.Event) -> None:
+    """HIL batch runs: arm at the scenario's ``arm_at_s`` into its mode and reference."""
+    from controller.modes import VehicleMode
+    from hil_sim.demo import make_reference
+    from hil_sim.scenario import load_scenario
+
+    sc = load_scenario(name)
+    t_start = service.clock.now()
+
+    def arm() -> None:
+        if stop.wait(sc.arm_at_s):
+            return
+        mode = VehicleMode(sc.mode.value)
+        res = service.request_arm(mode).result(timeout=5.0)
+        log.info("scenario %s: arm into %s: %s", sc.name, mode.name, res.reason)
+        ref = make_reference(sc, t_start + sc.arm_at_s)
+        if res.accepted and ref is not None and mode is VehicleMode.TRACK:
+            service.set_reference(ref)
+
+    threading.Thread(target=arm, name="scenario", daemon=True).start()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rov-controller", description=__doc__.split("\n\n")[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -179,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--record", help="folder for the run record (run.csv)")
         p.add_argument("--can-log", help="CAN log file, .asc or .log (python-can format)")
         p.add_argument("--duration", type=float, help="stop after this many seconds")
+        p.add_argument("--scenario", help="HIL runs: arm and follow config/scenarios/NAME.toml")
         p.set_defaults(func=fn)
     return parser
 

@@ -145,7 +145,7 @@ class RafsmcConfig:
     g_min: Vec6 = bounded(length=6, gt=0.0)  # ĝ lower bound, 1/kg | 1/(kg·m²)
     g_max: Vec6 = bounded(length=6, gt=0.0)  # ĝ upper bound
     theta_f0: float = 0.0  # initial rule outputs of f̂, m/s² (paper: 0)
-    theta_m0: float = bounded(0.1, gt=0.0)  # initial rule outputs of ĝ (paper: 0.1)
+    theta_m0: Vec6 = bounded((0.1,) * 6, length=6, gt=0.0)  # initial rules of ĝ (paper: 0.1)
     theta_f_max: float = bounded(100.0, gt=0.0)  # |Θ_f| projection bound, m/s²
     fuzzy: FuzzyConfig = FuzzyConfig(s_range=(0.5,) * 6)
     # Adapt on s_Δ = s − φ sat(s/φ) (eq. 42: a dead zone inside the boundary layer)
@@ -158,8 +158,8 @@ class RafsmcConfig:
                 raise ConfigValueError(f"sigma_min[{i}]", "must be <= sigma0")
             if self.g_min[i] >= self.g_max[i]:
                 raise ConfigValueError(f"g_min[{i}]", "must be < g_max")
-            if not self.g_min[i] <= self.theta_m0 <= self.g_max[i]:
-                raise ConfigValueError("theta_m0", f"must lie in [g_min, g_max] of DOF {i}")
+            if not self.g_min[i] <= self.theta_m0[i] <= self.g_max[i]:
+                raise ConfigValueError(f"theta_m0[{i}]", "must lie in [g_min, g_max]")
 
 
 @dataclass(frozen=True)

@@ -294,7 +294,7 @@ class Rafsmc(_SlidingBase):
         self.fuzzy = FuzzyPartition(cfg.fuzzy.s_range, cfg.fuzzy.n_sets)
         R = cfg.fuzzy.n_sets
         self.theta_f = np.full((N, R), cfg.theta_f0)
-        self.theta_m = np.full((N, R), cfg.theta_m0)
+        self.theta_m = np.repeat(_vec(cfg.theta_m0)[:, None], R, axis=1)
         self.sigma = _vec(cfg.sigma0)
         self._gains = np.array(
             [getattr(cfg, n) if n != "s_range" else cfg.fuzzy.s_range for n in _RAFSMC_ROWS],
@@ -314,7 +314,7 @@ class Rafsmc(_SlidingBase):
     def reset(self) -> None:
         super().reset()
         self.theta_f[:] = self.cfg.theta_f0
-        self.theta_m[:] = self.cfg.theta_m0
+        self.theta_m[:] = _vec(self.cfg.theta_m0)[:, None]
         self.sigma[:] = self.cfg.sigma0
 
     def step(

@@ -202,7 +202,7 @@ class ControlService:
         self._last_done_mono = time.monotonic()
         self.stall_events = 0
         self._status_log_t = -math.inf
-        self._lateness_us = 0.0
+        self.last_lateness_us = 0.0  # wake-up lateness of the current cycle, µs
         self.on_can_frame = on_can_frame
         self.event_log: deque[FailsafeEvent | ModeEvent] = deque(maxlen=1024)
         #: called at the end of every cycle with the cycle time, on the loop's thread: an
@@ -389,12 +389,16 @@ class ControlService:
             else f"no valid board frame for {seen:.2f} s",
         )
         st = est.status
+        armed = self.modes.armed
         for f, src, name in (
             (Failsafe.DEPTH, 0, "pressure"),
             (Failsafe.ATTITUDE, 1, "attitude"),
             (Failsafe.HEADING, 2, "heading"),
         ):
-            bad = st[src] is not SourceStatus.OK
+            # a stream never seen is no failsafe while disarmed: arming refuses it anyway
+            bad = st[src] in (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE) or (
+                armed and st[src] is SourceStatus.NEVER_SEEN
+            )
             fs.observe(now, f, bad, f"{name} {st[src].value}" if bad else "")
         fs.observe(
             now,
@@ -439,9 +443,11 @@ class ControlService:
     def cycle(self, lateness_us: float = 0.0) -> CycleStatus:
         """One control cycle at ``clock.now()``."""
         now = self.clock.now()
+        self.last_lateness_us = lateness_us
         if math.isnan(self._start_t):
             self._start_t = now
             self.drivers.last_seen[:] = now  # a start-up grace of one driver timeout
+            self.last_board_frame_t = now  # and of one board-link timeout
         dt = self.dt if math.isfinite(self._last_cycle_t) else 0.0
         dt = min(max(now - self._last_cycle_t, 0.0), 5.0 * self.dt) if dt else 0.0
         self._last_cycle_t = now

@@ -46,7 +46,7 @@ def scalar_cfg(**over: object) -> RafsmcConfig:
         sigma_min=(1e-3,) * 6,
         g_min=(1e-3,) * 6,
         g_max=(1.0,) * 6,
-        theta_m0=0.1,
+        theta_m0=(0.1,) * 6,
         fuzzy=FuzzyConfig(s_range=(0.5,) * 6),
     )
     base.update(over)

@@ -1,0 +1,193 @@
+"""The Analog Devices sensor board, emulated: the plant's truth → sensor models → frames.
+
+Each stream samples the plant at its own rate and sends frames of docs/protocol.md
+(``firmware_iface.board_protocol.encode``) through a byte sink, the pseudo-terminal's
+master end in the simulator. Sensor models (from ``[board]`` in the simulator config):
+white noise, a constant bias, the wire's quantisation (the encoder's LSB) and a latency
+(a sample is sent ``latency_s`` after it was taken). The physics each sensor measures:
+
+* pressure: P = P_surface + ρ g max(z, 0) (Pa), with the sensor's temperature (°C);
+* attitude: roll φ and pitch θ (rad), the MEMS sensor;
+* heading: ψ wrapped to [0, 2π) (rad), the compass;
+* accelerometer: specific force in the body frame, gravity included:
+  f = (v̇ + ω × v) − Rᵀ [0, 0, g] (m/s²); at rest and level it reads (0, 0, −g);
+* angular rate (optional): p, q, r (rad/s);
+* position fix (optional, a DVL/USBL): x, y (m) in NED.
+
+Faults are injected per stream: ``stopped`` (nothing sent), ``frozen`` (the last value
+sent again); garbage bytes can be written between frames. Randomness comes from the
+seed only. Time is passed in.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.configfile import bounded
+from controller.kinematics import rzyx
+from firmware_iface.board_protocol import (
+    Accel,
+    AngularRate,
+    Attitude,
+    BoardFlag,
+    BoardMessage,
+    BoardStatus,
+    Heading,
+    PositionFix,
+    PositionSource,
+    Pressure,
+    encode,
+)
+
+FloatArray = NDArray[np.float64]
+
+STREAMS: tuple[str, ...] = ("pressure", "attitude", "heading", "accel", "rates", "position")
+
+
+@dataclass(frozen=True)
+class StreamModel:
+    """One sensor stream: rate, noise, bias, latency (units of the stream's quantity)."""
+
+    enabled: bool = True
+    rate_hz: float = bounded(50.0, gt=0.0, le=1000.0)
+    noise_std: float = bounded(0.0, ge=0.0)  # Pa | rad | m/s² | rad/s | m, per axis
+    bias: float = 0.0  # same unit, added to every axis
+    latency_s: float = bounded(0.0, ge=0.0, le=1.0)
+
+
+def _stream(**kw: float | bool) -> StreamModel:
+    return StreamModel(**kw)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    """``[board]``: the emulated sensor board (defaults: docs/protocol.md §1.7 rates)."""
+
+    water_density_kg_m3: float = bounded(1025.0, ge=900.0, le=1100.0)
+    surface_pressure_Pa: float = bounded(101_325.0, ge=70_000.0, le=110_000.0)
+    gravity_m_s2: float = bounded(9.80665, ge=9.7, le=9.9)
+    water_temperature_C: float = bounded(12.0, ge=-5.0, le=40.0)
+    pressure: StreamModel = field(default_factory=lambda: _stream(rate_hz=50.0, noise_std=20.0,
+                                                                  latency_s=0.005))
+    attitude: StreamModel = field(default_factory=lambda: _stream(rate_hz=100.0,
+                                                                  noise_std=0.0035))
+    heading: StreamModel = field(default_factory=lambda: _stream(rate_hz=50.0, noise_std=0.0087))
+    accel: StreamModel = field(default_factory=lambda: _stream(rate_hz=100.0, noise_std=0.02,
+                                                               bias=0.01))
+    rates: StreamModel = field(default_factory=lambda: _stream(enabled=False, rate_hz=100.0,
+                                                               noise_std=0.005))
+    position: StreamModel = field(default_factory=lambda: _stream(rate_hz=5.0, noise_std=0.05,
+                                                                  latency_s=0.1))
+    status_rate_hz: float = bounded(1.0, gt=0.0, le=10.0)
+    supply_V: float = bounded(24.0, gt=0.0)  # fmt: skip
+
+
+class BoardEmulation:
+    """Samples the truth at each stream's rate and writes the frames to ``sink``."""
+
+    def __init__(self, cfg: BoardConfig, sink: Callable[[bytes], object], seed: int) -> None:
+        self.cfg = cfg
+        self.sink = sink
+        self.rng = np.random.default_rng(seed)
+        self.seq = 0
+        self.models: dict[str, StreamModel] = {s: getattr(cfg, s) for s in STREAMS}
+        self.next_t: dict[str, float] = dict.fromkeys(STREAMS, 0.0)
+        self.next_status = 0.0
+        self.stopped: set[str] = set()
+        self.frozen: dict[str, BoardMessage | None] = {}
+        self.sent: dict[str, int] = dict.fromkeys((*STREAMS, "status"), 0)
+        self.bytes_sent = 0
+        self.garbage_sent = 0
+        self._queue: list[tuple[float, int, bytes]] = []  # (send time, order, frame)
+        self._order = 0
+        self._rho_g = cfg.water_density_kg_m3 * cfg.gravity_m_s2
+        self._start = math.nan
+
+    def _noise(self, model: StreamModel, n: int) -> FloatArray:
+        if model.noise_std <= 0.0:
+            return np.full(n, model.bias)
+        return model.bias + model.noise_std * self.rng.standard_normal(n)
+
+    def _measure(self, stream: str, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray
+                 ) -> BoardMessage:  # fmt: skip
+        m = self.models[stream]
+        if stream == "pressure":
+            depth = max(float(eta[2]), 0.0)
+            p = self.cfg.surface_pressure_Pa + self._rho_g * depth + self._noise(m, 1)[0]
+            temp = self.cfg.water_temperature_C + 0.02 * self.rng.standard_normal()
+            return Pressure(max(p, 0.0), temp)
+        if stream == "attitude":
+            n = self._noise(m, 2)
+            roll = math.remainder(float(eta[3]) + n[0], 2.0 * math.pi)
+            pitch = min(max(float(eta[4]) + n[1], -math.pi / 2), math.pi / 2)
+            return Attitude(roll, pitch)
+        if stream == "heading":
+            return Heading((float(eta[5]) + self._noise(m, 1)[0]) % (2.0 * math.pi))
+        if stream == "accel":
+            R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
+            v, w = nu[:3], nu[3:]
+            a_body = nu_dot[:3] + np.cross(w, v)
+            f = a_body - R.T @ np.array([0.0, 0.0, self.cfg.gravity_m_s2]) + self._noise(m, 3)
+            return Accel(float(f[0]), float(f[1]), float(f[2]))
+        if stream == "rates":
+            n = self._noise(m, 3)
+            return AngularRate(float(nu[3] + n[0]), float(nu[4] + n[1]), float(nu[5] + n[2]))
+        n = self._noise(m, 2)
+        return PositionFix(float(eta[0] + n[0]), float(eta[1] + n[1]),
+                           max(m.noise_std, 0.01), PositionSource.USBL, 90)  # fmt: skip
+
+    def _enqueue(self, t_send: float, msg: BoardMessage, t_sample: float) -> None:
+        frame = encode(msg, self.seq, round(t_sample * 1e6) & 0xFFFFFFFF)
+        self.seq = (self.seq + 1) & 0xFFFF
+        heapq.heappush(self._queue, (t_send, self._order, frame))
+        self._order += 1
+
+    def step(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> int:
+        """Take the samples due at ``t`` (s) and write every frame due; returns bytes written."""
+        if math.isnan(self._start):
+            self._start = t
+            for s in STREAMS:
+                self.next_t[s] = t
+            self.next_status = t
+        for s in STREAMS:
+            m = self.models[s]
+            if not m.enabled or t < self.next_t[s]:
+                continue
+            period = 1.0 / m.rate_hz
+            # keep the grid; skip samples the caller stepped over
+            self.next_t[s] += period * max(1, math.floor((t - self.next_t[s]) / period) + 1)
+            if s in self.stopped:
+                continue
+            if s in self.frozen:
+                held = self.frozen[s]
+                msg = held if held is not None else self._measure(s, eta, nu, nu_dot)
+                self.frozen[s] = msg
+            else:
+                msg = self._measure(s, eta, nu, nu_dot)
+            self._enqueue(t + m.latency_s, msg, t)
+            self.sent[s] += 1
+        if t >= self.next_status:
+            self.next_status += 1.0 / self.cfg.status_rate_hz
+            st = BoardStatus(1, 0, 0, 1, self.cfg.supply_V, BoardFlag.NONE, 0, 0, 0, 0, 0, 0,
+                             int(t - self._start))  # fmt: skip
+            self._enqueue(t, st, t)
+            self.sent["status"] += 1
+        out = bytearray()
+        while self._queue and self._queue[0][0] <= t + 1e-12:
+            out += heapq.heappop(self._queue)[2]
+        if out:
+            self.sink(bytes(out))
+            self.bytes_sent += len(out)
+        return len(out)
+
+    def send_garbage(self, n_bytes: int) -> None:
+        """Random bytes on the line (no 0x00, so the next frame's delimiter resyncs)."""
+        junk = self.rng.integers(1, 256, size=n_bytes, dtype=np.uint8).tobytes()
+        self.sink(junk)
+        self.garbage_sent += n_bytes

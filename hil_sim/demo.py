@@ -1,0 +1,383 @@
+"""``rov-hil demo``: the simulator and the real control service over a real pty and a
+python-can bus, one scenario, a summary and plots in ``runs/<timestamp>/``.
+
+Two clocks:
+
+* **real time** (default): the simulator runs in its own thread on the wall clock, the
+  service runs its own fixed-rate loop (``ControlService.run``) in another; they meet only
+  through the pseudo-terminal and the CAN bus;
+* **lockstep** (``--lockstep``): one simulated clock; each control period the simulator
+  advances its physics steps, the bytes it wrote are let through the pty, then the
+  service runs one cycle. As fast as the CPU allows, and deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import itertools
+import json
+import logging
+import math
+import os
+import sys
+import termios
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.cli import LoggingBus
+from controller.config import SystemConfig, load_system_config
+from controller.dof import DOF_NAMES
+from controller.failsafe import FailsafeEvent
+from controller.modes import ModeEvent, VehicleMode
+from controller.realtime import FixedRateScheduler, MonotonicClock
+from controller.records import CanTrafficLog, RunRecorder
+from controller.references import PaperHeave, Reference, Waypoints
+from controller.service import RECORD_COLUMNS, ControlService
+from firmware_iface.can_link import CanLink
+from firmware_iface.serial_link import SerialLink
+from hil_sim.scenario import (
+    HilConfig,
+    ReferenceKind,
+    ScenarioConfig,
+    load_hil_config,
+    load_scenario,
+)
+from hil_sim.simulator import FaultyBus, HilSimulator
+
+log = logging.getLogger("rov-hil")
+FloatArray = NDArray[np.float64]
+_ids = itertools.count()
+
+
+class SimClock:
+    """The lockstep clock: the service reads the simulator's time."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+
+@dataclass
+class Trace:
+    """Preallocated time series; rows beyond capacity are counted, not stored."""
+
+    t: FloatArray
+    cols: dict[str, FloatArray]
+    n: int = 0
+    dropped: int = 0
+
+    @classmethod
+    def empty(cls, capacity: int, widths: dict[str, int]) -> Trace:
+        return cls(np.full(capacity, np.nan), {k: np.full((capacity, w), np.nan)
+                                               for k, w in widths.items()})  # fmt: skip
+
+    def add(self, t: float, **values: Any) -> None:
+        i = self.n
+        if i >= self.t.size:
+            self.dropped += 1
+            return
+        self.t[i] = t
+        for k, v in values.items():
+            self.cols[k][i] = v
+        self.n = i + 1
+
+    def view(self, key: str) -> FloatArray:
+        return self.cols[key][: self.n]
+
+    @property
+    def times(self) -> FloatArray:
+        return self.t[: self.n]
+
+
+def make_reference(sc: ScenarioConfig, t_arm: float) -> Reference | None:
+    if sc.reference is ReferenceKind.WAYPOINTS:
+        return Waypoints([(w.time_s, np.array(w.eta)) for w in sc.waypoints], t0_s=t_arm)
+    if sc.reference is ReferenceKind.PAPER_HEAVE:
+        return PaperHeave(t0_s=t_arm, hold=np.array(sc.initial_eta))
+    return None
+
+
+def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
+    """The service's config for a run: surface capture only if the vehicle starts there."""
+    at_surface = abs(sc.initial_eta[2]) < 0.05
+    return dataclasses.replace(
+        system, service=dataclasses.replace(system.service, capture_surface_pressure=at_surface)
+    )
+
+
+class HilRun:
+    """One scenario run: simulator + service wired over a pty and a CAN bus."""
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig,
+        out_dir: Path,
+        *,
+        lockstep: bool,
+        duration_s: float | None = None,
+        system: SystemConfig | None = None,
+        hil: HilConfig | None = None,
+        progress: bool = True,
+        can_log: bool = True,
+    ) -> None:
+        self.sc = scenario
+        self.duration = duration_s if duration_s is not None else scenario.duration_s
+        self.out = out_dir
+        self.lockstep = lockstep
+        self.progress = progress
+        base = system or load_system_config()
+        if scenario.controller_file:
+            from controller.config import CONFIG_DIR
+
+            base = load_system_config(CONFIG_DIR / scenario.controller_file)
+        self.system = service_config(base, scenario)
+        self.hil = hil or load_hil_config()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        # serial: a real pseudo-terminal
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.pty_path = os.ttyname(self.slave)
+        # CAN: python-can's virtual bus (one process)
+        channel = f"hil-{os.getpid()}-{next(_ids)}"
+        self.driver_bus = can.Bus(interface="virtual", channel=channel)
+        svc_bus: can.BusABC = can.Bus(interface="virtual", channel=channel)
+        self.can_log = CanTrafficLog(out_dir / "can.log") if can_log else None
+        if self.can_log is not None:
+            self.can_log.start()
+        self.clock: SimClock | MonotonicClock = SimClock() if lockstep else MonotonicClock()
+        self._t0_wall = time.monotonic()
+        if self.can_log is not None:
+            svc_bus = LoggingBus(svc_bus, self.can_log, self._now)
+        self.sim = HilSimulator(self.system, self.hil, scenario, self._write_board,
+                                self.driver_bus)  # fmt: skip
+        svc_bus = FaultyBus(svc_bus, lambda: self.sim.can_send_failing)
+        self.serial = SerialLink(self.pty_path, self.system.serial.baudrate)
+        self.can = CanLink(bus=svc_bus, send_timeout_s=self.system.can.send_timeout_s)
+        self.recorder = RunRecorder(out_dir / "run.csv", RECORD_COLUMNS,
+                                    ring_rows=self.system.records.ring_rows)  # fmt: skip
+        self.recorder.start()
+        self.service = ControlService(self.system, self.serial, self.can, self.clock,
+                                      recorder=self.recorder)  # fmt: skip
+        rate = self.system.service.rate_hz
+        cap = int(self.duration * rate * 1.2) + 1000
+        self.svc_trace = Trace.empty(cap, {"eta_d": 6, "eta": 6, "valid": 6, "closed": 6,
+                                           "s": 6, "g_hat": 6, "sigma": 6, "speed": 8,
+                                           "lateness": 1, "armed": 1})  # fmt: skip
+        self.truth = Trace.empty(cap, {"eta": 6, "thrust": 8, "rotor": 8})
+        self.events: list[FailsafeEvent | ModeEvent] = []
+        self.service.cycle_hooks.append(self._on_cycle)
+        self.service.event_hooks.append(self.events.append)
+        self.armed_at = math.nan
+
+    # ------------------------------------------------------------------ wiring
+
+    def _now(self) -> float:
+        return self.clock.now() if self.lockstep else time.monotonic() - self._t0_wall
+
+    def _write_board(self, data: bytes) -> None:
+        with contextlib.suppress(OSError):  # the service end closed: the run is over
+            os.write(self.master, data)
+
+    def _pending(self) -> int:
+        buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, "little")
+
+    def _on_cycle(self, t: float) -> None:
+        svc = self.service
+        est = svc.estimator.output
+        sig = svc.pipeline.law.signals
+        self.svc_trace.add(
+            self._sim_time_of(t), eta_d=svc.eta_d, eta=est.eta, valid=est.valid,
+            closed=svc.pipeline.closed, s=sig["s"], g_hat=sig.get("g_hat", 0.0),
+            sigma=sig.get("sigma", 0.0), speed=svc.pipeline.speeds, lateness=svc.last_lateness_us,
+            armed=1.0 if svc.modes.armed else 0.0,
+        )  # fmt: skip
+        if self.lockstep:
+            self._record_truth()
+
+    def _sim_time_of(self, svc_t: float) -> float:
+        return svc_t if self.lockstep else svc_t - self._t0_wall
+
+    def _record_truth(self) -> None:
+        s = self.sim
+        self.truth.add(s.t, eta=s.x[:6], thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps)
+
+    def _arm(self, t_sim: float) -> None:
+        mode = VehicleMode(self.sc.mode.value)
+        self.service.request_arm(mode)
+        ref = make_reference(self.sc, self._svc_time(t_sim))
+        if ref is not None and mode is VehicleMode.TRACK:
+            self.service.set_reference(ref)
+        self.armed_at = t_sim
+
+    def _svc_time(self, t_sim: float) -> float:
+        return t_sim if self.lockstep else t_sim + self._t0_wall
+
+    def _report(self, t: float) -> None:
+        st = self.service.status()
+        fs = ", ".join(f.value for f in st.failsafes) or "none"
+        print(f"  t = {t:6.1f} / {self.duration:.0f} s   {st.mode.name:<10} "
+              f"z = {self.sim.depth_m:6.2f} m  yaw = {math.degrees(self.sim.x[5]):7.1f}°  "
+              f"failsafes: {fs}", file=sys.stderr, flush=True)  # fmt: skip
+
+    # ------------------------------------------------------------------ clocks
+
+    def run(self) -> dict[str, Any]:
+        wall0 = time.monotonic()
+        try:
+            if self.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.close()
+        wall = time.monotonic() - wall0
+        return self._summary(wall)
+
+    def _run_lockstep(self) -> None:
+        svc = self.service
+        assert isinstance(self.clock, SimClock)
+        svc.warm_up()
+        sched = FixedRateScheduler(svc.rate_hz, self.clock, svc.stats)
+        dt_c = svc.dt
+        n_sub = max(1, round(dt_c / self.hil.physics_dt_s))
+        dt_p = dt_c / n_sub
+        n = round(self.duration / dt_c)
+        report_every = max(1, n // 10)
+        for k in range(n):
+            before = self.sim.board.bytes_sent + self.sim.board.garbage_sent
+            for _ in range(n_sub):
+                self.sim.step(dt_p)
+            written = self.sim.board.bytes_sent + self.sim.board.garbage_sent - before
+            if written:
+                # the pty hands the bytes over asynchronously: let them all through
+                t0 = time.monotonic()
+                while self._pending() < written and time.monotonic() - t0 < 0.2:
+                    time.sleep(0.00005)
+            self.clock.t = self.sim.t
+            if math.isnan(self.armed_at) and self.sim.t >= self.sc.arm_at_s:
+                self._arm(self.sim.t)
+            deadline, woke = sched.wait()
+            svc.cycle(0.0)
+            sched.done(deadline, woke)
+            if self.recorder.pending_rows > self.recorder.ring_rows // 2:
+                self.recorder.flush()  # lockstep outruns the writer thread: help it
+            if self.progress and k % report_every == 0:
+                self._report(self.sim.t)
+
+    def _run_realtime(self) -> None:
+        svc = self.service
+        stop = threading.Event()
+        sim_err: list[BaseException] = []
+
+        def simulate() -> None:
+            clock = MonotonicClock()
+            dt = self.hil.physics_dt_s * 2  # two physics steps per wake-up
+            sched = FixedRateScheduler(1.0 / dt, clock)
+            rec_every = max(1, round(svc.dt / dt))
+            k = 0
+            try:
+                while not stop.is_set():
+                    deadline, woke = sched.wait()
+                    self.sim.step(dt / 2)
+                    self.sim.step(dt / 2)
+                    if k % rec_every == 0:
+                        self._record_truth()
+                    k += 1
+                    sched.done(deadline, woke)
+            except BaseException as exc:
+                sim_err.append(exc)
+                stop.set()
+
+        def control() -> None:
+            svc.run(stop, duration_s=self.duration)
+
+        th_sim = threading.Thread(target=simulate, name="hil-sim", daemon=True)
+        th_svc = threading.Thread(target=control, name="control-loop", daemon=True)
+        self._t0_wall = time.monotonic()
+        th_sim.start()
+        th_svc.start()
+        t_report = 0.0
+        try:
+            while th_svc.is_alive():
+                t = time.monotonic() - self._t0_wall
+                if math.isnan(self.armed_at) and t >= self.sc.arm_at_s:
+                    self._arm(t)
+                if self.progress and t - t_report >= max(1.0, self.duration / 10):
+                    t_report = t
+                    self._report(t)
+                time.sleep(0.05)
+        except KeyboardInterrupt:
+            print("interrupted: stopping", file=sys.stderr)
+        finally:
+            stop.set()
+            th_svc.join(timeout=5.0)
+            th_sim.join(timeout=5.0)
+        if sim_err:
+            raise sim_err[0]
+
+    def close(self) -> None:
+        self.service.shutdown()
+        self.can.shutdown()
+        self.driver_bus.shutdown()
+        self.serial.close()
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self.recorder.close()
+        if self.can_log is not None:
+            self.can_log.close()
+
+    # ------------------------------------------------------------------ results
+
+    def _summary(self, wall_s: float) -> dict[str, Any]:
+        from hil_sim.demo_metrics import summarise
+
+        summary = summarise(self, wall_s)
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def default_out_dir() -> Path:
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / stamp
+
+
+def run_demo(
+    scenario: str,
+    out_dir: Path | None = None,
+    *,
+    lockstep: bool = False,
+    duration_s: float | None = None,
+    plots: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    sc = load_scenario(scenario)
+    out = out_dir or default_out_dir()
+    run = HilRun(sc, out, lockstep=lockstep, duration_s=duration_s, progress=progress)
+    summary = run.run()
+    if plots:
+        from hil_sim.demo_plots import write_demo_plots
+
+        summary["plots"] = [str(p) for p in write_demo_plots(run, out)]
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+__all__ = ["DOF_NAMES", "HilRun", "run_demo"]

@@ -1,0 +1,147 @@
+"""Scenarios for the HIL simulator: what the vehicle is asked to do, in what sea, and which
+faults strike when (``config/scenarios/<name>.toml``), and the simulator's own settings
+(``config/hil.toml``)."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controller.config import CONFIG_DIR, RestoringConfig
+from controller.configfile import ConfigValueError, bounded, load_toml, parse_config
+from hil_sim.board_emulation import STREAMS, BoardConfig
+from hil_sim.disturbances import CurrentSettings, RandomWrenchSettings
+
+SCENARIO_DIR = CONFIG_DIR / "scenarios"
+HIL_CONFIG = CONFIG_DIR / "hil.toml"
+
+
+class FaultKind(enum.Enum):
+    """Faults a scenario can inject, each from ``start_s`` to ``end_s`` (s after start)."""
+
+    SENSOR_STOP = "sensor_stop"  # the stream sends nothing
+    SENSOR_FREEZE = "sensor_freeze"  # the stream repeats its last value
+    SERIAL_GARBAGE = "serial_garbage"  # random bytes on the line, ``bytes_per_s``
+    THRUSTER_FAIL = "thruster_fail"  # the propeller gives no thrust; the driver still answers
+    DRIVER_SILENT = "driver_silent"  # the driver sends nothing and ignores commands
+    DRIVER_FAULT = "driver_fault"  # the driver reports a hardware fault, motor stopped
+    CAN_SEND_ERRORS = "can_send_errors"  # the service's CAN sends fail
+    CURRENT_STEP = "current_step"  # the current changes by ``current_ned_mps``
+    BUOYANCY_CHANGE = "buoyancy_change"  # net buoyancy changes by ``buoyancy_N`` (+ = floats up)
+
+
+class Mode(enum.Enum):
+    """The mode the scenario arms the vehicle into."""
+
+    TRACK = "track"
+    DEPTH_HOLD = "depth_hold"
+    MANUAL = "manual"
+
+
+class ReferenceKind(enum.Enum):
+    WAYPOINTS = "waypoints"  # [[waypoints]] with minimum-jerk moves
+    PAPER_HEAVE = "paper_heave"  # z_d = 1 − cos(0.1πt) m from the arming time
+    HOLD = "hold"  # hold the initial pose
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    kind: FaultKind
+    start_s: float = bounded(ge=0.0)
+    end_s: float = bounded(1.0e9, ge=0.0)
+    stream: str = ""  # for SENSOR_*
+    node: int = bounded(0, ge=0, le=8)  # for THRUSTER_FAIL, DRIVER_*
+    bytes_per_s: float = bounded(0.0, ge=0.0)  # for SERIAL_GARBAGE
+    current_ned_mps: tuple[float, ...] = bounded((0.0, 0.0, 0.0), length=3)  # CURRENT_STEP
+    buoyancy_N: float = 0.0  # BUOYANCY_CHANGE
+
+    def __post_init__(self) -> None:
+        if self.end_s <= self.start_s:
+            raise ConfigValueError("end_s", "must be > start_s")
+        sensor = self.kind in (FaultKind.SENSOR_STOP, FaultKind.SENSOR_FREEZE)
+        if sensor and self.stream not in STREAMS:
+            raise ConfigValueError("stream", f"must be one of {list(STREAMS)}")
+        per_node = (FaultKind.THRUSTER_FAIL, FaultKind.DRIVER_SILENT, FaultKind.DRIVER_FAULT)
+        if self.kind in per_node and not 1 <= self.node <= 8:
+            raise ConfigValueError("node", "must be a thruster node id 1..8")
+        if self.kind is FaultKind.SERIAL_GARBAGE and self.bytes_per_s <= 0.0:
+            raise ConfigValueError("bytes_per_s", "must be > 0 for serial_garbage")
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.end_s
+
+
+@dataclass(frozen=True)
+class WaypointSpec:
+    time_s: float = bounded(ge=0.0)  # after arming
+    eta: tuple[float, ...] = bounded(length=6)  # m, rad
+
+
+@dataclass(frozen=True)
+class ExpectConfig:
+    """What the scenario's test asserts (bounds the runs must meet)."""
+
+    # per DOF, after ``settle_s``: RMS and max |truth − reference| (m, rad); inf: unchecked
+    rms_error: tuple[float, ...] = bounded((math.inf,) * 6, length=6, gt=0.0)
+    max_abs_error: tuple[float, ...] = bounded((math.inf,) * 6, length=6, gt=0.0)
+    settle_s: float = bounded(5.0, ge=0.0)  # s after arming before errors count
+    failsafes: tuple[str, ...] = ()  # failsafe names that must fire
+    failsafe_deadline_s: float = bounded(1.0, gt=0.0)  # after the fault's start_s
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """``config/scenarios/<name>.toml``."""
+
+    name: str
+    description: str
+    duration_s: float = bounded(gt=0.0, le=7200.0)
+    seed: int = bounded(1, ge=0)
+    arm_at_s: float = bounded(2.5, ge=0.0)  # surface pressure is captured before this
+    mode: Mode = Mode.TRACK
+    reference: ReferenceKind = ReferenceKind.WAYPOINTS
+    initial_eta: tuple[float, ...] = bounded((0.0,) * 6, length=6)
+    waypoints: tuple[WaypointSpec, ...] = ()
+    current: CurrentSettings = field(default_factory=CurrentSettings)
+    random_wrench: RandomWrenchSettings | None = None
+    faults: tuple[FaultSpec, ...] = ()
+    expect: ExpectConfig = field(default_factory=ExpectConfig)
+    controller_file: str = ""  # another vehicle TOML for the service (relative), "" = default
+
+    def __post_init__(self) -> None:
+        if self.reference is ReferenceKind.WAYPOINTS and not self.waypoints:
+            raise ConfigValueError("waypoints", "reference = 'waypoints' needs [[waypoints]]")
+        if self.arm_at_s >= self.duration_s:
+            raise ConfigValueError("arm_at_s", "must be < duration_s")
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    """``config/hil.toml``: the simulator's plant and board."""
+
+    physics_dt_s: float = bounded(0.001, gt=0.0, le=0.01)  # RK4 step of the plant, s
+    restoring: RestoringConfig = field(default_factory=RestoringConfig)  # overrides the vehicle's
+    board: BoardConfig = field(default_factory=BoardConfig)
+
+
+def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
+    p = Path(name_or_path)
+    if p.suffix != ".toml":
+        p = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not p.exists():
+        from controller.configfile import ConfigError
+
+        names = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
+        raise ConfigError(str(p), "", f"no such scenario (shipped: {', '.join(names)})")
+    return parse_config(ScenarioConfig, load_toml(p), str(p))
+
+
+def load_hil_config(path: str | Path = HIL_CONFIG) -> HilConfig:
+    p = Path(path)
+    return parse_config(HilConfig, load_toml(p), str(p))
+
+
+def scenario_names() -> list[str]:
+    return sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))

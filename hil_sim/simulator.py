@@ -1,0 +1,195 @@
+"""The vehicle, simulated: plant + sea + sensor board + thruster drivers + injected faults.
+
+:class:`HilSimulator` stands where the vehicle stands. Its board emulation writes the
+protocol's frames into a byte sink (the pseudo-terminal's master end); its driver
+emulation listens and answers on a python-can bus. The control service cannot tell it
+from the real vehicle. Time is passed in: :meth:`HilSimulator.step` advances one
+physics step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.config import SystemConfig
+from controller.kinematics import rzyx, thruster_matrix
+from firmware_iface.thruster_protocol import DriverFault
+from hil_sim.board_emulation import BoardEmulation
+from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
+from hil_sim.driver_emulation import DriverEmulation
+from hil_sim.plant import Plant, PlantParams
+from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig
+
+FloatArray = NDArray[np.float64]
+
+#: Injected serial garbage comes in one burst per period (s).
+GARBAGE_BURST_PERIOD_S = 0.1
+
+
+def plant_params(system: SystemConfig, hil: HilConfig) -> PlantParams:
+    """The plant from the vehicle config; restoring as ``hil.toml`` says (the controller
+    never knows it)."""
+    v = system.vehicle
+    params = PlantParams(
+        M=np.diag(v.mass_diag),
+        D_lin=np.array(v.damping_linear),
+        D_quad=np.array(v.damping_quadratic),
+    )
+    r = hil.restoring
+    if r.enabled:
+        params = params.with_restoring(r.weight_N, r.buoyancy_N, r.cg_m, r.cb_m)
+    return params
+
+
+class FaultyBus(can.BusABC):
+    """Wraps the service's CAN bus; ``send`` fails while ``failing()`` says so."""
+
+    def __init__(self, inner: can.BusABC, failing: Callable[[], bool]) -> None:
+        self._inner = inner
+        self._failing = failing
+        self.injected = 0
+        super().__init__(channel=getattr(inner, "channel_info", "faulty"))
+        self.channel_info = f"faulty:{getattr(inner, 'channel_info', '?')}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._failing():
+            self.injected += 1
+            raise can.CanOperationError("injected send error (HIL fault)")
+        self._inner.send(msg, timeout=timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self._inner.recv(timeout=timeout), False
+
+    def shutdown(self) -> None:
+        self._inner.shutdown()
+        super().shutdown()
+
+
+class HilSimulator:
+    """Plant, disturbances, board and drivers for one scenario."""
+
+    def __init__(
+        self,
+        system: SystemConfig,
+        hil: HilConfig,
+        scenario: ScenarioConfig,
+        board_sink: Callable[[bytes], object],
+        driver_bus: can.BusABC,
+    ) -> None:
+        self.system = system
+        self.hil = hil
+        self.scenario = scenario
+        self.base_params = plant_params(system, hil)
+        x0 = np.zeros(12)
+        x0[:6] = scenario.initial_eta
+        self.plant = Plant(self.base_params, x0)
+        self.dist = DisturbanceGenerator(
+            DisturbanceSettings(random_wrench=scenario.random_wrench, current=scenario.current),
+            scenario.seed,
+        )
+        self.board = BoardEmulation(hil.board, board_sink, scenario.seed + 1)
+        self.drivers = DriverEmulation(driver_bus, system.vehicle.thrusters)
+        th = system.vehicle.thrusters
+        self.B = thruster_matrix(np.array([t.position_m for t in th]),
+                                 np.array([t.direction for t in th]))  # fmt: skip
+        self.t = 0.0
+        self.x = self.plant.state
+        self.nu_dot = np.zeros(6)
+        self.tau = np.zeros(6)
+        self.buoyancy_extra_N = 0.0
+        self.current_extra = np.zeros(3)
+        self.can_send_failing = False
+        self._garbage_carry = 0.0
+        self._last_burst = -math.inf
+        self._faults = scenario.faults
+
+    @property
+    def eta(self) -> FloatArray:
+        return self.x[:6]
+
+    @property
+    def nu(self) -> FloatArray:
+        return self.x[6:]
+
+    def _apply_faults(self, t: float, dt: float) -> None:
+        b, d = self.board, self.drivers.faults
+        b.stopped.clear()
+        frozen_now: set[str] = set()
+        d.silent.clear()
+        d.dead.clear()
+        hw: dict[int, DriverFault] = {}
+        self.buoyancy_extra_N = 0.0
+        self.current_extra[:] = 0.0
+        self.can_send_failing = False
+        garbage_rate = 0.0
+        for f in self._faults:
+            if not f.active(t):
+                continue
+            k = f.kind
+            if k is FaultKind.SENSOR_STOP:
+                b.stopped.add(f.stream)
+            elif k is FaultKind.SENSOR_FREEZE:
+                frozen_now.add(f.stream)
+            elif k is FaultKind.SERIAL_GARBAGE:
+                garbage_rate += f.bytes_per_s
+            elif k is FaultKind.THRUSTER_FAIL:
+                d.dead.add(f.node)
+            elif k is FaultKind.DRIVER_SILENT:
+                d.silent.add(f.node)
+            elif k is FaultKind.DRIVER_FAULT:
+                hw[f.node] = DriverFault.HARDWARE
+            elif k is FaultKind.CAN_SEND_ERRORS:
+                self.can_send_failing = True
+            elif k is FaultKind.CURRENT_STEP:
+                self.current_extra += np.array(f.current_ned_mps)
+            elif k is FaultKind.BUOYANCY_CHANGE:
+                self.buoyancy_extra_N += f.buoyancy_N
+        for s in list(b.frozen):
+            if s not in frozen_now:
+                del b.frozen[s]
+        for s in frozen_now:
+            b.frozen.setdefault(s, None)
+        for node, gate in self.drivers.gates.items():  # faults that ended are cleared
+            if node not in hw and gate.faults & DriverFault.HARDWARE:
+                gate.clear_fault(DriverFault.HARDWARE)
+        d.hardware = hw
+        if garbage_rate > 0.0:
+            # in bursts every GARBAGE_BURST_PERIOD_S: a burst costs the frame it runs into
+            self._garbage_carry += garbage_rate * dt
+            if t - self._last_burst >= GARBAGE_BURST_PERIOD_S:
+                self._last_burst = t
+                n = int(self._garbage_carry)
+                self._garbage_carry -= n
+                if n:
+                    b.send_garbage(n)
+
+    def step(self, dt: float) -> None:
+        """One physics step of ``dt`` (s): drivers → thrust → plant → board."""
+        t = self.t
+        self._apply_faults(t, dt)
+        thrust = self.drivers.step(t, dt)
+        np.dot(self.B, thrust, out=self.tau)
+        eta = self.x[:6]
+        p = self.dist.sample(t, dt, eta[3:])
+        if self.buoyancy_extra_N:
+            # net buoyancy ΔB pulls up (−z in NED); the paper's P is subtracted from τ
+            R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
+            p[:3] -= R.T @ np.array([0.0, 0.0, -self.buoyancy_extra_N])
+        current = self.dist.current_ned(t) + self.current_extra
+        nu_old = self.x[6:].copy()
+        self.x = self.plant.step(t, dt, self.tau, p, current)
+        self.nu_dot[:] = (self.x[6:] - nu_old) / dt
+        self.t = t + dt
+        self.board.step(self.t, self.x[:6], self.x[6:], self.nu_dot)
+
+    @property
+    def depth_m(self) -> float:
+        return float(self.x[2])
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.x).all()) and math.isfinite(self.t)

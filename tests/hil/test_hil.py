@@ -1,0 +1,126 @@
+"""The HIL simulator and the real service over a real pty and a python-can bus, in lockstep:
+every shipped scenario meets the bounds it states, failsafes fire within their deadlines,
+nothing non-finite reaches the bus, and the paper scenario agrees with the offline run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from controller.config import load_system_config
+from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
+from hil_sim.demo import run_demo
+from hil_sim.paper import load_paper_case, run_case
+from hil_sim.scenario import load_scenario, scenario_names
+
+DOFS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _bus_commands(path: Path) -> list[ThrusterCommand]:
+    dec = ThrusterBusDecoder()
+    out = []
+    for msg in can.LogReader(str(path)):
+        if msg.arbitration_id in (CMD_A_ID, CMD_B_ID):
+            c = dec.decode(msg.arbitration_id, bytes(msg.data))
+            assert isinstance(c, ThrusterCommand), "a command frame on the bus did not decode"
+            out.append(c)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict, Path]]:
+    res = {}
+    for name in scenario_names():
+        out = tmp_path_factory.mktemp(name)
+        res[name] = (run_demo(name, out, lockstep=True, plots=(name == "default"),
+                              progress=False), out)  # fmt: skip
+    return res
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_scenario_meets_its_stated_bounds(runs: dict, name: str) -> None:
+    s, out = runs[name]
+    sc = load_scenario(name)
+    for i, dof in enumerate(DOFS):
+        d = s["dof"][dof]
+        assert d["controlled"], (name, dof)
+        assert d["rms_error"] <= sc.expect.rms_error[i], (name, dof, d)
+        assert d["max_abs_error"] <= sc.expect.max_abs_error[i], (name, dof, d)
+    assert s["command_all_finite"]
+    assert s["peak_thruster_force_N"] <= 49.0 + 1e-6
+    assert s["run_record_dropped"] == 0 and s["run_record_rows"] > 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("scenario", "duration_s", "dof", "peak_thruster_force_N", "loop_lateness_us_p99",
+                "failsafe_events"):  # fmt: skip
+        assert key in summary
+
+
+@pytest.mark.parametrize("name", [n for n in scenario_names() if load_scenario(n).expect.failsafes])
+def test_fault_failsafe_fires_within_its_deadline_and_clears(runs: dict, name: str) -> None:
+    s, _ = runs[name]
+    sc = load_scenario(name)
+    for fs_name in sc.expect.failsafes:
+        raised = [e for e in s["failsafe_events"] if e["failsafe"] == fs_name and e["active"]]
+        assert raised, (name, fs_name, s["failsafe_events"])
+        # the fault that caused it: the latest to start before the failsafe was raised
+        fault_start = max(f.start_s for f in sc.faults if f.start_s <= raised[0]["t"])
+        delay = raised[0]["t"] - fault_start
+        assert 0.0 <= delay <= sc.expect.failsafe_deadline_s, (name, fs_name, delay)
+        cleared = [e for e in s["failsafe_events"] if e["failsafe"] == fs_name and not e["active"]]
+        assert cleared and cleared[0]["t"] > raised[0]["t"]
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_nothing_non_finite_or_out_of_range_on_the_bus(runs: dict, name: str) -> None:
+    _, out = runs[name]
+    cmds = _bus_commands(out / "can.log")
+    assert len(cmds) > 1000
+    cfg = load_system_config()
+    n_max = max(t.max_speed_rps for t in cfg.vehicle.thrusters)
+    for c in cmds:
+        assert all(math.isfinite(v) and abs(v) <= n_max + 0.05 for v in c.speeds_rps)
+
+
+def test_sensor_loss_makes_the_vehicle_neutral_while_depth_is_lost(runs: dict) -> None:
+    s, out = runs["sensor_loss"]
+    raised = next(e for e in s["failsafe_events"] if e["failsafe"] == "depth" and e["active"])
+    cleared = next(e for e in s["failsafe_events"] if e["failsafe"] == "depth" and not e["active"])
+    rec = np.genfromtxt(out / "run.csv", delimiter=",", names=True)
+    t0 = rec["t"][0]  # lockstep: the service's clock is the simulator's
+    during = (rec["t"] > raised["t"] + 0.02) & (rec["t"] < cleared["t"] - 0.02)
+    assert during.sum() > 100
+    speeds = np.column_stack([rec[f"speed_T{i + 1}"] for i in range(8)])
+    assert (speeds[during] == 0.0).all()
+    assert t0 >= 0.0
+    assert s["serial_decoder"]["crc"] + s["serial_decoder"]["cobs"] + \
+        s["serial_decoder"]["length"] > 0  # the garbage bursts were seen and counted
+
+
+def test_paper_scenario_agrees_with_the_offline_run(runs: dict) -> None:
+    """Same controller gains (the vehicle's), the paper's reference and disturbances: the HIL
+    run (sensors, estimator, rotors, 200 Hz, restoring) against the offline run on true
+    states. Stated tolerance: heave RMS within 2.5 cm of each other."""
+    s, _ = runs["paper_heave"]
+    sysconf = load_system_config()
+    case = load_paper_case("rafsmc")
+    case = dataclasses.replace(
+        case, controller=sysconf.controller, system=sysconf,
+        simulation=dataclasses.replace(case.simulation, dt_s=1.0 / sysconf.service.rate_hz),
+    )  # fmt: skip
+    offline = run_case(case, "saturated").metrics()["heave_rms_m"]
+    hil = s["dof"]["z"]["rms_error"]
+    assert abs(hil - offline) <= 0.025, (hil, offline)
+    assert hil < 0.08
+
+
+def test_plots_are_written(runs: dict) -> None:
+    _, out = runs["default"]
+    for name in ("tracking.png", "thrusters.png", "controller.png", "lateness.png"):
+        p = out / name
+        assert p.read_bytes()[:4] == b"\x89PNG" and p.stat().st_size > 10_000
