@@ -131,6 +131,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         bus = LoggingBus(bus, can_log, clock.now)
     link = CanLink(bus=bus, send_timeout_s=cfg.can.send_timeout_s)
     service = ControlService(cfg, board, link, clock, recorder=recorder, notifier=SdNotifier())
+    bridge = None
+    if cfg.mavlink.enabled:
+        from controller.mavlink_gcs import MavlinkBridge, MavlinkLinkError
+
+        bridge = MavlinkBridge(service, cfg.mavlink)
+        try:
+            bridge.start()
+        except MavlinkLinkError as exc:
+            link.shutdown()
+            board.close()
+            raise LinkError(str(exc)) from exc
+        log.info("MAVLink: %s (system %d)", cfg.mavlink.address, cfg.mavlink.source_system)
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -152,6 +164,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         service.run(stop, duration_s=args.duration)
     finally:
+        if bridge is not None:
+            bridge.close()
         f = service.stats.snapshot()
         log.info("loop figures: %s", f.as_dict())
         link.shutdown()

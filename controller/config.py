@@ -22,6 +22,7 @@ from controller.configfile import (
 )
 from controller.dof import DOF_NAMES, N_DOF
 from controller.estimation import EstimatorConfig
+from controller.mavlink_config import MavlinkConfig
 from controller.references import SetpointConfig
 
 #: The repository's ``config/`` folder (the project runs from a checkout or an editable install).
@@ -327,6 +328,7 @@ class SystemConfig:
     records: RecordsConfig = RecordsConfig()
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     setpoint: SetpointConfig = field(default_factory=SetpointConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
 
 
 def load_system_config(path: str | Path = DEFAULT_VEHICLE_CONFIG) -> SystemConfig:

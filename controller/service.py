@@ -75,6 +75,8 @@ REOPEN_PERIOD_S = 1.0
 HEARTBEAT_PERIOD_S = 0.1
 #: Consecutive failed command sends before the CAN_SEND failsafe is raised.
 CAN_FAIL_LIMIT = 3
+#: Commands waiting for the loop at most (a stalled loop must not grow a queue).
+MAX_QUEUED_COMMANDS = 64
 #: A driver WATCHDOG is answered with one disarmed cycle at most this often.
 RESYNC_PERIOD_S = 0.5
 
@@ -189,6 +191,7 @@ class ControlService:
         self.armed_on_bus = False
         self._available = np.ones(len(node_ids), dtype=bool)
         self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
+        self.commands_refused = 0
         self._last_heartbeat = -math.inf
         self._last_resync = -math.inf
         self._send_failures = 0
@@ -215,8 +218,15 @@ class ControlService:
     # ------------------------------------------------------------------ commands (any thread)
 
     def submit(self, fn: Callable[[float], T]) -> Future[T]:
-        """Queue ``fn(t)`` to run at the start of the next cycle, on the loop's thread."""
+        """Queue ``fn(t)`` to run at the start of the next cycle, on the loop's thread.
+
+        At most :data:`MAX_QUEUED_COMMANDS` wait; beyond that the future fails at once.
+        """
         fut: Future[T] = Future()
+        if len(self._commands) >= MAX_QUEUED_COMMANDS:
+            self.commands_refused += 1
+            fut.set_exception(RuntimeError("command queue full: the loop is not running"))
+            return fut
         self._commands.append((fn, fut))
         return fut
 
@@ -277,7 +287,8 @@ class ControlService:
             try:
                 dur = ref.set_target(t, np.asarray(eta, dtype=float), mask)
             except SetpointOutOfBoundsError as exc:
-                return CommandResult(False, f"target refused: {exc}", ResultCode.DENIED_BAD_REQUEST)
+                why = str(exc).removeprefix("setpoint refused: ")
+                return CommandResult(False, f"target refused: {why}", ResultCode.DENIED_BAD_REQUEST)
             return CommandResult(
                 True, f"target accepted, arrival in {dur:.1f} s", ResultCode.ACCEPTED
             )
@@ -326,6 +337,8 @@ class ControlService:
     def _run_commands(self, t: float) -> None:
         while self._commands:
             fn, fut = self._commands.popleft()
+            if not fut.set_running_or_notify_cancel():
+                continue  # cancelled by its sender
             try:
                 fut.set_result(fn(t))
             except Exception as exc:  # a command must never take the loop down

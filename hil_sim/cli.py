@@ -62,8 +62,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"rov-hil demo: scenario {sc.name} ({sc.description}), {dur:g} s, {clock}; "
           f"service and simulator in one process over a pty and a virtual CAN bus -> {out}",
           file=sys.stderr, flush=True)  # fmt: skip
+    mav = False if args.no_mavlink else None
     summary = run_demo(args.scenario, out, lockstep=args.lockstep, duration_s=args.duration,
-                       plots=not args.no_plots)  # fmt: skip
+                       plots=not args.no_plots, mavlink=mav)  # fmt: skip
     print(format_summary(summary))
     print(f"\nwritten: {out}/summary.json, run.csv, can.log"
           + (", tracking.png, thrusters.png, controller.png, lateness.png"
@@ -151,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", help="output folder (default: runs/<UTC timestamp>)")
     d.add_argument("--can", help="python-can INTERFACE:CHANNEL; not virtual: separate processes")
     d.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    d.add_argument("--no-mavlink", action="store_true", help="no telemetry to a ground station "
+                   "(default: udpout 127.0.0.1:14550 in real time)")  # fmt: skip
     d.set_defaults(func=_cmd_demo)
     v = sub.add_parser("serve", help="the simulator alone, in real time, for a separate service")
     v.add_argument("--scenario", default="default")

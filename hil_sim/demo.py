@@ -135,6 +135,7 @@ class HilRun:
         hil: HilConfig | None = None,
         progress: bool = True,
         can_log: bool = True,
+        mavlink: bool | None = None,
     ) -> None:
         self.sc = scenario
         self.duration = duration_s if duration_s is not None else scenario.duration_s
@@ -181,6 +182,14 @@ class HilRun:
                                            "lateness": 1, "armed": 1})  # fmt: skip
         self.truth = Trace.empty(cap, {"eta": 6, "thrust": 8, "rotor": 8})
         self.events: list[FailsafeEvent | ModeEvent] = []
+        # telemetry to a ground station on this machine (real time only: a GCS cannot make
+        # sense of a lockstep clock running many times faster than the wall)
+        self.bridge = None
+        if (mavlink if mavlink is not None else not lockstep) and self.system.mavlink.enabled:
+            from controller.mavlink_gcs import MavlinkBridge
+
+            self.bridge = MavlinkBridge(self.service, self.system.mavlink)
+            self.bridge.start()
         self.service.cycle_hooks.append(self._on_cycle)
         self.service.event_hooks.append(self.events.append)
         self.armed_at = math.nan
@@ -333,6 +342,8 @@ class HilRun:
             raise sim_err[0]
 
     def close(self) -> None:
+        if self.bridge is not None:
+            self.bridge.close()
         self.service.shutdown()
         self.can.shutdown()
         self.driver_bus.shutdown()
@@ -367,10 +378,12 @@ def run_demo(
     duration_s: float | None = None,
     plots: bool = True,
     progress: bool = True,
+    mavlink: bool | None = None,
 ) -> dict[str, Any]:
     sc = load_scenario(scenario)
     out = out_dir or default_out_dir()
-    run = HilRun(sc, out, lockstep=lockstep, duration_s=duration_s, progress=progress)
+    run = HilRun(sc, out, lockstep=lockstep, duration_s=duration_s, progress=progress,
+                 mavlink=mavlink)  # fmt: skip
     summary = run.run()
     if plots:
         from hil_sim.demo_plots import write_demo_plots
