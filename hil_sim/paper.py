@@ -35,7 +35,7 @@ from controller.configfile import bounded, load_toml, parse_config
 from controller.kinematics import jacobian_into, jacobian_transpose_into
 from controller.laws import make_control_law
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
-from hil_sim.plant import Plant, PlantParams
+from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
 
 FloatArray = NDArray[np.float64]
 
@@ -105,17 +105,8 @@ def load_paper_case(name_or_path: str | Path) -> PaperCase:
 
 
 def plant_params_from(system: SystemConfig) -> PlantParams:
-    """Plant parameters from the vehicle config (restoring as configured)."""
-    v = system.vehicle
-    params = PlantParams(
-        M=np.diag(v.mass_diag),
-        D_lin=np.array(v.damping_linear),
-        D_quad=np.array(v.damping_quadratic),
-    )
-    r = v.restoring
-    if r.enabled:
-        params = params.with_restoring(r.weight_N, r.buoyancy_N, r.cg_m, r.cb_m)
-    return params
+    """Plant parameters from the vehicle config, restoring as the vehicle file says."""
+    return vehicle_plant_params(system.vehicle, system.vehicle.restoring)
 
 
 @dataclass

@@ -51,6 +51,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from controller.config import RestoringConfig, VehicleConfig
 from controller.kinematics import (
     COS_THETA_MIN,
     STATUS_EULER_SINGULAR,
@@ -747,6 +748,21 @@ class Plant:
         self._x, self._x_next = self._x_next, self._x
         self._t = float(t) + float(dt)
         return self._x.copy()
+
+
+def vehicle_plant_params(vehicle: VehicleConfig, restoring: RestoringConfig) -> PlantParams:
+    """:class:`PlantParams` from a vehicle config (diagonal M, linear + quadratic damping),
+    with ``restoring`` (W, B, r_g, r_b) when it is enabled."""
+    params = PlantParams(
+        M=np.diag(vehicle.mass_diag),
+        D_lin=np.array(vehicle.damping_linear),
+        D_quad=np.array(vehicle.damping_quadratic),
+    )
+    if restoring.enabled:
+        params = params.with_restoring(
+            restoring.weight_N, restoring.buoyancy_N, restoring.cg_m, restoring.cb_m
+        )
+    return params
 
 
 def plant_step_us_median(n: int = 20000) -> float:

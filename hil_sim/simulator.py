@@ -22,7 +22,7 @@ from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
 from hil_sim.driver_emulation import DriverEmulation
-from hil_sim.plant import Plant, PlantParams
+from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
 from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig
 
 FloatArray = NDArray[np.float64]
@@ -34,16 +34,7 @@ GARBAGE_BURST_PERIOD_S = 0.1
 def plant_params(system: SystemConfig, hil: HilConfig) -> PlantParams:
     """The plant from the vehicle config; restoring as ``hil.toml`` says (the controller
     never knows it)."""
-    v = system.vehicle
-    params = PlantParams(
-        M=np.diag(v.mass_diag),
-        D_lin=np.array(v.damping_linear),
-        D_quad=np.array(v.damping_quadratic),
-    )
-    r = hil.restoring
-    if r.enabled:
-        params = params.with_restoring(r.weight_N, r.buoyancy_N, r.cg_m, r.cb_m)
-    return params
+    return vehicle_plant_params(system.vehicle, hil.restoring)
 
 
 class FaultyBus(can.BusABC):

@@ -13,6 +13,7 @@ import termios
 import time
 import tty
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 import numpy as np
@@ -104,7 +105,7 @@ class Truth:
 class Harness:
     """Service + board + drivers, advanced in lockstep by :meth:`step`."""
 
-    def __init__(self, cfg: SystemConfig | None = None, **service_overrides: object) -> None:
+    def __init__(self, cfg: SystemConfig | None = None, **service_overrides: Any) -> None:
         base = cfg or load_system_config()
         channel = f"svc-{os.getpid()}-{next(_ids)}"
         svc_cfg = dataclasses.replace(
