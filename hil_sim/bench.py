@@ -14,10 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
+import shlex
+import shutil
+import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +31,8 @@ from controller.allocation import ThrustAllocator
 from controller.config import load_system_config
 from controller.kinematics import jacobian_transpose_into
 from controller.laws import make_control_law
+
+ROOT = Path(__file__).resolve().parents[1]  # the clone: config/, tests/
 
 
 def controller_step_us_median(n: int = 20000, warmup: int = 2000) -> float:
@@ -78,57 +85,437 @@ def _serial(seconds: float) -> float:
     return serial_decode_mbps(seconds)
 
 
-#: (key, what, unit, target text, function of quick flag)
-FIGURES: list[tuple[str, str, str, str, Callable[[bool], float], Callable[[bool], str]]] = [
-    ("plant_step_us_median", "one RK4 step of the 6-DOF plant", "µs", "≤ 15",
-     lambda q: _plant(2000 if q else 50000), lambda q: f"{2000 if q else 50000} steps"),
-    ("controller_step_us_median", "RAFSMC 6 DOF + Jᵀ + allocation + force→speed", "µs",
-     "≤ 100 (aim 50)", lambda q: controller_step_us_median(2000 if q else 50000, 500 if q else
-                                                           5000),
-     lambda q: f"{2000 if q else 50000} steps"),
-    ("serial_decode_MBps", "sans-I/O serial decoder throughput", "MB/s", "≥ 10",
-     lambda q: _serial(0.2 if q else 2.0), lambda q: f"{0.2 if q else 2.0} s of frames"),
-]  # fmt: skip
+def _percentiles(samples_ns: np.ndarray) -> tuple[float, float]:
+    p50, p99 = np.percentile(samples_ns, [50, 99])
+    return float(p50) / 1e3, float(p99) / 1e3
 
 
-def run(quick: bool) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    reps: dict[str, str] = {}
-    for key, _what, _unit, _target, fn, rep in FIGURES:
-        try:
-            out[key] = round(float(fn(quick)), 3)
-        except ImportError as exc:  # a component not built yet
-            out[key] = math.nan
-            reps[key] = f"unavailable: {exc}"
-            continue
-        reps[key] = rep(quick)
-    out["repetitions"] = reps
-    out["machine"] = {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "cpu_count": _cpu_count(),
-        "numpy": np.__version__,
-    }
-    out["quick"] = quick
+def _harness_class() -> Any:
+    """tests/service/harness.py (the clone's tests folder, not an installed package)."""
+    try:
+        from tests.service.harness import Harness
+    except ImportError:
+        sys.path.insert(0, str(ROOT))
+        from tests.service.harness import Harness
+    return Harness
+
+
+# ---------------------------------------------------------------------- the service cycle
+
+
+def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
+    """ControlService.cycle() in the lockstep harness, armed in TRACK (µs: p50, p99).
+
+    The harness: a scripted board on a real pty (attitude, accel, position at 100 Hz,
+    pressure, heading at 50 Hz), emulated drivers and a sniffer on a python-can
+    ``virtual`` bus, the service on a stepped clock at its 200 Hz. Only the cycle call
+    is timed; the board's writes, the pty hand-over, the drivers and the sniffer are not.
+    """
+    harness = _harness_class()()
+    try:
+        h = harness
+        h.settle(1.0)
+        h.arm("track")
+        svc = h.service
+        dt = svc.dt
+        every = max(1, round(svc.rate_hz / 100.0))
+        samples = np.empty(n)
+        clock = time.perf_counter_ns
+        for i in range(warmup + n):
+            t = h.clock.t
+            before = h.board.written
+            if h.cycles % every == 0:
+                h._board_frames(t)
+                h.k += 1
+            h.cycles += 1
+            if h.board.written > before:
+                h._wait_delivered()
+            t0 = clock()
+            svc.cycle()
+            t1 = clock()
+            if i >= warmup:
+                samples[i - warmup] = t1 - t0
+            h.drivers.step(t, dt)
+            h._sniff(t)
+            h.clock.t = t + dt
+        assert svc.modes.armed, "the service disarmed during the benchmark"
+        p50, p99 = _percentiles(samples)
+        return {"cycle_us_median": p50, "cycle_us_p99": p99}
+    finally:
+        h.close()
+
+
+def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
+    """Board frame written on the pty → THR_CMD_B received on the bus, within one cycle.
+
+    Per repetition: the board's attitude + accel frames are written on the pty's master
+    end (t0), the test waits with ``select`` until the service's end is readable, calls
+    ``ControlService.cycle()`` and blocks on the sniffer bus until THR_CMD_B arrives
+    (t1). t1 − t0 is the software path frame → estimate → control → CAN frame out; it
+    does not include waiting for the next cycle of the periodic loop (up to one period).
+    """
+    import select
+
+    from firmware_iface.board_protocol import Accel, Attitude
+    from firmware_iface.thruster_protocol import CMD_B_ID
+
+    h = _harness_class()()
+    try:
+        h.settle(1.0)
+        h.arm("track")
+        svc = h.service
+        dt = svc.dt
+        samples = np.empty(n)
+        clock = time.perf_counter_ns
+        slave = h.board.slave
+        for i in range(warmup + n):
+            t = h.clock.t
+            h._sniff(t)  # the bus is empty before the frame goes out
+            t0 = clock()
+            h.board.send(Attitude(0.001 * (i % 7), 0.0), t)
+            h.board.send(Accel(0.0, 0.0, -9.80665), t)
+            select.select([slave], [], [], 0.5)
+            svc.cycle()
+            while True:
+                m = h.sniffer.recv(timeout=0.5)
+                if m is None:
+                    raise RuntimeError("no THR_CMD_B after the cycle")
+                if m.arbitration_id == CMD_B_ID:
+                    break
+            t1 = clock()
+            if i >= warmup:
+                samples[i - warmup] = t1 - t0
+            if i % 2 == 0:  # pressure and heading at 50 Hz keep every stream fresh
+                h.truth.send["attitude"] = h.truth.send["accel"] = False
+                h._board_frames(t)
+                h.truth.send["attitude"] = h.truth.send["accel"] = True
+                h.k += 1
+            h.drivers.step(t, dt)
+            h.clock.t = t + dt
+        assert svc.modes.armed, "the service disarmed during the benchmark"
+        p50, p99 = _percentiles(samples)
+        return {"frame_to_can_us_median": p50, "frame_to_can_us_p99": p99}
+    finally:
+        h.close()
+
+
+# ---------------------------------------------------------------------- lockstep HIL
+
+
+def lockstep_factor(duration_s: float) -> dict[str, float]:
+    """Simulated s per wall s: HilRun(lockstep=True), default scenario, no CAN log."""
+    import tempfile
+
+    from hil_sim.demo import HilRun
+    from hil_sim.scenario import load_scenario
+
+    sc = load_scenario("default")
+    with tempfile.TemporaryDirectory(prefix="rov-bench-") as d:
+        r = HilRun(sc, Path(d), lockstep=True, duration_s=duration_s, progress=False,
+                   can_log=False)  # fmt: skip
+        t0 = time.perf_counter()
+        r.run()
+        wall = time.perf_counter() - t0
+    if not r.service.modes.armed:
+        raise RuntimeError("lockstep run never armed")
+    return {"lockstep_realtime_factor": duration_s / wall}
+
+
+# ---------------------------------------------------------------------- real-time loop
+
+NETNS_SETUP = ("ip link set lo up && ip link set lo multicast on && "
+               "ip route add 224.0.0.0/4 dev lo && ")  # fmt: skip
+MCAST_GROUP = "239.74.163.7"
+
+
+def realtime_loop(rates: tuple[int, ...], seconds: float) -> dict[str, Any]:
+    """The real-time loop at each rate; the simulator in its own process if possible.
+
+    With ``unshare`` and root: a child in a loopback-only network namespace runs the
+    service, ``rov-hil serve`` another process, on ``udp_multicast`` (mode "process").
+    Otherwise the simulator is a thread of the service's process on ``virtual``
+    (mode "thread": the two share the GIL).
+    """
+    args = json.dumps({"rates": list(rates), "seconds": seconds})
+    child = f"{shlex.quote(sys.executable)} -m hil_sim.bench --rt-child {shlex.quote(args)}"
+    if shutil.which("unshare") and shutil.which("ip") and os.geteuid() == 0:
+        cmd = ["unshare", "-n", "sh", "-c", NETNS_SETUP + child + " --rt-mode process"]
+    else:
+        cmd = [*shlex.split(child), "--rt-mode", "thread"]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
+                       timeout=60 + 3 * seconds * len(rates))  # fmt: skip
+    if r.returncode != 0:
+        raise RuntimeError(f"real-time child failed: {r.stderr[-2000:]}")
+    res: dict[str, Any] = json.loads(r.stdout.strip().splitlines()[-1])
+    return res
+
+
+def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
+    """In the child: the simulator (process or thread), then the service at each rate."""
+    import dataclasses
+    import resource
+    import tempfile
+    import threading
+
+    from controller.modes import VehicleMode
+    from controller.realtime import MonotonicClock, tune_process
+    from controller.service import ControlService
+    from firmware_iface.can_link import CanLink
+    from firmware_iface.serial_link import SerialLink
+    from hil_sim.demo import make_reference, service_config
+    from hil_sim.scenario import load_scenario
+
+    sc = load_scenario("default")
+    base = service_config(load_system_config(), sc)
+    total = len(rates) * (seconds + 4.0) + 10.0
+    tmp = Path(tempfile.mkdtemp(prefix="rov-bench-rt-"))
+    link = tmp / "board"
+    proc: subprocess.Popen[str] | None = None
+    sim_stop = threading.Event()
+    if mode == "process":
+        iface, channel = "udp_multicast", MCAST_GROUP
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
+             "--can", f"{iface}:{channel}", "--pty-link", str(link), "--duration", str(total)],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT,
+        )  # fmt: skip
+        assert proc.stdout is not None
+        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
+    else:
+        from hil_sim.serve import serve
+
+        iface, channel = "virtual", f"bench-rt-{os.getpid()}"
+        ready = threading.Event()
+        threading.Thread(target=serve, args=("default", iface, channel),
+                         kwargs={"pty_link": link, "duration_s": total, "ready": ready,
+                                 "stop": sim_stop}, daemon=True).start()  # fmt: skip
+        ready.wait(30.0)
+    out: dict[str, Any] = {"mode": mode}
+    try:
+        for rate in rates:
+            cfg = dataclasses.replace(
+                base,
+                service=dataclasses.replace(base.service, rate_hz=float(rate)),
+                can=dataclasses.replace(base.can, interface=iface, channel=channel),
+            )
+            out.update(_rt_one(cfg, str(link), rate, seconds, sc, VehicleMode.TRACK,
+                               make_reference, MonotonicClock, tune_process, ControlService,
+                               CanLink, SerialLink))  # fmt: skip
+    finally:
+        sim_stop.set()
+        if proc is not None:
+            proc.terminate()
+            proc.wait(10.0)
+    out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
 
-def _cpu_count() -> int:
-    import os
+def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
+            make_reference: Any, clock_cls: Any, tune_process: Any, service_cls: Any,
+            can_cls: Any, serial_cls: Any) -> dict[str, float]:  # fmt: skip
+    """One service at ``rate``: armed in TRACK, then ``seconds`` of figures (armed only)."""
+    import threading
 
+    import can
+
+    serial = serial_cls(pty, cfg.serial.baudrate)
+    bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel)
+    link = can_cls(bus=bus, send_timeout_s=cfg.can.send_timeout_s)
+    clock = clock_cls()
+    svc = service_cls(cfg, serial, link, clock)
+    cap = int(seconds * rate) + 10
+    lateness = np.empty(cap)
+    cycle_us = np.empty(cap)
+    mono = time.monotonic
+    state: dict[str, int] = {"n": 0, "missed0": 0}
+    stop = threading.Event()
+
+    def hook(t: float) -> None:
+        if not svc.modes.armed:
+            return
+        n = state["n"]
+        if n == 0:
+            state["missed0"] = svc.stats.missed_deadlines
+        if n < cap:
+            lateness[n] = svc.last_lateness_us
+            cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
+            state["n"] = n + 1
+        else:
+            stop.set()
+
+    svc.cycle_hooks.append(hook)
+
+    def arm() -> None:
+        time.sleep(0.6)  # surface capture (0.5 s window) and drivers answering
+        for _ in range(60):
+            res = svc.request_arm(mode).result(timeout=2.0)
+            if res.accepted:
+                ref = make_reference(sc, clock.now())
+                if ref is not None:
+                    svc.set_reference(ref)
+                return
+            time.sleep(0.1)
+        stop.set()
+
+    threading.Thread(target=arm, daemon=True).start()
+    tune_process()
+    try:
+        svc.run(stop, duration_s=seconds + 12.0)
+    finally:
+        link.shutdown()
+        serial.close()
+    n = int(state["n"])
+    if n < cap // 2:
+        raise RuntimeError(f"{rate} Hz: armed for only {n} cycles")
+    lat = lateness[:n]
+    sfx = f"{rate}hz"
+    return {
+        f"loop_lateness_us_p50_{sfx}": float(np.percentile(lat, 50)),
+        f"loop_lateness_us_p99_{sfx}": float(np.percentile(lat, 99)),
+        f"loop_lateness_us_max_{sfx}": float(lat.max()),
+        f"loop_missed_cycles_{sfx}": float(svc.stats.missed_deadlines - state["missed0"]),
+        f"loop_cycle_us_p50_{sfx}": float(np.percentile(cycle_us[:n], 50)),
+        f"loop_cycle_us_p99_{sfx}": float(np.percentile(cycle_us[:n], 99)),
+        f"loop_cycles_{sfx}": float(n),
+    }
+
+
+RATES = (200, 500, 1000)
+
+#: (key, what, unit, target text) of the table, in order
+KEYS: list[tuple[str, str, str, str]] = [
+    ("plant_step_us_median", "one RK4 step of the 6-DOF plant", "µs", "≤ 15"),
+    ("controller_step_us_median", "RAFSMC 6 DOF + Jᵀ + allocation + force→speed", "µs",
+     "≤ 100"),
+    ("cycle_us_median", "ControlService.cycle(), harness, TRACK", "µs", "≤ 150"),
+    ("cycle_us_p99", "ControlService.cycle(), harness, TRACK", "µs", "≤ 400"),
+    ("serial_decode_MBps", "sans-I/O serial decoder throughput", "MB/s", "≥ 10"),
+    ("frame_to_can_us_median", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
+     "report"),
+    ("frame_to_can_us_p99", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
+     "≤ 1000"),
+    *[item for r in RATES for item in (
+        (f"loop_lateness_us_p50_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
+         "report"),
+        (f"loop_lateness_us_p99_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
+         "≤ 250"),
+        (f"loop_lateness_us_max_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
+         "report"),
+        (f"loop_missed_cycles_{r}hz", f"deadlines skipped by overruns, {r} Hz", "", "0"),
+        (f"loop_cycle_us_p50_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
+         "report"),
+        (f"loop_cycle_us_p99_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
+         "report"),
+    )],
+    ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
+     "≥ 20"),
+    ("peak_rss_MiB", "the service process's peak RSS (real-time runs)", "MiB", "report"),
+]  # fmt: skip
+
+Counts = dict[str, Any]
+
+
+def _counts(quick: bool) -> Counts:
+    """Repetitions per group (each after its warm-up)."""
+    if quick:
+        return {"plant": 2000, "controller": 2000, "controller_warmup": 500, "cycle": 300,
+                "cycle_warmup": 100, "frame": 200, "frame_warmup": 50, "serial_s": 0.2,
+                "rt_s": 1.0, "lockstep_s": 4.0}  # fmt: skip
+    return {"plant": 50000, "controller": 50000, "controller_warmup": 5000, "cycle": 6000,
+            "cycle_warmup": 400, "frame": 3000, "frame_warmup": 200, "serial_s": 2.0,
+            "rt_s": 10.0, "lockstep_s": 30.0}  # fmt: skip
+
+
+def _rt_text(c: Counts) -> str:
+    cycles = ", ".join(f"{c['rt_s'] * r:.0f}" for r in RATES)
+    return f"{c['rt_s']:g} s armed per rate ({cycles} cycles at {RATES} Hz)"
+
+
+#: (name, function of the counts → {key: value}, repetition text, keys it gives)
+GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], str],
+                   tuple[str, ...]]] = [
+    ("plant", lambda c: {"plant_step_us_median": _plant(c["plant"])},
+     lambda c: f"{c['plant']} steps", ("plant_step_us_median",)),
+    ("controller", lambda c: {"controller_step_us_median": controller_step_us_median(
+        c["controller"], c["controller_warmup"])},
+     lambda c: f"{c['controller']} steps after {c['controller_warmup']}",
+     ("controller_step_us_median",)),
+    ("cycle", lambda c: service_cycle_us(c["cycle"], c["cycle_warmup"]),
+     lambda c: f"{c['cycle']} cycles at 200 Hz, armed, after {c['cycle_warmup']}",
+     ("cycle_us_median", "cycle_us_p99")),
+    ("serial", lambda c: {"serial_decode_MBps": _serial(c["serial_s"])},
+     lambda c: f"{c['serial_s']} s of frames", ("serial_decode_MBps",)),
+    ("frame_to_can", lambda c: frame_to_can_us(c["frame"], c["frame_warmup"]),
+     lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
+     ("frame_to_can_us_median", "frame_to_can_us_p99")),
+    ("realtime", lambda c: realtime_loop(RATES, c["rt_s"]), _rt_text,
+     (*(k for k, *_ in KEYS if k.startswith("loop_")), "peak_rss_MiB")),
+    ("lockstep", lambda c: lockstep_factor(c["lockstep_s"]),
+     lambda c: f"{c['lockstep_s']:g} s simulated, one run", ("lockstep_realtime_factor",)),
+]  # fmt: skip
+
+
+def run(quick: bool, only: set[str] | None = None) -> dict[str, Any]:
+    counts = _counts(quick)
+    out: dict[str, Any] = {}
+    reps: dict[str, str] = {}
+    t_start = time.perf_counter()
+    for name, fn, rep, keys in GROUPS:
+        if only is not None and name not in only:
+            continue
+        try:
+            vals = fn(counts)
+        except (ImportError, RuntimeError, OSError, subprocess.SubprocessError) as exc:
+            for k in keys:
+                out[k] = math.nan
+            reps[name] = f"unavailable: {exc}"
+            continue
+        for k, v in vals.items():
+            out[k] = round(float(v), 3) if isinstance(v, (int, float)) else v
+        reps[name] = rep(counts)
+    if "mode" in out:
+        out["realtime_simulator"] = out.pop("mode")
+    out["repetitions"] = reps
+    out["machine"] = _machine()
+    out["quick"] = quick
+    out["bench_wall_s"] = round(time.perf_counter() - t_start, 1)
+    return out
+
+
+def _machine() -> dict[str, Any]:
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f
+                          if ln.startswith("model name")), "")  # fmt: skip
+    except OSError:
+        pass
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpu_count": _cpu_count(),
+        "cpu_model": model,
+        "numpy": np.__version__,
+    }
+
+
+def _cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 0
 
 
 def format_table(res: dict[str, Any]) -> str:
-    lines = [f"{'figure':<28} {'value':>10} {'unit':<5} {'target':<15} what (repetitions)"]
+    lines = [f"{'figure':<28} {'value':>10} {'unit':<5} {'target':<8} what"]
     lines.append("-" * 100)
-    for key, what, unit, target, _fn, _rep in FIGURES:
-        v = res.get(key, math.nan)
-        lines.append(
-            f"{key:<28} {v:>10.3f} {unit:<5} {target:<15} {what} ({res['repetitions'][key]})"
-        )
+    for key, what, unit, target in KEYS:
+        if key in res:
+            lines.append(f"{key:<28} {res[key]:>10.3f} {unit:<5} {target:<8} {what}")
+    lines.append("\nrepetitions (each after a warm-up):")
+    lines += [f"  {k}: {v}" for k, v in res["repetitions"].items()]
+    if "realtime_simulator" in res:
+        lines.append(f"real-time loop: simulator in its own {res['realtime_simulator']}")
     m = res["machine"]
-    lines.append(f"\nmachine: {m['platform']}, {m['cpu_count']} CPUs, Python {m['python']}")
+    lines.append(f"machine: {m['cpu_model']}, {m['cpu_count']} CPUs, {m['platform']}, "
+                 f"Python {m['python']}, numpy {m['numpy']}; {res['bench_wall_s']} s")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -136,8 +523,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rov-bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--quick", action="store_true", help="few repetitions (smoke test)")
+    parser.add_argument("--only", help="comma-separated groups: " + ", ".join(g[0] for g in GROUPS))
+    parser.add_argument("--rt-child", help=argparse.SUPPRESS)
+    parser.add_argument("--rt-mode", default="thread", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    res = run(args.quick)
+    if args.rt_child:
+        a = json.loads(args.rt_child)
+        print(json.dumps(_rt_child(a["rates"], a["seconds"], args.rt_mode)))
+        return 0
+    only = set(args.only.split(",")) if args.only else None
+    res = run(args.quick, only)
     if args.json:
         print(json.dumps(res, allow_nan=True))
     else:

@@ -7,7 +7,7 @@ import math
 import subprocess
 import sys
 
-from hil_sim.bench import FIGURES
+from hil_sim.bench import GROUPS, KEYS
 
 
 def test_bench_quick_json_has_every_key_finite() -> None:
@@ -16,8 +16,15 @@ def test_bench_quick_json_has_every_key_finite() -> None:
         capture_output=True, text=True, timeout=300, check=True,
     )  # fmt: skip
     res = json.loads(r.stdout)
-    for key, *_ in FIGURES:
+    for key, *_ in KEYS:
         assert key in res, key
         assert isinstance(res[key], float) and math.isfinite(res[key]), (key, res[key])
-        assert res[key] > 0.0
+        if "missed" in key:
+            assert res[key] >= 0.0, key
+        else:
+            assert res[key] > 0.0, key
+    for name, *_ in GROUPS:  # how many repetitions each figure is over
+        assert name in res["repetitions"], name
+        assert not res["repetitions"][name].startswith("unavailable"), res["repetitions"][name]
+    assert res["realtime_simulator"] in ("process", "thread")
     assert res["quick"] is True
