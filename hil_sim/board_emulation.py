@@ -108,6 +108,8 @@ class BoardEmulation:
         self._order = 0
         self._rho_g = cfg.water_density_kg_m3 * cfg.gravity_m_s2
         self._start = math.nan
+        self._enabled = tuple(s for s in STREAMS if self.models[s].enabled)
+        self._next_due = -math.inf  # nothing is due before this time (s): step returns at once
 
     def _noise(self, model: StreamModel, n: int) -> FloatArray:
         if model.noise_std <= 0.0:
@@ -150,14 +152,16 @@ class BoardEmulation:
 
     def step(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> int:
         """Take the samples due at ``t`` (s) and write every frame due; returns bytes written."""
+        if t < self._next_due:
+            return 0
         if math.isnan(self._start):
             self._start = t
             for s in STREAMS:
                 self.next_t[s] = t
             self.next_status = t
-        for s in STREAMS:
+        for s in self._enabled:
             m = self.models[s]
-            if not m.enabled or t < self.next_t[s]:
+            if t < self.next_t[s]:
                 continue
             period = 1.0 / m.rate_hz
             # keep the grid; skip samples the caller stepped over
@@ -184,6 +188,10 @@ class BoardEmulation:
         if out:
             self.sink(bytes(out))
             self.bytes_sent += len(out)
+        nxt = min([self.next_status, *(self.next_t[s] for s in self._enabled)])
+        if self._queue:
+            nxt = min(nxt, self._queue[0][0] - 1e-12)
+        self._next_due = nxt
         return len(out)
 
     def send_garbage(self, n_bytes: int) -> None:

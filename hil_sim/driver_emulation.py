@@ -11,10 +11,12 @@ thruster. Time is passed in.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import can
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
@@ -44,6 +46,19 @@ class DriverFaults:
     hardware: dict[int, DriverFault] = field(default_factory=dict)  # reported, motor stopped
 
 
+@njit(cache=True)
+def _rotors_nb(speed: FloatArray, setpoint: FloatArray, alpha: FloatArray, ct_fwd: FloatArray,
+               ct_rev: FloatArray, f_min: FloatArray, f_max: FloatArray,
+               thrust: FloatArray) -> None:  # fmt: skip
+    """First-order lag of each rotor towards its set-point, then T = C_T n|n| clipped (N)."""
+    for i in range(speed.size):
+        n = speed[i] + alpha[i] * (setpoint[i] - speed[i])
+        speed[i] = n
+        ct = ct_fwd[i] if n >= 0.0 else ct_rev[i]
+        f = ct * n * abs(n)
+        thrust[i] = min(max(f, f_min[i]), f_max[i])
+
+
 class DriverEmulation:
     """All drivers on one bus. Call :meth:`step` every simulation step."""
 
@@ -58,6 +73,7 @@ class DriverEmulation:
         self.status_encoder = DriverStatusEncoder(db)
         self.nodes = [t.node_id for t in thrusters]
         self.gates = {t.node_id: DriverCommandGate(t.node_id) for t in thrusters}
+        self._gate_list = [(i, node, self.gates[node]) for i, node in enumerate(self.nodes)]
         self.tau_s = np.array([t.time_constant_s for t in thrusters])
         self.ct_fwd = np.array([t.ct_forward_N_per_rps2 for t in thrusters])
         self.ct_rev = np.array([t.ct_reverse_N_per_rps2 for t in thrusters])
@@ -74,6 +90,10 @@ class DriverEmulation:
         self.send_errors = 0
         self.last_commands: list[ThrusterCommand] = []
         self.verdicts: dict[str, int] = {}
+        self._alpha = np.zeros(self.n)  # 1 − exp(−dt/τ) for the last dt seen
+        self._alpha_dt = math.nan
+        _rotors_nb(np.zeros(self.n), self._alpha, self._alpha, self.ct_fwd, self.ct_rev,
+                   self.f_min, self.f_max, np.zeros(self.n))  # compile or load now  # fmt: skip
 
     def _receive(self, now: float) -> None:
         self.last_commands = []
@@ -99,21 +119,28 @@ class DriverEmulation:
     def step(self, now: float, dt: float) -> FloatArray:
         """Advance to ``now`` (s) over ``dt`` (s); returns the thrust per thruster (N)."""
         self._receive(now)
-        for i, node in enumerate(self.nodes):
-            gate = self.gates[node]
-            hw = self.faults.hardware.get(node)
-            if hw is not None and not (gate.faults & hw):
-                gate.raise_fault(hw)
-            self.setpoint_rps[i] = gate.setpoint_rps(now)
+        hardware = self.faults.hardware
+        sp = self.setpoint_rps
+        for i, node, gate in self._gate_list:
+            if hardware:
+                hw = hardware.get(node)
+                if hw is not None and not (gate.faults & hw):
+                    gate.raise_fault(hw)
+            sp[i] = gate.setpoint_rps(now)
         if dt > 0.0:
-            alpha = 1.0 - np.exp(-dt / self.tau_s)
-            self.speed_rps += alpha * (self.setpoint_rps - self.speed_rps)
-        n = self.speed_rps
-        ct = np.where(n >= 0.0, self.ct_fwd, self.ct_rev)
-        np.clip(ct * n * np.abs(n), self.f_min, self.f_max, out=self.thrust_N)
-        for i, node in enumerate(self.nodes):
-            if node in self.faults.dead:
-                self.thrust_N[i] = 0.0
+            if dt != self._alpha_dt:
+                self._alpha_dt = dt
+                self._alpha[:] = 1.0 - np.exp(-dt / self.tau_s)
+            alpha = self._alpha
+        else:
+            alpha = np.zeros(self.n)
+        _rotors_nb(self.speed_rps, sp, alpha, self.ct_fwd, self.ct_rev, self.f_min, self.f_max,
+                   self.thrust_N)  # fmt: skip
+        dead = self.faults.dead
+        if dead:
+            for i, node in enumerate(self.nodes):
+                if node in dead:
+                    self.thrust_N[i] = 0.0
         if now >= self._next_status:
             self._next_status = now + STATUS_PERIOD_S
             self._send_status()
