@@ -56,9 +56,8 @@ class DriverMonitor:
     def update(self, t: float) -> None:
         np.greater(t - self.last_seen, self.timeout_s, out=self._silent)
         for i in range(len(self.node_ids)):
-            self._faulted[i] = self.state[i] is DriverState.FAULT or bool(
-                self.faults[i] & _HARDWARE
-            )
+            # FAULT with no hardware bit left is recoverable (tripped()), not a lost thruster
+            self._faulted[i] = bool(self.faults[i] & _HARDWARE)
 
     @property
     def silent(self) -> BoolArray:
@@ -73,10 +72,16 @@ class DriverMonitor:
         return ~(self._silent | self._faulted)
 
     def tripped(self) -> bool:
-        """Some answering driver sits in WATCHDOG and needs a disarm → arm sequence."""
-        return any(
-            s is DriverState.WATCHDOG and not self._silent[i] for i, s in enumerate(self.state)
-        )
+        """Some answering driver needs a disarm → arm sequence: it sits in WATCHDOG, or in
+        FAULT with the cause gone (no hardware fault bit any more)."""
+        for i, s in enumerate(self.state):
+            if self._silent[i]:
+                continue
+            if s is DriverState.WATCHDOG:
+                return True
+            if s is DriverState.FAULT and not self.faults[i] & _HARDWARE:
+                return True
+        return False
 
     def all_answering(self) -> bool:
         return not self._silent.any()

@@ -121,6 +121,7 @@ class SourceStatus(enum.Enum):
     OK = "ok"  # an accepted sample within the source's timeout
     STALE = "stale"  # samples seen, but the last accepted one is older than the timeout
     OUT_OF_RANGE = "out_of_range"  # stale, and the last sample received was rejected
+    FROZEN = "frozen"  # stale, because the stream repeats one value exactly (a stuck sensor)
     NEVER_SEEN = "never_seen"  # no sample received (accepted or not) since start
 
 
@@ -132,6 +133,7 @@ class Counter(enum.IntEnum):
     OUT_OF_RANGE = 2  # finite but outside the configured range
     NON_FINITE = 3  # NaN or ±inf in a value or in the timestamp
     OUT_OF_ORDER = 4  # stamped earlier than the previous accepted sample of that source
+    FROZEN = 5  # the same value as the previous ``frozen_samples`` samples: a stuck sensor
 
 
 class SurfaceCaptureError(ValueError):
@@ -189,6 +191,10 @@ class EstimatorConfig:
     # from the measurement instead of being fused (a jump no vehicle makes between samples;
     # fusing it would load the accelerometer-bias state and leave a long transient)
     depth_reset_innovation_m: float = bounded(1.0, gt=0.0)
+    # a noisy sensor never repeats itself exactly: a stream whose value stays identical for
+    # this long (and at least 3 samples) is frozen: invalid at once, its samples rejected
+    # until the value moves (0: never)
+    frozen_after_s: float = bounded(0.5, ge=0.0, le=600.0)
 
     def __post_init__(self) -> None:
         if self.pressure_min_Pa >= self.pressure_max_Pa:
@@ -232,7 +238,7 @@ class EstimatorOutput:
         status: per-source :class:`SourceStatus`, indexed by :class:`Source`.
         rates_from_board: the φ̇, θ̇, ψ̇ of valid angles come from the board's rates.
         accel_fused: the vertical acceleration drives the depth filter at ``t``.
-        counters: int64 (6, 5), ``counters[Source, Counter]`` (a view, live).
+        counters: int64 (6, 6), ``counters[Source, Counter]`` (a view, live).
         raw: float64 (6, 4), the last *accepted* sample per source ``[t, v1, v2, v3]``
             (a view, live; NaN until the first one): pressure ``[t, P_Pa, T_C, z_m]``,
             attitude ``[t, φ, θ, nan]``, heading ``[t, heading, ψ unwrapped, nan]``, accel
@@ -512,6 +518,7 @@ def _extrapolate_nb(
 _OK = SourceStatus.OK
 _STALE = SourceStatus.STALE
 _OOR = SourceStatus.OUT_OF_RANGE
+_FROZEN = SourceStatus.FROZEN
 _NEVER = SourceStatus.NEVER_SEEN
 
 
@@ -532,6 +539,10 @@ class StateEstimator:
         self._seen = [False] * n
         self._last_good_t = [-math.inf] * n
         self._last_rejected = [False] * n
+        self._last_frozen = [False] * n
+        self._last_vals = np.full((n, 3), np.nan)  # last raw values, for freeze detection
+        self._repeats = [0] * n
+        self._same_since = [-math.inf] * n
         self._counters = np.zeros((n, len(Counter)), dtype=np.int64)
         self._raw = np.full((n, 4), np.nan)
         self._accel_ned = np.full(3, np.nan)
@@ -596,7 +607,22 @@ class StateEstimator:
     def _reject(self, s: int, counter: Counter) -> bool:
         self._counters[s, counter] += 1
         self._last_rejected[s] = True
+        self._last_frozen[s] = counter is Counter.FROZEN
         return False
+
+    def _frozen(self, s: int, t: float, v0: float, v1: float = 0.0, v2: float = 0.0) -> bool:
+        """True when the stream has repeated one value exactly for ``frozen_after_s``."""
+        limit = self.cfg.frozen_after_s
+        if limit <= 0.0:
+            return False
+        last = self._last_vals[s]
+        if last[0] == v0 and last[1] == v1 and last[2] == v2:
+            self._repeats[s] += 1
+        else:
+            last[0], last[1], last[2] = v0, v1, v2
+            self._repeats[s] = 0
+            self._same_since[s] = t
+        return self._repeats[s] >= 2 and t - self._same_since[s] >= limit
 
     def _accept(self, s: int, t: float) -> bool:
         """Count an accepted sample; True when the source (re)starts (never or stale)."""
@@ -604,6 +630,7 @@ class StateEstimator:
         self._counters[s, Counter.ACCEPTED] += 1
         self._last_good_t[s] = t
         self._last_rejected[s] = False
+        self._last_frozen[s] = False
         return restart
 
     def _is_ok(self, s: int, t: float) -> bool:
@@ -613,6 +640,8 @@ class StateEstimator:
         """Status of ``source`` at time ``t`` (s)."""
         if not self._seen[source]:
             return _NEVER
+        if self._last_frozen[source]:
+            return SourceStatus.FROZEN
         if t - self._last_good_t[source] <= self._timeout[source]:
             return _OK
         return _OOR if self._last_rejected[source] else _STALE
@@ -640,6 +669,8 @@ class StateEstimator:
             and cfg.temperature_min_C <= temperature_C <= cfg.temperature_max_C
         ):
             return self._reject(s, Counter.OUT_OF_RANGE)
+        if self._frozen(s, t, pressure_Pa):
+            return self._reject(s, Counter.FROZEN)
         restart = self._accept(s, t)
         z = (pressure_Pa - self._surface_Pa) / self._rho_g
         raw = self._raw[s]
@@ -698,6 +729,8 @@ class StateEstimator:
             return self._reject(s, Counter.NON_FINITE)
         if abs(roll_rad) > self.cfg.roll_limit_rad or abs(pitch_rad) > self.cfg.pitch_limit_rad:
             return self._reject(s, Counter.OUT_OF_RANGE)
+        if self._frozen(s, t, roll_rad, pitch_rad):
+            return self._reject(s, Counter.FROZEN)
         restart = self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2] = t, roll_rad, pitch_rad
@@ -720,6 +753,8 @@ class StateEstimator:
         if abs(heading_rad) > math.pi + _HEADING_TOL_RAD:
             return self._reject(s, Counter.OUT_OF_RANGE)
         first = self._counters[s, Counter.ACCEPTED] == 0
+        if self._frozen(s, t, heading_rad):
+            return self._reject(s, Counter.FROZEN)
         restart = self._accept(s, t)
         if first:
             self._yaw_unwrapped = heading_rad
@@ -757,6 +792,8 @@ class StateEstimator:
         lim = self.cfg.rate_limit_rad_s
         if abs(p_rad_s) > lim or abs(q_rad_s) > lim or abs(r_rad_s) > lim:
             return self._reject(s, Counter.OUT_OF_RANGE)
+        if self._frozen(s, t, p_rad_s, q_rad_s, r_rad_s):
+            return self._reject(s, Counter.FROZEN)
         self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2], raw[3] = t, p_rad_s, q_rad_s, r_rad_s
@@ -793,6 +830,8 @@ class StateEstimator:
         if abs(ax_m_s2) > lim or abs(ay_m_s2) > lim or abs(az_m_s2) > lim:
             return self._reject(s, Counter.OUT_OF_RANGE)
         was_ok = self._is_ok(s, t)
+        if self._frozen(s, t, ax_m_s2, ay_m_s2, az_m_s2):
+            return self._reject(s, Counter.FROZEN)
         self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2], raw[3] = t, ax_m_s2, ay_m_s2, az_m_s2
@@ -828,6 +867,8 @@ class StateEstimator:
         lim = self.cfg.position_limit_m
         if abs(x_m) > lim or abs(y_m) > lim:
             return self._reject(s, Counter.OUT_OF_RANGE)
+        if self._frozen(s, t, x_m, y_m):
+            return self._reject(s, Counter.FROZEN)
         restart = self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2] = t, x_m, y_m
@@ -919,6 +960,8 @@ class StateEstimator:
         for s in range(6):
             if not self._seen[s]:
                 st[s] = _NEVER
+            elif self._last_frozen[s]:
+                st[s] = _FROZEN
             elif t - self._last_good_t[s] <= self._timeout[s]:
                 st[s] = _OK
             elif self._last_rejected[s]:

@@ -26,6 +26,7 @@ class Failsafe(enum.Enum):
     ATTITUDE = "attitude"  # roll/pitch estimate invalid
     HEADING = "heading"  # yaw estimate invalid
     POSITION = "position"  # the position source was seen and is now stale
+    ACCEL = "accel"  # the accelerometer was seen and is now lost: depth rate from pressure only
     DRIVER = "driver"  # a thruster driver silent or faulted
     CAN_SEND = "can_send"  # command frames could not be sent
     MAX_DEPTH = "max_depth"  # deeper than the configured maximum
@@ -116,7 +117,8 @@ class FailsafeMonitor:
 
     def _emit(self, t: float, fs: Failsafe, active: bool, text: str) -> None:
         sev = Severity.CRITICAL if active else Severity.NOTICE
-        if fs in (Failsafe.POSITION, Failsafe.HEADING, Failsafe.CAN_SEND) and active:
+        warn_only = (Failsafe.POSITION, Failsafe.HEADING, Failsafe.CAN_SEND, Failsafe.ACCEL)
+        if fs in warn_only and active:
             sev = Severity.WARNING
         ev = FailsafeEvent(t, fs, active, text, sev)
         self.events.append(ev)

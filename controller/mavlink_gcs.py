@@ -614,6 +614,13 @@ class MavlinkBridge:
                 log.debug("MAVLink receive error: %s", exc)
                 continue
             if m is None:
+                # UDP carries whole packets: a datagram that left a partial packet in the
+                # parser must not be completed by the next datagram's bytes
+                mav = conn.mav
+                if len(mav.buf) - mav.buf_index > 0:
+                    mav.buf = bytearray()
+                    mav.buf_index = 0
+                    self.counters.bad_packets += 1
                 return
             self._handle(m)
 

@@ -96,6 +96,8 @@ RECORD_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 _MODE_CODE = {m: i for i, m in enumerate(VehicleMode)}
+#: Source states that make a stream's failsafe fire (NEVER_SEEN only while armed).
+_LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
 
@@ -233,7 +235,10 @@ class ControlService:
     def _checks(self, t: float, for_arming: bool) -> PreArmChecks:
         est = self.estimator.output
         answering = self.drivers.all_answering() if for_arming else self.drivers.any_answering()
-        blocking = [fs for fs in self.failsafes.active if fs is not Failsafe.POSITION]
+        # warnings that do not stop a vehicle from being armed
+        blocking = [
+            fs for fs in self.failsafes.active if fs not in (Failsafe.POSITION, Failsafe.ACCEL)
+        ]
         return PreArmChecks.from_mask(
             est.valid,
             answering,
@@ -326,6 +331,9 @@ class ControlService:
         elif mode is VehicleMode.TRACK and isinstance(self.reference, Hold):
             start = est.eta.copy()
             start[3:5] = 0.0
+            # a pose a hair outside the bounds (depth −2 mm at the surface) starts on them
+            sp = self.cfg.setpoint
+            start[:3] = np.clip(start[:3], sp.position_min_m, sp.position_max_m)
             self.reference = SetpointFollower(self.cfg.setpoint, start, t)
         if mode is VehicleMode.TRACK:
             bad = self.estimator.invalid_dofs(t)
@@ -409,14 +417,16 @@ class ControlService:
             (Failsafe.HEADING, 2, "heading"),
         ):
             # a stream never seen is no failsafe while disarmed: arming refuses it anyway
-            bad = st[src] in (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE) or (
+            bad = st[src] in _LOST or (
                 armed and st[src] is SourceStatus.NEVER_SEEN
             )
             fs.observe(now, f, bad, f"{name} {st[src].value}" if bad else "")
+        fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, f"accelerometer {st[3].value}: "
+                   "depth rate from pressure alone")  # fmt: skip
         fs.observe(
             now,
             Failsafe.POSITION,
-            st[5] in (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE),
+            st[5] in _LOST,
             f"position {st[5].value}",
         )
         silent = self.drivers.silent

@@ -302,10 +302,13 @@ class HilRun:
             rec_every = max(1, round(svc.dt / dt))
             k = 0
             try:
+                t0 = time.monotonic()
                 while not stop.is_set():
                     deadline, woke = sched.wait()
-                    self.sim.step(dt / 2)
-                    self.sim.step(dt / 2)
+                    # simulated time follows the wall clock: catch up after a late wake-up
+                    behind = woke - t0 - self.sim.t
+                    for _ in range(min(max(1, round(behind / (dt / 2))), 50)):
+                        self.sim.step(dt / 2)
                     if k % rec_every == 0:
                         self._record_truth()
                     k += 1

@@ -93,8 +93,12 @@ def serve(
     try:
         while not stop.is_set() and time.monotonic() - t0 < duration:
             deadline, woke = sched.wait()
-            sim.step(dt / 2)
-            sim.step(dt / 2)
+            # keep simulated time on the wall clock: a late wake-up runs the steps it missed
+            # (the board's clock is the simulator's, and the service maps it to its own)
+            behind = woke - t0 - sim.t
+            n_steps = min(max(1, round(behind / (dt / 2))), 50)
+            for _ in range(n_steps):
+                sim.step(dt / 2)
             if k % 5 == 0 and n_rows < rows.shape[0]:
                 rows[n_rows, 0] = time.monotonic()
                 rows[n_rows, 1:7] = sim.x[:6]

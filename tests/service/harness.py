@@ -100,6 +100,9 @@ class Truth:
         }
     )  # fmt: skip
     pressure_override_Pa: float | None = None
+    # sensor noise (a real sensor never repeats itself exactly; the estimator rejects a stream
+    # that does as frozen): Pa, rad, rad, m/s², m
+    noise: tuple[float, float, float, float, float] = (5.0, 2e-4, 5e-4, 5e-3, 5e-3)
 
 
 class Harness:
@@ -127,26 +130,30 @@ class Harness:
         self.truth = Truth()
         self.decoder = ThrusterBusDecoder()
         self.commands: list[tuple[float, ThrusterCommand]] = []
+        self.rng = np.random.default_rng(1234)
         self.k = 0  # board ticks (100 Hz)
         self.cycles = 0
 
     # the board's streams at 100 Hz (attitude, accel, position) and 50 Hz (pressure, heading)
     def _board_frames(self, t: float) -> None:
         tr, s = self.truth, self.truth.send
+        n_p, n_a, n_h, n_acc, n_pos = tr.noise
+        g = self.rng.standard_normal
         if s["attitude"]:
-            self.board.send(Attitude(tr.roll, tr.pitch), t)
+            self.board.send(Attitude(tr.roll + n_a * g(), tr.pitch + n_a * g()), t)
         if s["accel"]:
-            self.board.send(Accel(0.0, 0.0, -9.80665), t)
+            self.board.send(Accel(n_acc * g(), n_acc * g(), -9.80665 + n_acc * g()), t)
         if s["position"] and self.k % 10 == 0:
-            self.board.send(PositionFix(tr.x, tr.y, 0.1, PositionSource.USBL, 90), t)
+            self.board.send(PositionFix(tr.x + n_pos * g(), tr.y + n_pos * g(), 0.1,
+                                        PositionSource.USBL, 90), t)  # fmt: skip
         if self.k % 2 == 0:
             if s["pressure"]:
                 p = tr.pressure_override_Pa
                 if p is None:
-                    p = P_SURFACE + RHO_G * tr.depth_m
+                    p = P_SURFACE + RHO_G * tr.depth_m + n_p * g()
                 self.board.send(Pressure(p, 12.0), t)
             if s["heading"]:
-                self.board.send(Heading(tr.heading % (2 * math.pi)), t)
+                self.board.send(Heading((tr.heading + n_h * g()) % (2 * math.pi)), t)
 
     def step(self, n: int = 1) -> None:
         """n control cycles at the service's rate, board at 100 Hz, drivers every cycle."""

@@ -37,7 +37,7 @@ def level_attitude(e: StateEstimator, t: float, roll: float = 0.0, pitch: float 
 
 
 def test_depth_from_pressure_seawater_numbers() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     # 10 m of seawater: 1025 kg/m³ * 9.80665 m/s² * 10 m = 100518.16 Pa over 101325 Pa
     assert e.on_pressure(0.0, 201843.16, 12.0)
     out = e.estimate(0.0)
@@ -73,7 +73,7 @@ def test_surface_capture_averages_the_window_and_shifts_depth() -> None:
 
 
 def test_surface_capture_refuses_too_few_or_moving() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     for k in range(3):
         e.on_pressure(k * 0.02, 101000.0, 15.0)
     with pytest.raises(SurfaceCaptureError, match="need 10"):
@@ -92,7 +92,7 @@ def test_surface_capture_refuses_too_few_or_moving() -> None:
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
 def test_heading_unwrap_through_180_deg_is_continuous(direction: float) -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     t = 0.0
     yaws = []
     for k in range(41):  # 160° → 200° (or −160° → −200°), in 1° steps, wrapped
@@ -111,7 +111,7 @@ def test_heading_unwrap_through_180_deg_is_continuous(direction: float) -> None:
 
 
 def test_heading_outside_pi_is_rejected() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     assert not e.on_heading(0.0, math.radians(270.0))  # degrees or [0, 2π) by mistake
     assert e.output.counters[Source.HEADING, Counter.OUT_OF_RANGE] == 1
     assert e.on_heading(0.1, math.pi)
@@ -128,7 +128,7 @@ def simulate_dive(use_accel: bool, seed: int = 3, duration_s: float = 60.0) -> t
     Returns (RMS of the estimator's ż error, RMS of the finite difference of depth).
     """
     rng = np.random.default_rng(seed)
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     w = 0.1 * math.pi
     roll, pitch, yaw = 0.08, -0.05, 0.4
     R = rzyx(roll, pitch, yaw)
@@ -177,7 +177,7 @@ def test_vertical_velocity_kf_without_accel_still_beats_finite_difference() -> N
 
 
 def test_accel_sign_convention_at_rest_and_tilted() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     roll, pitch, yaw = 0.3, -0.2, 2.0
     e.on_attitude(0.0, roll, pitch)
     e.on_heading(0.0, yaw)
@@ -186,7 +186,7 @@ def test_accel_sign_convention_at_rest_and_tilted() -> None:
     np.testing.assert_allclose(e.output.accel_ned, 0.0, atol=1e-12)
     np.testing.assert_allclose(e.output.specific_force, f)
     # level, |f| is 0.5 m/s² less than g: the vehicle accelerates downwards (z̈ > 0, NED)
-    e2 = StateEstimator(EstimatorConfig())
+    e2 = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     e2.on_attitude(0.0, 0.0, 0.0)
     e2.on_accel(0.0, 0.0, 0.0, -G + 0.5)
     assert e2.output.accel_ned[2] == pytest.approx(0.5, abs=1e-12)
@@ -194,7 +194,7 @@ def test_accel_sign_convention_at_rest_and_tilted() -> None:
 
 
 def test_accel_not_fused_without_attitude() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     e.on_pressure(0.0, pressure_at(1.0), 15.0)
     e.on_accel(0.0, 0.0, 0.0, -G)
     out = e.estimate(0.01)
@@ -206,7 +206,7 @@ def test_accel_not_fused_without_attitude() -> None:
 
 
 def test_rates_from_board_when_fresh_else_kf() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     roll_rate = 0.05  # rad/s, a slow roll ramp seen by the attitude stream
     pqr = np.array([0.2, -0.1, 0.3])
     t = 0.0
@@ -240,7 +240,7 @@ def test_rates_from_board_when_fresh_else_kf() -> None:
 
 
 def test_board_rates_not_used_without_attitude() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     e.on_heading(0.0, 0.0)
     e.on_angular_rate(0.0, 0.0, 0.0, 0.4)
     out = e.estimate(0.0)
@@ -252,7 +252,7 @@ def test_board_rates_not_used_without_attitude() -> None:
 
 
 def test_staleness_invalidates_after_timeout_and_resumes() -> None:
-    cfg = EstimatorConfig()
+    cfg = EstimatorConfig(frozen_after_s=0.0)
     e = StateEstimator(cfg)
     t = 0.0
     for k in range(66):  # to 1.3 s
@@ -277,7 +277,7 @@ def test_staleness_invalidates_after_timeout_and_resumes() -> None:
 
 
 def test_never_seen_sources() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     out = e.estimate(0.0)
     assert not out.valid.any()
     assert all(s is SourceStatus.NEVER_SEEN for s in out.status)
@@ -286,7 +286,7 @@ def test_never_seen_sources() -> None:
 
 
 def test_out_of_range_and_nan_rejected_and_counted() -> None:
-    cfg = EstimatorConfig()
+    cfg = EstimatorConfig(frozen_after_s=0.0)
     e = StateEstimator(cfg)
     assert e.on_pressure(0.0, pressure_at(1.0), 15.0)
     z0 = e.estimate(0.0).eta[2]
@@ -333,7 +333,7 @@ def test_out_of_range_and_nan_rejected_and_counted() -> None:
 
 
 def test_xy_invalid_without_position_source_valid_with_one() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     t = 0.0
     for k in range(100):
         t = 0.01 * k
@@ -359,7 +359,7 @@ def test_xy_invalid_without_position_source_valid_with_one() -> None:
 
 
 def test_estimate_is_predicted_to_loop_time_and_idempotent() -> None:
-    e = StateEstimator(EstimatorConfig())
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
     for k in range(50):
         t = 0.02 * k
         e.on_attitude(t, 0.1 * t, 0.0)  # 0.1 rad/s roll ramp
@@ -384,3 +384,33 @@ def test_wrap_to_pi(a: float) -> None:
     assert -math.pi < w <= math.pi
     assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-12)
     assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-9)
+
+
+# ------------------------------------------------------------------ frozen sensors
+
+
+def test_a_frozen_stream_goes_frozen_after_n_identical_samples_and_recovers() -> None:
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.095))
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for _ in range(20):  # a live, noisy sensor
+        assert e.on_attitude(t, 0.01 * rng.standard_normal(), 0.01 * rng.standard_normal())
+        t += 0.01
+    for k in range(40):  # stuck: the same value again and again
+        accepted = e.on_attitude(t, 0.05, -0.02)
+        assert accepted == (k < 10), k  # identical for 0.095 s: frozen from the 11th
+        if k == 10:  # invalid at once, not after the staleness timeout
+            assert e.status(Source.ATTITUDE, t) is SourceStatus.FROZEN
+            assert not e.estimate(t).valid[3]
+        t += 0.01
+    assert e.output.counters[Source.ATTITUDE, Counter.FROZEN] == 30
+    for _ in range(5):  # moving again
+        assert e.on_attitude(t, 0.01 * rng.standard_normal(), 0.01 * rng.standard_normal())
+        t += 0.01
+    assert e.status(Source.ATTITUDE, t) is SourceStatus.OK
+
+
+def test_freeze_detection_off_with_zero() -> None:
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
+    for k in range(200):
+        assert e.on_heading(k * 0.02, 0.3)
