@@ -38,6 +38,7 @@ class DriverMonitor:
         self.voltage_V = np.zeros(n)
         self.unknown_nodes = 0
         self._silent = np.ones(n, dtype=bool)
+        self._age = np.zeros(n)
         self._faulted = np.zeros(n, dtype=bool)
 
     def on_status(self, t: float, st: DriverStatus) -> None:
@@ -52,12 +53,12 @@ class DriverMonitor:
         self.current_A[i] = st.current_A
         self.temperature_C[i] = st.temperature_C
         self.voltage_V[i] = st.voltage_V
+        # FAULT with no hardware bit left is recoverable (tripped()), not a lost thruster
+        self._faulted[i] = bool(st.faults & _HARDWARE)
 
     def update(self, t: float) -> None:
-        np.greater(t - self.last_seen, self.timeout_s, out=self._silent)
-        for i in range(len(self.node_ids)):
-            # FAULT with no hardware bit left is recoverable (tripped()), not a lost thruster
-            self._faulted[i] = bool(self.faults[i] & _HARDWARE)
+        np.subtract(t, self.last_seen, out=self._age)
+        np.greater(self._age, self.timeout_s, out=self._silent)
 
     @property
     def silent(self) -> BoolArray:

@@ -13,6 +13,7 @@ import enum
 import logging
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
@@ -71,11 +72,20 @@ class FailsafeMonitor:
         self._pending: deque[FailsafeEvent] = deque(maxlen=max_events)
         self.counts: dict[Failsafe, int] = dict.fromkeys(Failsafe, 0)
 
-    def observe(self, t: float, fs: Failsafe, triggered: bool, detail: str = "") -> None:
-        """The trigger of ``fs`` is (not) met at ``t``: raise at once, clear after the hold-off."""
+    def observe(
+        self, t: float, fs: Failsafe, triggered: bool, detail: str | Callable[[], str] = ""
+    ) -> None:
+        """The trigger of ``fs`` is (not) met at ``t``: raise at once, clear after the hold-off.
+
+        ``detail`` may be a function: it is called only when the failsafe is raised (the
+        loop calls this every cycle for every failsafe; formatting texts costs time).
+        """
         if triggered:
-            self._clear_since.pop(fs, None)
+            if self._clear_since:
+                self._clear_since.pop(fs, None)
             if fs not in self.active:
+                if callable(detail):
+                    detail = detail()
                 self.active[fs] = t
                 self.detail[fs] = detail
                 self.counts[fs] += 1

@@ -27,6 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
@@ -80,6 +81,7 @@ MAX_QUEUED_COMMANDS = 64
 #: A driver WATCHDOG is answered with one disarmed cycle at most this often.
 RESYNC_PERIOD_S = 0.5
 
+
 #: Run-record columns, in order (units in docs/service.md).
 def _per_dof(prefix: str) -> tuple[str, ...]:
     return tuple(f"{prefix}_{n}" for n in DOF_NAMES)
@@ -96,10 +98,20 @@ RECORD_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 _MODE_CODE = {m: i for i, m in enumerate(VehicleMode)}
+#: (failsafe, estimator source index, stream name) of the three essential streams.
+_SENSOR_FAILSAFES = (
+    (Failsafe.DEPTH, 0, "pressure"),
+    (Failsafe.ATTITUDE, 1, "attitude"),
+    (Failsafe.HEADING, 2, "heading"),
+)
 #: Source states that make a stream's failsafe fire (NEVER_SEEN only while armed).
 _LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
+
+
+def _status_text(name: str, status: SourceStatus, more: str) -> str:
+    return f"{name} {status.value}{more}"
 
 
 class RecordSink(Protocol):
@@ -233,6 +245,7 @@ class ControlService:
         return fut
 
     def _checks(self, t: float, for_arming: bool) -> PreArmChecks:
+        """Pre-arm checks (``for_arming``), or the per-cycle checks ModeManager.update needs."""
         est = self.estimator.output
         answering = self.drivers.all_answering() if for_arming else self.drivers.any_answering()
         # warnings that do not stop a vehicle from being armed
@@ -243,7 +256,7 @@ class ControlService:
             est.valid,
             answering,
             failsafe_active=bool(blocking),
-            failsafe_reason=self.failsafes.reason(),
+            failsafe_reason=self.failsafes.reason() if for_arming and blocking else "",
         )
 
     def request_arm(self, mode: VehicleMode = VehicleMode.MANUAL) -> Future[CommandResult]:
@@ -398,51 +411,44 @@ class ControlService:
     # ------------------------------------------------------------------ failsafes
 
     def _evaluate_failsafes(self, now: float) -> None:
+        """Every trigger, every cycle; the texts are built only when a failsafe is raised."""
         est = self.estimator.output
         fs = self.failsafes
         seen = now - self.last_board_frame_t
+        up = self.board.link_up
         fs.observe(
             now,
             Failsafe.BOARD_LINK,
-            (not self.board.link_up) or seen > BOARD_LINK_TIMEOUT_S,
-            "serial port down"
-            if not self.board.link_up
-            else f"no valid board frame for {seen:.2f} s",
+            (not up) or seen > BOARD_LINK_TIMEOUT_S,
+            lambda: "serial port down" if not up else f"no valid board frame for {seen:.2f} s",
         )
         st = est.status
         armed = self.modes.armed
-        for f, src, name in (
-            (Failsafe.DEPTH, 0, "pressure"),
-            (Failsafe.ATTITUDE, 1, "attitude"),
-            (Failsafe.HEADING, 2, "heading"),
-        ):
+        for f, src, name in _SENSOR_FAILSAFES:
             # a stream never seen is no failsafe while disarmed: arming refuses it anyway
-            bad = st[src] in _LOST or (
-                armed and st[src] is SourceStatus.NEVER_SEEN
-            )
-            fs.observe(now, f, bad, f"{name} {st[src].value}" if bad else "")
-        fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, f"accelerometer {st[3].value}: "
-                   "depth rate from pressure alone")  # fmt: skip
-        fs.observe(
-            now,
-            Failsafe.POSITION,
-            st[5] in _LOST,
-            f"position {st[5].value}",
-        )
+            bad = st[src] in _LOST or (armed and st[src] is SourceStatus.NEVER_SEEN)
+            fs.observe(now, f, bad, partial(_status_text, name, st[src], ""))
+        accel_text = partial(_status_text, "accelerometer", st[3], ": depth rate from pressure")
+        fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, accel_text)
+        pos_text = partial(_status_text, "position", st[5], "")
+        fs.observe(now, Failsafe.POSITION, st[5] in _LOST, pos_text)
         silent = self.drivers.silent
         faulted = self.drivers.faulted
-        bad_drivers = silent | faulted
         fs.observe(
-            now, Failsafe.DRIVER, bool(bad_drivers.any()), self._driver_text(silent, faulted)
+            now,
+            Failsafe.DRIVER,
+            bool(silent.any() or faulted.any()),
+            lambda: self._driver_text(silent, faulted),
         )
+        fails = self._send_failures
         fs.observe(
             now,
             Failsafe.CAN_SEND,
-            self._send_failures >= CAN_FAIL_LIMIT,
-            f"{self._send_failures} consecutive sends failed ({self.can.fault.value})",
+            fails >= CAN_FAIL_LIMIT,
+            lambda: f"{fails} consecutive sends failed ({self.can.fault.value})",
         )
         limit = self.cfg.failsafe.max_depth_m
-        z = est.eta[2]
+        z = float(est.eta[2])
         too_deep = bool(est.valid[2]) and (
             z > limit
             or (
@@ -450,7 +456,8 @@ class ControlService:
                 and z > limit - self.cfg.failsafe.max_depth_hysteresis_m
             )
         )
-        fs.observe(now, Failsafe.MAX_DEPTH, too_deep, f"depth {z:.2f} m > {limit:.2f} m")
+        fs.observe(now, Failsafe.MAX_DEPTH, too_deep,
+                   lambda: f"depth {z:.2f} m > {limit:.2f} m")  # fmt: skip
 
     def _driver_text(self, silent: np.ndarray, faulted: np.ndarray) -> str:
         parts = []
@@ -480,7 +487,8 @@ class ControlService:
         est = self.estimator.estimate(now)
         self._maybe_capture_surface(now)
         self._evaluate_failsafes(now)
-        self.modes.update(now, self._checks(now, False))
+        if self.modes.armed:
+            self.modes.update(now, self._checks(now, False))
         mode = self.modes.mode
         if mode is VehicleMode.TRACK or mode is VehicleMode.DEPTH_HOLD:
             self.reference.sample(now, self.eta_d, self.eta_d_dot, self.eta_d_ddot)

@@ -294,10 +294,18 @@ def _decode(msg: Message, data: bytes) -> dict[str, float]:
 
 
 def _with_checksum(msg: Message, values: dict[str, Any]) -> bytes:
+    """Encode with cantools, then fill CHECKSUM, the CRC over the id and bytes 0-6.
+
+    :func:`load_database` guarantees CHECKSUM is data byte 7 (start bit 56, 8 bits, Intel),
+    so the CRC is that byte: writing it equals encoding again with CHECKSUM set (the golden
+    frames test both), at half the cost on the hot path.
+    """
     values["CHECKSUM"] = 0
-    provisional = _encode(msg, values)
-    values["CHECKSUM"] = command_checksum(msg.frame_id, provisional)
-    return _encode(msg, values)
+    data = bytearray(_encode(msg, values))
+    crc = command_checksum(msg.frame_id, bytes(data))
+    values["CHECKSUM"] = crc
+    data[7] = crc
+    return bytes(data)
 
 
 # --------------------------------------------------------------------------------------------

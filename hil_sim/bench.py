@@ -107,11 +107,11 @@ def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
     """ControlService.cycle() in the lockstep harness, armed in TRACK (µs: p50, p99).
 
     The harness: a scripted board on a real pty (attitude, accel, position at 100 Hz,
-    pressure, heading at 50 Hz), emulated drivers and a sniffer on a python-can
+    pressure, heading at 50 Hz), emulated drivers (no sniffer) on a python-can
     ``virtual`` bus, the service on a stepped clock at its 200 Hz. Only the cycle call
-    is timed; the board's writes, the pty hand-over, the drivers and the sniffer are not.
+    is timed; the board's writes, the pty hand-over and the drivers are not.
     """
-    harness = _harness_class()()
+    harness = _harness_class()(sniff=False)
     try:
         h = harness
         h.settle(1.0)

@@ -4,6 +4,7 @@
     rov-hil serve [--scenario NAME] --can IFACE:CH [--pty-link PATH] [--truth FILE]
     rov-hil paper [--out DIR] [--case NAME ...] [--no-plots]
     rov-hil scenarios
+    rov-hil soak [--duration S] ...   (docs/reliability.md)
 
 Bad input (a malformed config, an unknown case) ends with a one-line error and exit
 status 2, never a traceback.
@@ -162,12 +163,19 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     v.add_argument("--truth", help="write the true state to this CSV at the end")
     v.set_defaults(func=_cmd_serve)
+    sub.add_parser("soak", help="lockstep soak (memory, drift, bounds); see --help of it",
+                   add_help=False)  # fmt: skip
     ls = sub.add_parser("scenarios", help="list the shipped scenarios")
     ls.set_defaults(func=_cmd_scenarios)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["soak"]:  # the soak has its own options (python -m hil_sim.soak --help)
+        from hil_sim.soak import main as soak_main
+
+        return soak_main(argv[1:])
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

@@ -108,7 +108,11 @@ class Truth:
 class Harness:
     """Service + board + drivers, advanced in lockstep by :meth:`step`."""
 
-    def __init__(self, cfg: SystemConfig | None = None, **service_overrides: Any) -> None:
+    def __init__(
+        self, cfg: SystemConfig | None = None, *, sniff: bool = True, **service_overrides: Any
+    ) -> None:
+        """``sniff``: a third bus that records the commands (tests); off for benchmarks,
+        where it would double python-can virtual's per-receiver copy of every frame."""
         base = cfg or load_system_config()
         channel = f"svc-{os.getpid()}-{next(_ids)}"
         svc_cfg = dataclasses.replace(
@@ -124,7 +128,7 @@ class Harness:
         self.serial = SerialLink(self.board.path, 921600)
         self.can = CanLink("virtual", channel, send_timeout_s=0.01)
         self.driver_bus = can.Bus(interface="virtual", channel=channel)
-        self.sniffer = can.Bus(interface="virtual", channel=channel)
+        self.sniffer = can.Bus(interface="virtual", channel=channel) if sniff else None
         self.drivers = DriverEmulation(self.driver_bus, self.cfg.vehicle.thrusters)
         self.service = ControlService(self.cfg, self.serial, self.can, self.clock)
         self.truth = Truth()
@@ -182,6 +186,8 @@ class Harness:
             time.sleep(0.0002)
 
     def _sniff(self, t: float) -> None:
+        if self.sniffer is None:
+            return
         while True:
             m = self.sniffer.recv(timeout=0.0)
             if m is None:
@@ -213,6 +219,7 @@ class Harness:
         self._sniff(self.clock.t)
         self.can.shutdown()
         self.driver_bus.shutdown()
-        self.sniffer.shutdown()
+        if self.sniffer is not None:
+            self.sniffer.shutdown()
         self.serial.close()
         self.board.close()
