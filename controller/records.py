@@ -272,9 +272,10 @@ class RunRecorder:
         self._thread.start()
 
     def flush(self) -> None:
-        """Write every row in the ring now, from the calling thread (not the loop)."""
+        """Write every row in the ring now, from the calling thread (not the loop): no
+        pauses to yield the GIL, the caller is the one waiting."""
         with self._io_lock:
-            self._drain()
+            self._drain(yield_gil=False)
 
     def close(self) -> None:
         """Stop the writer, write every row still buffered, close the file. Idempotent."""
@@ -335,7 +336,7 @@ class RunRecorder:
             view = view[n:]
         self._good_size += len(data)
 
-    def _drain(self) -> None:
+    def _drain(self, yield_gil: bool = True) -> None:
         self._open()
         head = self._head  # snapshot; rows recorded after it wait for the next drain
         tail = self._tail
@@ -360,7 +361,8 @@ class RunRecorder:
                 self._dropped_io += n
                 continue
             self._rows_written += n
-            _yield_gil()
+            if yield_gil:
+                _yield_gil()
 
     def _fail(self, exc: OSError) -> None:
         self._write_errors += 1
@@ -562,7 +564,7 @@ class CanTrafficLog:
         except Exception as exc:  # third-party code: OSError, or anything else
             self._fail(exc, lost=0)
 
-    def _drain(self) -> None:
+    def _drain(self, yield_gil: bool = True) -> None:
         self._open()
         pending = self._pending
         staged = 0  # handed to the python-can writer, not yet flushed to the OS

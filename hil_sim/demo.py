@@ -170,8 +170,12 @@ class HilRun:
         svc_bus = FaultyBus(svc_bus, lambda: self.sim.can_send_failing)
         self.serial = SerialLink(self.pty_path, self.system.serial.baudrate)
         self.can = CanLink(bus=svc_bus, send_timeout_s=self.system.can.send_timeout_s)
+        # lockstep: the loop itself flushes when the ring is half full (no writer thread
+        # competing for the GIL); real time: the writer thread
+        flush_s = 3600.0 if lockstep else self.system.records.flush_period_s
         self.recorder = RunRecorder(out_dir / "run.csv", RECORD_COLUMNS,
-                                    ring_rows=self.system.records.ring_rows)  # fmt: skip
+                                    ring_rows=self.system.records.ring_rows,
+                                    flush_period_s=flush_s)  # fmt: skip
         self.recorder.start()
         self.service = ControlService(self.system, self.serial, self.can, self.clock,
                                       recorder=self.recorder)  # fmt: skip

@@ -98,6 +98,7 @@ class HilSimulator:
         self._garbage_carry = 0.0
         self._last_burst = -math.inf
         self._faults = scenario.faults
+        self._faults_were_active = False
 
     @property
     def eta(self) -> FloatArray:
@@ -108,6 +109,10 @@ class HilSimulator:
         return self.x[6:]
 
     def _apply_faults(self, t: float, dt: float) -> None:
+        any_active = any(f.active(t) for f in self._faults) if self._faults else False
+        if not any_active and not self._faults_were_active:
+            return  # nothing injected now or in the last step: nothing to set or clear
+        self._faults_were_active = any_active
         b, d = self.board, self.drivers.faults
         b.stopped.clear()
         frozen_now: set[str] = set()
