@@ -224,7 +224,6 @@ class ControlLaw(ABC):
             tau[:] = 0.0
         return tau
 
-    @abstractmethod
     def step(
         self,
         t: float,
@@ -239,8 +238,18 @@ class ControlLaw(ABC):
         """One control cycle; returns τ̄ (6,), earth frame, N | N·m.
 
         ``t`` (s) and ``dt`` (s, ≥ 0; 0 means "no adaptation this call") are passed in.
-        DOF where ``active`` is False get zero output and no adaptation.
+        DOF where ``active`` is False get zero output and no adaptation. The errors and s
+        are computed here, the law's own part in :meth:`_control`, the output clamp in
+        :meth:`_finish`.
         """
+        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
+            return self.tau
+        self._control(dt, eta_dot, eta_d_ddot)
+        return self._finish()
+
+    @abstractmethod
+    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
+        """Fill :attr:`tau` from e, ė, s (already computed), and adapt when ``dt > 0``."""
 
 
 class _SlidingBase(ControlLaw):
@@ -317,26 +326,13 @@ class Rafsmc(_SlidingBase):
         self.theta_m[:] = _vec(self.cfg.theta_m0)[:, None]
         self.sigma[:] = self.cfg.sigma0
 
-    def step(
-        self,
-        t: float,
-        dt: float,
-        eta: FloatArray,
-        eta_dot: FloatArray,
-        eta_d: FloatArray,
-        eta_d_dot: FloatArray,
-        eta_d_ddot: FloatArray,
-        active: BoolArray,
-    ) -> FloatArray:
-        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
-            return self.tau
+    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
         c = self.cfg
         _rafsmc_nb(
             dt, eta_d_ddot, self._activef, self._gains, c.eps0, c.mu0, c.theta_f_max,
             c.adapt_in_boundary_layer, c.fuzzy.n_sets, self.theta_f, self.theta_m, self.sigma,
             self.edot, self.s, self._sig, self.tau,
         )  # fmt: skip
-        return self._finish()
 
 
 class Afsmc2(_SlidingBase):
@@ -362,19 +358,7 @@ class Afsmc2(_SlidingBase):
         super().reset()
         self.theta_f[:] = self.cfg.theta_f0
 
-    def step(
-        self,
-        t: float,
-        dt: float,
-        eta: FloatArray,
-        eta_dot: FloatArray,
-        eta_d: FloatArray,
-        eta_d_dot: FloatArray,
-        eta_d_ddot: FloatArray,
-        active: BoolArray,
-    ) -> FloatArray:
-        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
-            return self.tau
+    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
         k, a, fz = self._k, self._a, self.fuzzy
         fz.locate(self.s, k, a)
         fz.evaluate(self.theta_f, k, a, self.f_hat)
@@ -387,7 +371,6 @@ class Afsmc2(_SlidingBase):
             sa *= -dt
             fz.update(self.theta_f, k, a, sa)
             np.clip(self.theta_f, -self.cfg.theta_f_max, self.cfg.theta_f_max, out=self.theta_f)
-        return self._finish()
 
 
 class Smc(_SlidingBase):
@@ -409,19 +392,7 @@ class Smc(_SlidingBase):
         self.f_hat = np.zeros(N)
         self._signals.update(f_hat=self.f_hat)
 
-    def step(
-        self,
-        t: float,
-        dt: float,
-        eta: FloatArray,
-        eta_dot: FloatArray,
-        eta_d: FloatArray,
-        eta_d_dot: FloatArray,
-        eta_d_ddot: FloatArray,
-        active: BoolArray,
-    ) -> FloatArray:
-        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
-            return self.tau
+    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
         v = np.clip(eta_dot, -ERROR_CLIP, ERROR_CLIP)
         f = self.f_hat
         np.abs(v, out=f)
@@ -431,7 +402,6 @@ class Smc(_SlidingBase):
         np.negative(f, out=f)
         self._sat_and_u(eta_d_ddot, f)
         np.multiply(self.u, self.m_hat, out=self.tau)
-        return self._finish()
 
 
 class Pid(ControlLaw):
@@ -458,19 +428,7 @@ class Pid(ControlLaw):
         super().reset()
         self.i_term[:] = 0.0
 
-    def step(
-        self,
-        t: float,
-        dt: float,
-        eta: FloatArray,
-        eta_dot: FloatArray,
-        eta_d: FloatArray,
-        eta_d_dot: FloatArray,
-        eta_d_ddot: FloatArray,
-        active: BoolArray,
-    ) -> FloatArray:
-        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
-            return self.tau
+    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
         e = self.e
         pd = self.kp * e + self.kd * self.edot
         if dt > 0.0:
@@ -481,7 +439,6 @@ class Pid(ControlLaw):
             self.i_term += np.where(integrate, self.ki * e * dt, 0.0)
             np.clip(self.i_term, -self.i_limit, self.i_limit, out=self.i_term)
         np.add(pd, self.i_term, out=self.tau)
-        return self._finish()
 
 
 def make_control_law(cfg: ControllerConfig, vehicle: VehicleConfig) -> ControlLaw:
