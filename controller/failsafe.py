@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import enum
 import logging
-import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -134,6 +133,3 @@ class FailsafeMonitor:
         self.events.append(ev)
         self._pending.append(ev)
 
-
-def fmt_time(t: float) -> str:
-    return f"{t:.3f}" if math.isfinite(t) else "never"

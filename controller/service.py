@@ -159,9 +159,6 @@ class BoardClockMapper:
             self._offset = off
         return min(b + self._offset, host_rx_s)
 
-    def reset(self) -> None:
-        self.__init__(self._drift * 1e6)  # type: ignore[misc]
-
 
 class ControlService:
     """The onboard loop. Links and clock are injected: hardware, HIL simulator or tests."""
