@@ -165,6 +165,15 @@ class TuningReport:
     detail: str
 
 
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    """The calling thread's timer slack (Linux ``PR_SET_TIMERSLACK``; per thread). True if set."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return bool(libc.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
 def tune_process(fifo_priority: int = 0) -> TuningReport:
     """gc.freeze(), 1 ns timer slack, SCHED_FIFO when permitted; says what it got.
 

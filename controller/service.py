@@ -46,7 +46,13 @@ from controller.modes import (
     VehicleMode,
 )
 from controller.pipeline import ControlPipeline, CycleStatus
-from controller.realtime import Clock, FixedRateScheduler, LoopStats, MonotonicClock
+from controller.realtime import (
+    Clock,
+    FixedRateScheduler,
+    LoopStats,
+    MonotonicClock,
+    set_timer_slack_ns,
+)
 from controller.references import Hold, Reference, SetpointFollower, SetpointOutOfBoundsError
 from controller.systemd import SdNotifier
 from firmware_iface.board_protocol import (
@@ -688,6 +694,7 @@ class ControlService:
     def run(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
         """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed."""
         stop = stop or threading.Event()
+        set_timer_slack_ns(1)  # per thread: the loop's own, whichever thread runs it
         self.warm_up()
         self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
