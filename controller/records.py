@@ -142,7 +142,43 @@ def _units_line(columns: tuple[str, ...], units: Mapping[str, str] | None) -> st
     return "# units: " + ",".join(f"{c}={units[c]}" for c in columns if c in units) + "\n"
 
 
-class RunRecorder:
+class _PeriodicWriter:
+    """What both writers share: a context manager around start()/close(), and the writer
+    thread's loop that drains every ``flush_period_s`` under ``_io_lock``."""
+
+    flush_period_s: float
+    _stop: threading.Event
+    _io_lock: threading.Lock
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def _drain(self, yield_gil: bool = True) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        period_s = min(self.flush_period_s, threading.TIMEOUT_MAX)
+        while not self._stop.wait(period_s):
+            with self._io_lock:
+                self._drain()
+
+
+class RunRecorder(_PeriodicWriter):
     """Record float64 rows from the control loop into a CSV file without blocking it.
 
     :param path: CSV file, created (truncated) by :meth:`start` or the first :meth:`flush`.
@@ -175,7 +211,7 @@ class RunRecorder:
         self.path = Path(path)
         self.units: dict[str, str] = dict(units or {})
         self.ring_rows: Final = int(ring_rows)
-        self.flush_period_s: Final = float(flush_period_s)
+        self.flush_period_s = float(flush_period_s)
         n_cols = len(self._columns)
         self._header = (",".join(self._columns) + "\n" + units_line).encode("utf-8")
         self._row_shape: Final = (n_cols,)
@@ -295,25 +331,7 @@ class RunRecorder:
                     self._fail(exc)
                 self._file = None
 
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     # -- writer side (holds _io_lock) -------------------------------------------------------
-
-    def _run(self) -> None:
-        period_s = min(self.flush_period_s, threading.TIMEOUT_MAX)
-        while not self._stop.wait(period_s):
-            with self._io_lock:
-                self._drain()
 
     def _open(self) -> None:
         if self._opened:
@@ -400,7 +418,7 @@ _Frame = tuple[
 ]
 
 
-class CanTrafficLog:
+class CanTrafficLog(_PeriodicWriter):
     """Log CAN frames from the control loop to an ASC (``.asc``) or candump (``.log``)
     file through python-can's ``can.Logger``, without blocking the loop.
 
@@ -428,7 +446,7 @@ class CanTrafficLog:
         if not flush_period_s > 0.0:
             raise ValueError(f"flush_period_s must be > 0 s, got {flush_period_s}")
         self.max_pending: Final = int(max_pending)
-        self.flush_period_s: Final = float(flush_period_s)
+        self.flush_period_s = float(flush_period_s)
         self._pending: collections.deque[_Frame] = collections.deque()
         self._accepting = True
         self._dropped = 0
@@ -535,25 +553,7 @@ class CanTrafficLog:
                     self._fail(exc, lost=0)
                 self._writer = None
 
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     # -- writer side (holds _io_lock) -------------------------------------------------------
-
-    def _run(self) -> None:
-        period_s = min(self.flush_period_s, threading.TIMEOUT_MAX)
-        while not self._stop.wait(period_s):
-            with self._io_lock:
-                self._drain()
 
     def _open(self) -> None:
         if self._opened:

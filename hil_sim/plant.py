@@ -732,16 +732,7 @@ class Plant:
         Raises:
             EulerSingularityError, ValueError: as :func:`rk4_step`.
         """
-        u = self._u
-        u[U_TAU] = tau_body
-        if p_body is None:
-            u[U_P] = 0.0
-        else:
-            u[U_P] = p_body
-        if current_ned_mps is None:
-            u[U_CURRENT] = 0.0
-        else:
-            u[U_CURRENT] = current_ned_mps
+        u = make_input(tau_body, p_body, current_ned_mps, out=self._u)
         status = _rk4_nb(self._x, u, float(dt), self.params.packed, self._work, self._x_next)
         if status != STATUS_OK:
             _raise_for_status(status, self._x, u, float(dt), float(self._work[4, 4]), "Plant.step")
