@@ -24,7 +24,7 @@ from typing import Any
 import can
 
 from controller.config import DEFAULT_VEHICLE_CONFIG, SystemConfig, load_system_config
-from controller.configfile import ConfigError
+from controller.config.loader import ConfigError
 from firmware_iface.errors import LinkError
 
 log = logging.getLogger("rov-controller")
@@ -96,10 +96,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from controller.realtime import MonotonicClock, tune_process
-    from controller.records import CanTrafficLog, RunRecorder
-    from controller.service import RECORD_COLUMNS, ControlService
-    from controller.systemd import SdNotifier
+    from controller.service.loop import RECORD_COLUMNS, ControlService
+    from controller.service.realtime import MonotonicClock, tune_process
+    from controller.service.records import CanTrafficLog, RunRecorder
+    from controller.service.systemd import SdNotifier
     from firmware_iface.can_link import CanLink
     from firmware_iface.serial_link import SerialLink
 
@@ -133,7 +133,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     service = ControlService(cfg, board, link, clock, recorder=recorder, notifier=SdNotifier())
     bridge = None
     if cfg.mavlink.enabled:
-        from controller.mavlink_gcs import MavlinkBridge, MavlinkLinkError
+        from controller.gcs.bridge import MavlinkBridge, MavlinkLinkError
 
         bridge = MavlinkBridge(service, cfg.mavlink)
         try:
@@ -179,7 +179,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _schedule_scenario(service: Any, name: str, stop: threading.Event) -> None:
     """HIL batch runs: arm at the scenario's ``arm_at_s`` into its mode and reference."""
-    from controller.modes import VehicleMode
+    from controller.supervision.modes import VehicleMode
     from hil_sim.demo import make_reference
     from hil_sim.scenario import load_scenario
 

@@ -47,6 +47,7 @@ __all__ = [
     "smtrx",
     "thruster_matrix",
     "tzyx",
+    "wrap_to_pi",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +67,14 @@ STATUS_OK: int = 0
 """Kernel status: success."""
 STATUS_EULER_SINGULAR: int = 1
 """Kernel status: ``|cos(theta)| < COS_THETA_MIN`` (output left unspecified)."""
+
+
+def wrap_to_pi(angle_rad: float) -> float:
+    """Wrap an angle to (−π, π] (rad)."""
+    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
 
 
 class EulerSingularityError(ValueError):

@@ -29,8 +29,8 @@ import numpy as np
 
 from controller.allocation import ThrustAllocator
 from controller.config import load_system_config
+from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_transpose_into
-from controller.laws import make_control_law
 
 ROOT = Path(__file__).resolve().parents[1]  # the clone: config/, tests/
 
@@ -257,9 +257,9 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
     import tempfile
     import threading
 
-    from controller.modes import VehicleMode
-    from controller.realtime import MonotonicClock, tune_process
-    from controller.service import ControlService
+    from controller.service.loop import ControlService
+    from controller.service.realtime import MonotonicClock, tune_process
+    from controller.supervision.modes import VehicleMode
     from firmware_iface.can_link import CanLink
     from firmware_iface.serial_link import SerialLink
     from hil_sim.demo import make_reference, service_config

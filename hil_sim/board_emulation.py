@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.configfile import bounded
+from controller.config.loader import bounded
 from controller.kinematics import rzyx
 from firmware_iface.board_protocol import (
     Accel,

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from controller.configfile import ConfigError
+from controller.config.loader import ConfigError
 from firmware_iface.errors import LinkError
 
 log = logging.getLogger("rov-hil")

@@ -38,12 +38,12 @@ from numpy.typing import NDArray
 from controller.cli import LoggingBus
 from controller.config import SystemConfig, load_system_config
 from controller.dof import DOF_NAMES
-from controller.failsafe import FailsafeEvent
-from controller.modes import ModeEvent, VehicleMode
-from controller.realtime import FixedRateScheduler, MonotonicClock
-from controller.records import CanTrafficLog, RunRecorder
-from controller.references import PaperHeave, Reference, Waypoints
-from controller.service import RECORD_COLUMNS, ControlService
+from controller.guidance.references import PaperHeave, Reference, Waypoints
+from controller.service.loop import RECORD_COLUMNS, ControlService
+from controller.service.realtime import FixedRateScheduler, MonotonicClock
+from controller.service.records import CanTrafficLog, RunRecorder
+from controller.supervision.failsafes import FailsafeEvent
+from controller.supervision.modes import ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
 from hil_sim.scenario import (
@@ -190,7 +190,7 @@ class HilRun:
         # sense of a lockstep clock running many times faster than the wall)
         self.bridge = None
         if (mavlink if mavlink is not None else not lockstep) and self.system.mavlink.enabled:
-            from controller.mavlink_gcs import MavlinkBridge
+            from controller.gcs.bridge import MavlinkBridge
 
             self.bridge = MavlinkBridge(self.service, self.system.mavlink)
             self.bridge.start()

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controller.dof import DOF_NAMES
-from controller.failsafe import FailsafeEvent
+from controller.supervision.failsafes import FailsafeEvent
 from hil_sim.scenario import ScenarioConfig
 
 if TYPE_CHECKING:

@@ -26,7 +26,7 @@ def _k(i: int) -> float:
 
 
 def _shade_failsafes(ax: plt.Axes, run: HilRun) -> None:
-    from controller.failsafe import FailsafeEvent
+    from controller.supervision.failsafes import FailsafeEvent
 
     start: dict[str, float] = {}
     for ev in run.events:

@@ -31,9 +31,9 @@ from controller.config import (
     SystemConfig,
     load_system_config,
 )
-from controller.configfile import bounded, load_toml, parse_config
+from controller.config.loader import bounded, load_toml, parse_config
+from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_into, jacobian_transpose_into
-from controller.laws import make_control_law
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
 from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from controller.config import CONFIG_DIR, RestoringConfig
-from controller.configfile import ConfigValueError, bounded, load_toml, parse_config
+from controller.config.loader import ConfigValueError, bounded, load_toml, parse_config
 from hil_sim.board_emulation import STREAMS, BoardConfig
 from hil_sim.disturbances import CurrentSettings, RandomWrenchSettings
 
@@ -131,7 +131,7 @@ def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
     if p.suffix != ".toml":
         p = SCENARIO_DIR / f"{name_or_path}.toml"
     if not p.exists():
-        from controller.configfile import ConfigError
+        from controller.config.loader import ConfigError
 
         names = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
         raise ConfigError(str(p), "", f"no such scenario (shipped: {', '.join(names)})")

@@ -24,7 +24,7 @@ import can
 import numpy as np
 
 from controller.config import load_system_config
-from controller.realtime import FixedRateScheduler, MonotonicClock
+from controller.service.realtime import FixedRateScheduler, MonotonicClock
 from firmware_iface.errors import LinkError
 from hil_sim.scenario import load_hil_config, load_scenario
 from hil_sim.simulator import HilSimulator

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.realtime import FixedRateScheduler
+from controller.service.realtime import FixedRateScheduler
 from hil_sim.demo import HilRun, SimClock, Trace
 from hil_sim.scenario import ScenarioConfig, WaypointSpec, load_scenario
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from controller.config import DEFAULT_VEHICLE_CONFIG, ControllerKind, load_system_config
-from controller.configfile import ConfigError
+from controller.config.loader import ConfigError
 
 GOOD = DEFAULT_VEHICLE_CONFIG.read_text()
 
@@ -111,7 +111,7 @@ def test_binary_file_is_a_config_error(tmp_path: Path) -> None:
 
 def test_scalar_where_a_table_belongs() -> None:
     from controller.config import SystemConfig
-    from controller.configfile import parse_config
+    from controller.config.loader import parse_config
 
     with pytest.raises(ConfigError, match=r"x\.toml: vehicle: expected a table, got integer"):
         parse_config(SystemConfig, {"vehicle": 5, "controller": {}}, "x.toml")

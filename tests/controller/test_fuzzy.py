@@ -2,7 +2,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.fuzzy import FuzzyPartition
+from controller.control.fuzzy import FuzzyPartition
 
 S_RANGE = (0.5, 0.1, 1.0, 0.2, 0.3, 2.0)
 

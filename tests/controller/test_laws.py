@@ -14,7 +14,7 @@ from controller.config import (
     RafsmcConfig,
     load_system_config,
 )
-from controller.laws import ControlLaw, Rafsmc, make_control_law
+from controller.control.laws import ControlLaw, Rafsmc, make_control_law
 
 ALL = np.ones(6, dtype=bool)
 G_TRUE = 1.0 / np.array([141.78, 178.51, 159.39, 49.25, 44.0, 57.82])
@@ -191,7 +191,7 @@ def test_yaw_error_is_taken_the_short_way() -> None:
 
 
 def test_controller_config_requires_gains_for_its_kind() -> None:
-    from controller.configfile import ConfigValueError
+    from controller.config.loader import ConfigValueError
 
     with pytest.raises(ConfigValueError, match="needs a \\[pid\\] table"):
         ControllerConfig(kind=ControllerKind.PID)

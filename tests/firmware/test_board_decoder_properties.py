@@ -253,11 +253,15 @@ def test_decoded_messages_equal_constructed(msg: bp.BoardMessage) -> None:
 
 
 def test_every_message_type_has_a_strategy() -> None:
+    """Each branch of ``messages`` is drawn, by construction (a sample of the union could
+    miss a type by chance)."""
     seen: set[bp.MessageType] = set()
+    for branch in messages.original_strategies:  # type: ignore[attr-defined]
 
-    @given(messages)
-    def collect(msg: bp.BoardMessage) -> None:
-        seen.add(msg.TYPE)
+        @settings(max_examples=1, database=None)
+        @given(branch)
+        def collect(msg: bp.BoardMessage) -> None:
+            seen.add(msg.TYPE)
 
-    collect()
+        collect()
     assert seen == set(bp.MessageType)

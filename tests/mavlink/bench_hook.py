@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.mavlink_config import MavlinkConfig
-from controller.mavlink_gcs import HOOK_WINDOW, MavlinkBridge
-from controller.pipeline import CycleStatus
+from controller.config.gcs import MavlinkConfig
+from controller.gcs.bridge import HOOK_WINDOW, MavlinkBridge
+from controller.service.pipeline import CycleStatus
 from tests.mavlink.gcs import GcsClient, Pacer
 from tests.service.harness import Harness
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import pytest
 
-from controller.mavlink_config import MavlinkConfig, load_signing_key
-from controller.mavlink_gcs import MavlinkBridge
+from controller.config.gcs import MavlinkConfig, load_signing_key
+from controller.gcs.bridge import MavlinkBridge
 from tests.mavlink.gcs import GcsClient, Injector, M, Pacer
 from tests.service.harness import Harness
 

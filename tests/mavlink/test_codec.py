@@ -9,8 +9,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.configfile import ConfigError, parse_config
-from controller.mavlink_codec import (
+from controller.config.gcs import (
+    GcsLossAction,
+    MavlinkConfig,
+    SigningKeyError,
+    load_signing_key,
+    passphrase_to_key,
+)
+from controller.config.loader import ConfigError, parse_config
+from controller.gcs.codec import (
     ARDUSUB_MODE,
     Snapshot,
     heartbeat_fields,
@@ -19,14 +26,7 @@ from controller.mavlink_codec import (
     speeds_to_pwm,
     statustext_chunks,
 )
-from controller.mavlink_config import (
-    GcsLossAction,
-    MavlinkConfig,
-    SigningKeyError,
-    load_signing_key,
-    passphrase_to_key,
-)
-from controller.modes import VehicleMode
+from controller.supervision.modes import VehicleMode
 from tests.mavlink.gcs import M
 
 

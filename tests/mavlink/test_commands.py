@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from controller.modes import VehicleMode
+from controller.supervision.modes import VehicleMode
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
 

@@ -8,9 +8,9 @@ from collections.abc import Callable
 
 import pytest
 
-from controller.failsafe import Failsafe
-from controller.mavlink_config import GcsLossAction
-from controller.modes import VehicleMode
+from controller.config.gcs import GcsLossAction
+from controller.supervision.failsafes import Failsafe
+from controller.supervision.modes import VehicleMode
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import GcsClient, M
 
@@ -89,7 +89,7 @@ def test_no_failsafe_before_a_gcs_was_ever_seen(make_rig: Callable[..., Rig]) ->
     other = GcsClient(heartbeat_hz=2.0)
     other.heartbeat = False  # a GCS that never sends a heartbeat
     rig.bridge.close()
-    from controller.mavlink_gcs import MavlinkBridge
+    from controller.gcs.bridge import MavlinkBridge
 
     cfg = rig.cfg.__class__(**{**rig.cfg.__dict__, "address": other.address})
     bridge = MavlinkBridge(rig.svc, cfg)

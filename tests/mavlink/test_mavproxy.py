@@ -20,8 +20,8 @@ from typing import Any
 
 import pytest
 
-from controller.mavlink_config import MavlinkConfig, load_signing_key
-from controller.mavlink_gcs import MavlinkBridge
+from controller.config.gcs import MavlinkConfig, load_signing_key
+from controller.gcs.bridge import MavlinkBridge
 from tests.mavlink.conftest import PASSPHRASE, TEST_RATES
 from tests.mavlink.gcs import M, Pacer, mavutil
 from tests.service.harness import Harness

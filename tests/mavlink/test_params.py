@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerKind, load_system_config
-from controller.laws import _RAFSMC_ROWS, make_control_law
-from controller.mavlink_params import GainTable
+from controller.control.laws import _RAFSMC_ROWS, make_control_law
+from controller.gcs.params import GainTable
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
 

@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from controller.mavlink_config import load_signing_key, passphrase_to_key
+from controller.config.gcs import load_signing_key, passphrase_to_key
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from controller.config import load_system_config
-from controller.configfile import ConfigError
+from controller.config.loader import ConfigError
 
 BAD = sorted((Path(__file__).parents[1] / "data" / "bad_configs").glob("*.toml"))
 

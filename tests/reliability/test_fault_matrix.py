@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from controller.estimation import Source, SourceStatus
-from controller.failsafe import Failsafe
+from controller.supervision.failsafes import Failsafe
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.simulator import FaultyBus
 from tests.service.harness import Harness

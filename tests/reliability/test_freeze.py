@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.failsafe import Failsafe, FailsafeEvent
+from controller.supervision.failsafes import Failsafe, FailsafeEvent
 from tests.reliability.hil_rows import FREEZE_START_S, run_freeze
 
 ROWS = [("pressure", Failsafe.DEPTH), ("attitude", Failsafe.ATTITUDE),

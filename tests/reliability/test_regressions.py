@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from controller.failsafe import Failsafe
+from controller.supervision.failsafes import Failsafe
+from controller.supervision.modes import VehicleMode
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
 from tests.service.harness import Harness
@@ -48,7 +49,7 @@ def test_f5_arming_track_at_the_surface_with_a_slightly_negative_depth() -> None
     try:
         h.truth.depth_m = -0.002  # 2 mm above the captured surface: pressure noise at 0 m
         h.settle(1.0)
-        fut = h.service.request_arm(__import__("controller.modes").modes.VehicleMode.TRACK)
+        fut = h.service.request_arm(VehicleMode.TRACK)
         h.step()
         assert fut.result(timeout=1.0).accepted  # raised SetpointOutOfBoundsError instead
     finally:

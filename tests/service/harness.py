@@ -19,7 +19,7 @@ import can
 import numpy as np
 
 from controller.config import SystemConfig, load_system_config
-from controller.service import ControlService
+from controller.service.loop import ControlService
 from firmware_iface.board_protocol import (
     Accel,
     Attitude,
@@ -207,7 +207,7 @@ class Harness:
         self.step(round(seconds * self.service.rate_hz))
 
     def arm(self, mode_name: str = "manual") -> None:
-        from controller.modes import VehicleMode
+        from controller.supervision.modes import VehicleMode
 
         fut = self.service.request_arm(VehicleMode(mode_name))
         self.step()

@@ -8,17 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from controller.configfile import ConfigValueError
+from controller.config import EstimatorConfig
+from controller.config.loader import ConfigValueError
 from controller.estimation import (
     Counter,
-    EstimatorConfig,
     Source,
     SourceStatus,
     StateEstimator,
     SurfaceCaptureError,
-    wrap_to_pi,
 )
-from controller.kinematics import rzyx, tzyx
+from controller.kinematics import rzyx, tzyx, wrap_to_pi
 
 G = 9.80665
 RHO = 1025.0

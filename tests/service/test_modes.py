@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.modes import (
+from controller.supervision.modes import (
     EventKind,
     ModeManager,
     PreArmChecks,

@@ -8,8 +8,8 @@ import tempfile
 
 import pytest
 
-from controller.realtime import FixedRateScheduler, LoopStats, tune_process
-from controller.systemd import SdNotifier
+from controller.service.realtime import FixedRateScheduler, LoopStats, tune_process
+from controller.service.systemd import SdNotifier
 
 
 class FakeClock:

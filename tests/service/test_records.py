@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from controller.records import CanTrafficLog, RunRecorder
+from controller.service.records import CanTrafficLog, RunRecorder
 
 COLS = ("t", "depth", "yaw", "tau_z")
 UNITS = {"t": "s", "depth": "m", "yaw": "rad", "tau_z": "N"}
@@ -245,7 +245,7 @@ def test_unwritable_path_counts_an_error_and_never_raises(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "no_such_dir" / "run.csv"
-    caplog.set_level(logging.ERROR, logger="controller.records")
+    caplog.set_level(logging.ERROR, logger="controller.service.records")
     with RunRecorder(path, COLS, flush_period_s=0.001) as rec:
         assert rec.write_errors == 1  # known right after start()
         assert rec.failed
@@ -263,7 +263,7 @@ def test_unwritable_path_counts_an_error_and_never_raises(
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_disk_full_counts_an_error(caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.records")
+    caplog.set_level(logging.ERROR, logger="controller.service.records")
     rec = RunRecorder(Path("/dev/full"), COLS)  # every write: ENOSPC
     rec.start()
     assert rec.write_errors == 1
@@ -294,7 +294,7 @@ def test_error_mid_run_keeps_whole_rows_and_drops_the_rest(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "run.csv"
-    caplog.set_level(logging.ERROR, logger="controller.records")
+    caplog.set_level(logging.ERROR, logger="controller.service.records")
     rec = RunRecorder(path, COLS, units=UNITS)
     good = np.arange(20, dtype=np.float64).reshape(5, 4) + 0.125
     for row in good:
@@ -436,7 +436,7 @@ def test_can_close_is_idempotent_and_refuses_later_frames(tmp_path: Path) -> Non
 def test_can_unwritable_path_counts_an_error(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.records")
+    caplog.set_level(logging.ERROR, logger="controller.service.records")
     path = tmp_path / "no_such_dir" / "traffic.log"
     with CanTrafficLog(path, flush_period_s=0.001) as log:
         assert log.write_errors == 1
@@ -449,7 +449,7 @@ def test_can_unwritable_path_counts_an_error(
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_can_disk_full_is_counted(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.records")
+    caplog.set_level(logging.ERROR, logger="controller.service.records")
     path = tmp_path / "full.log"
     path.symlink_to("/dev/full")  # opens fine; every flush: ENOSPC
     with CanTrafficLog(path, flush_period_s=NEVER_S) as log:

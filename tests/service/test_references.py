@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from controller.configfile import ConfigValueError
-from controller.references import (
+from controller.config.loader import ConfigValueError
+from controller.guidance.references import (
     Helix,
     Hold,
     PaperHeave,

@@ -11,9 +11,9 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from controller.failsafe import Failsafe
-from controller.modes import VehicleMode
-from controller.pipeline import ControlPipeline, CycleStatus
+from controller.service.pipeline import ControlPipeline, CycleStatus
+from controller.supervision.failsafes import Failsafe
+from controller.supervision.modes import VehicleMode
 from tests.service.harness import Harness
 
 
@@ -291,7 +291,7 @@ def test_a_cycle_matches_the_pure_pipeline_offline(h: Harness) -> None:
 
 def test_real_time_run_keeps_its_rate() -> None:
     """Loose bound only: the real loop on the wall clock makes about rate × duration cycles."""
-    from controller.realtime import MonotonicClock
+    from controller.service.realtime import MonotonicClock
 
     h = Harness()
     try:

@@ -5,7 +5,7 @@ MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, ArduSub custom modes, MANUAL_CO
 axes, a GCS heartbeat failsafe, MAVLink 2 signing.
 
 Threads: the loop's thread only runs :meth:`MavlinkBridge._on_cycle` (a cycle hook that
-copies the cycle into a preallocated :class:`~controller.mavlink_codec.Snapshot` with
+copies the cycle into a preallocated :class:`~controller.gcs.codec.Snapshot` with
 one ``np.concatenate``, under a lock it never waits for: if the bridge's thread holds it,
 the copy is skipped that cycle) and :meth:`MavlinkBridge._on_event` (a deque append).
 One bridge thread owns the pymavlink connection: it receives and checks commands, sends
@@ -43,9 +43,15 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks MAVLink 2 from this v
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from controller.config.gcs import (
+    GcsLossAction,
+    MavlinkConfig,
+    SigningKeyError,
+    key_file_is_private,
+    load_signing_key,
+)
 from controller.estimation import Source
-from controller.failsafe import Failsafe, FailsafeEvent
-from controller.mavlink_codec import (
+from controller.gcs.codec import (
     ARDUSUB_MODE_NAMES,
     H_ARMED,
     H_CYCLE,
@@ -63,17 +69,11 @@ from controller.mavlink_codec import (
     statustext_chunks,
     wrap_pi,
 )
-from controller.mavlink_config import (
-    GcsLossAction,
-    MavlinkConfig,
-    SigningKeyError,
-    key_file_is_private,
-    load_signing_key,
-)
-from controller.mavlink_params import GainParam, GainTable
-from controller.modes import CommandResult, ModeEvent, ResultCode, VehicleMode
-from controller.references import SetpointFollower
-from controller.service import ControlService
+from controller.gcs.params import GainParam, GainTable
+from controller.guidance.references import SetpointFollower
+from controller.service.loop import ControlService
+from controller.supervision.failsafes import Failsafe, FailsafeEvent
+from controller.supervision.modes import CommandResult, ModeEvent, ResultCode, VehicleMode
 
 __all__ = ["BridgeCounters", "HookStats", "MavlinkBridge", "MavlinkLinkError", "SigningKeyError"]
 

@@ -46,7 +46,7 @@ GIL note: a writer thread holds the GIL while it formats, and a loop thread that
 meanwhile waits for it up to the interpreter's switch interval (5 ms). So the writers work
 in chunks (:data:`CHUNK_VALUES` numbers, :data:`CAN_CHUNK_FRAMES` frames, each well under
 0.1 ms) and sleep :data:`GIL_YIELD_S` between chunks, releasing the GIL.
-``python -m controller.records`` measures the costs and the loop's wake-up lateness with
+``python -m controller.service.records`` measures the costs and the loop's wake-up lateness with
 and without the writers.
 """
 

@@ -34,10 +34,26 @@ import numpy as np
 
 from controller.config import SystemConfig
 from controller.dof import DOF_NAMES
-from controller.drivers import DriverMonitor
-from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError, wrap_to_pi
-from controller.failsafe import Failsafe, FailsafeEvent, FailsafeMonitor
-from controller.modes import (
+from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError
+from controller.guidance.references import (
+    Hold,
+    Reference,
+    SetpointFollower,
+    SetpointOutOfBoundsError,
+)
+from controller.kinematics import wrap_to_pi
+from controller.service.pipeline import ControlPipeline, CycleStatus
+from controller.service.realtime import (
+    Clock,
+    FixedRateScheduler,
+    LoopStats,
+    MonotonicClock,
+    set_timer_slack_ns,
+)
+from controller.service.systemd import SdNotifier
+from controller.supervision.drivers import DriverMonitor
+from controller.supervision.failsafes import Failsafe, FailsafeEvent, FailsafeMonitor
+from controller.supervision.modes import (
     CommandResult,
     ModeEvent,
     ModeManager,
@@ -45,16 +61,6 @@ from controller.modes import (
     ResultCode,
     VehicleMode,
 )
-from controller.pipeline import ControlPipeline, CycleStatus
-from controller.realtime import (
-    Clock,
-    FixedRateScheduler,
-    LoopStats,
-    MonotonicClock,
-    set_timer_slack_ns,
-)
-from controller.references import Hold, Reference, SetpointFollower, SetpointOutOfBoundsError
-from controller.systemd import SdNotifier
 from firmware_iface.board_protocol import (
     Accel,
     AngularRate,
@@ -121,7 +127,7 @@ def _status_text(name: str, status: SourceStatus, more: str) -> str:
 
 
 class RecordSink(Protocol):
-    """Where record rows go (controller.records.RunRecorder has this shape)."""
+    """Where record rows go (controller.service.records.RunRecorder has this shape)."""
 
     def record(self, row: np.ndarray) -> bool: ...
 

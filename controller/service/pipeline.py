@@ -19,9 +19,9 @@ from numpy.typing import NDArray
 
 from controller.allocation import ThrustAllocator
 from controller.config import SystemConfig
+from controller.control.laws import make_control_law
 from controller.kinematics import EulerSingularityError, jacobian_transpose_into
-from controller.laws import make_control_law
-from controller.modes import VehicleMode, controlled_dofs, pilot_dofs
+from controller.supervision.modes import VehicleMode, controlled_dofs, pilot_dofs
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

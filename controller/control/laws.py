@@ -41,7 +41,7 @@ from controller.config import (
     SmcConfig,
     VehicleConfig,
 )
-from controller.fuzzy import FuzzyPartition, locate_scalar
+from controller.control.fuzzy import FuzzyPartition, locate_scalar
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -288,7 +288,7 @@ class Rafsmc(_SlidingBase):
     ``u = −f̂ + η̈_d + Λ dη̃/dt + K sat(s/φ)``, ``τ_A = ĝ u/(ε0 + ĝ²)``,
     ``τ_0 = ε0 u/(ε0 + ĝ²)``, ``W = ε̄_f + ε̄_m|τ_A| + |τ_0|``,
     ``τ_r = s|s| W/(μ0 s² + σ)``, ``τ̄ = τ_A + τ_r``; f̂ and ĝ are fuzzy in s
-    (:mod:`controller.fuzzy`). Adaptation: dΘ̂_f = −γ_f Ω s, dΘ̂_m = −γ_m Ω s τ_A,
+    (:mod:`controller.control.fuzzy`). Adaptation: dΘ̂_f = −γ_f Ω s, dΘ̂_m = −γ_m Ω s τ_A,
     dσ = −γ_0 |s| W/(μ0 s² + σ), with projection: ĝ rules in [g_min, g_max], σ in
     [σ_min, σ(0)], |Θ̂_f| ≤ Θ_f,max. With ``adapt_in_boundary_layer`` the laws use
     s_Δ = s − φ sat(s/φ) (eq. 42) in place of s. The arithmetic runs in one numba kernel

@@ -1,6 +1,6 @@
 """Configuration of the MAVLink ground-station bridge (``[mavlink]``, docs/mavlink.md).
 
-Kept apart from :mod:`controller.mavlink_gcs` so that :mod:`controller.config` can hold a
+Kept apart from :mod:`controller.gcs.bridge` so that :mod:`controller.config` can hold a
 :class:`MavlinkConfig` without importing pymavlink.
 
 The signing key file holds a passphrase; the key is SHA-256 of its ASCII bytes, exactly
@@ -16,7 +16,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.configfile import ConfigValueError, bounded
+from controller.config.loader import ConfigValueError, bounded
 from controller.dof import DOF_NAMES
 
 __all__ = [

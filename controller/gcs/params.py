@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.control.laws import _RAFSMC_ROWS, ControlLaw, Pid, Rafsmc, _SlidingBase
 from controller.dof import DOF_NAMES
-from controller.laws import _RAFSMC_ROWS, ControlLaw, Pid, Rafsmc, _SlidingBase
-from controller.modes import CommandResult, ResultCode
+from controller.supervision.modes import CommandResult, ResultCode
 
 __all__ = ["GainParam", "GainTable", "param_name"]
 
@@ -105,7 +105,7 @@ class GainTable:
         """Write ``value`` into the law (on the loop's thread); refused outside the bounds.
 
         Keeps every copy consistent: ``inv_phi`` with ``phi``, and Rafsmc's kernel gain
-        matrix ``_gains`` (rows :data:`controller.laws._RAFSMC_ROWS`) with k, lam, phi.
+        matrix ``_gains`` (rows :data:`controller.control.laws._RAFSMC_ROWS`) with k, lam, phi.
         """
         why = self.check(p, value)
         if why is not None:

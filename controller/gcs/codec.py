@@ -28,9 +28,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from controller.dof import DOF_NAMES
 from controller.estimation import Source, SourceStatus
-from controller.failsafe import Failsafe
-from controller.modes import VehicleMode, controlled_dofs
-from controller.pipeline import CycleStatus
+from controller.service.pipeline import CycleStatus
+from controller.supervision.failsafes import Failsafe
+from controller.supervision.modes import VehicleMode, controlled_dofs
 
 __all__ = [
     "ARDUSUB_MODE",

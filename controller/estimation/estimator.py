@@ -65,29 +65,34 @@ Hot path. ``estimate(t)`` allocates nothing: it fills the arrays of one prealloc
 
 from __future__ import annotations
 
-import enum
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
-from controller.configfile import ConfigValueError, bounded
+from controller.config.estimation import (
+    SURFACE_RING,
+    EstimatorConfig,
+)
 from controller.dof import DOF_NAMES
-from controller.kinematics import STATUS_OK, jacobian_into_nb
+from controller.estimation.filters import (
+    _accel_ned_nb,
+    _cr_init_nb,
+    _cr_predict_nb,
+    _cr_update_nb,
+    _depth_predict_nb,
+    _depth_update_nb,
+    _euler_rates_nb,
+    _extrapolate_nb,
+)
+from controller.estimation.health import Counter, Source, SourceStatus
+from controller.kinematics import STATUS_OK, wrap_to_pi
 
 __all__ = [
-    "DOF_NAMES",
-    "Counter",
-    "EstimatorConfig",
     "EstimatorOutput",
-    "Source",
-    "SourceStatus",
     "StateEstimator",
     "SurfaceCaptureError",
-    "wrap_to_pi",
 ]
 
 log = logging.getLogger(__name__)
@@ -96,134 +101,11 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-STANDARD_GRAVITY_M_S2: float = 9.80665  # g_n, CGPM 1901 (m/s²)
-SEAWATER_DENSITY_KG_M3: float = 1025.0  # typical surface seawater (kg/m³); fresh water: 997
-STANDARD_ATMOSPHERE_PA: float = 101325.0  # ISO 2533 sea-level pressure (Pa)
-
-_SURFACE_RING = 512  # pressure samples kept for the surface capture (10 s at 50 Hz)
 _HEADING_TOL_RAD = 1e-6  # slack on the (−π, π] check of compass headings (rad)
-
-
-class Source(enum.IntEnum):
-    """The sensor streams the estimator takes (index of per-source arrays)."""
-
-    PRESSURE = 0
-    ATTITUDE = 1
-    HEADING = 2
-    ACCEL = 3
-    RATES = 4
-    POSITION = 5
-
-
-class SourceStatus(enum.Enum):
-    """State of one source at the time asked."""
-
-    OK = "ok"  # an accepted sample within the source's timeout
-    STALE = "stale"  # samples seen, but the last accepted one is older than the timeout
-    OUT_OF_RANGE = "out_of_range"  # stale, and the last sample received was rejected
-    FROZEN = "frozen"  # stale, because the stream repeats one value exactly (a stuck sensor)
-    NEVER_SEEN = "never_seen"  # no sample received (accepted or not) since start
-
-
-class Counter(enum.IntEnum):
-    """Columns of the per-source counters (``EstimatorOutput.counters[source, counter]``)."""
-
-    RECEIVED = 0
-    ACCEPTED = 1
-    OUT_OF_RANGE = 2  # finite but outside the configured range
-    NON_FINITE = 3  # NaN or ±inf in a value or in the timestamp
-    OUT_OF_ORDER = 4  # stamped earlier than the previous accepted sample of that source
-    FROZEN = 5  # the same value as the previous ``frozen_samples`` samples: a stuck sensor
 
 
 class SurfaceCaptureError(ValueError):
     """The surface pressure cannot be captured (too few samples, spread, implausible)."""
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Parameters of :class:`StateEstimator` (SI units; names carry them).
-
-    Noise densities are one-sided white-noise amplitudes: a density ``d`` in
-    ``m/s²/√Hz`` is a continuous process noise with PSD ``d²`` (m²/s³).
-    """
-
-    # physics
-    water_density_kg_m3: float = bounded(SEAWATER_DENSITY_KG_M3, ge=900.0, le=1100.0)
-    gravity_m_s2: float = bounded(STANDARD_GRAVITY_M_S2, ge=9.7, le=9.9)
-    surface_pressure_Pa: float = bounded(STANDARD_ATMOSPHERE_PA, ge=70_000.0, le=110_000.0)
-    # surface capture (capture_surface_pressure)
-    surface_capture_window_s: float = bounded(2.0, gt=0.0, le=10.0)
-    surface_capture_min_samples: int = bounded(10, ge=1, le=_SURFACE_RING)
-    surface_capture_max_spread_Pa: float = bounded(1000.0, gt=0.0)  # ≈ 10 cm of water
-    # staleness timeouts
-    pressure_timeout_s: float = bounded(0.2, gt=0.0)
-    attitude_timeout_s: float = bounded(0.2, gt=0.0)
-    heading_timeout_s: float = bounded(0.3, gt=0.0)
-    accel_timeout_s: float = bounded(0.2, gt=0.0)
-    rates_timeout_s: float = bounded(0.1, gt=0.0)
-    position_timeout_s: float = bounded(1.0, gt=0.0)
-    # range checks (a sample outside is rejected)
-    pressure_min_Pa: float = bounded(80_000.0, gt=0.0)  # below any surface pressure we dive at
-    pressure_max_Pa: float = bounded(2_000_000.0, gt=0.0)  # ≈ 189 m of seawater
-    temperature_min_C: float = bounded(-5.0)
-    temperature_max_C: float = bounded(50.0)
-    roll_limit_rad: float = bounded(1.2, gt=0.0, lt=math.pi)  # |φ| ≤ 69°
-    pitch_limit_rad: float = bounded(1.2, gt=0.0, lt=1.5)  # |θ| ≤ 69°, away from T's singularity
-    accel_limit_m_s2: float = bounded(50.0, gt=0.0)  # per axis, ≈ 5 g
-    rate_limit_rad_s: float = bounded(8.7, gt=0.0)  # per axis, ≈ 500 °/s
-    position_limit_m: float = bounded(10_000.0, gt=0.0)  # |x|, |y|
-    # measurement noise (standard deviations)
-    pressure_noise_Pa: float = bounded(20.0, gt=0.0)
-    attitude_noise_rad: float = bounded(0.005, gt=0.0)
-    heading_noise_rad: float = bounded(0.01, gt=0.0)
-    rates_noise_rad_s: float = bounded(0.01, gt=0.0)
-    position_noise_m: float = bounded(0.1, gt=0.0)
-    # process noise
-    accel_noise_density_m_s2_rtHz: float = bounded(0.01, gt=0.0)  # fused vertical accel
-    accel_bias_density_m_s3_rtHz: float = bounded(1e-3, ge=0.0)  # bias random walk
-    accel_bias_initial_sigma_m_s2: float = bounded(0.05, ge=0.0)  # both 0: no bias state
-    depth_accel_density_m_s2_rtHz: float = bounded(0.2, gt=0.0)  # CV model, accel unused
-    angle_accel_density_rad_s2_rtHz: float = bounded(0.5, gt=0.0)
-    position_accel_density_m_s2_rtHz: float = bounded(0.1, gt=0.0)
-    initial_rate_sigma: float = bounded(0.5, gt=0.0)  # m/s | rad/s, at (re)start of a filter
-    # a pressure-depth this far (m) from the filter's prediction restarts the depth filter
-    # from the measurement instead of being fused (a jump no vehicle makes between samples;
-    # fusing it would load the accelerometer-bias state and leave a long transient)
-    depth_reset_innovation_m: float = bounded(1.0, gt=0.0)
-    # a noisy sensor never repeats itself exactly: a stream whose value stays identical for
-    # this long (and at least 3 samples) is frozen: invalid at once, its samples rejected
-    # until the value moves (0: never)
-    frozen_after_s: float = bounded(0.5, ge=0.0, le=600.0)
-
-    def __post_init__(self) -> None:
-        if self.pressure_min_Pa >= self.pressure_max_Pa:
-            raise ConfigValueError("pressure_min_Pa", "must be < pressure_max_Pa")
-        if not self.pressure_min_Pa <= self.surface_pressure_Pa <= self.pressure_max_Pa:
-            raise ConfigValueError(
-                "surface_pressure_Pa", "must lie within [pressure_min_Pa, pressure_max_Pa]"
-            )
-        if self.temperature_min_C >= self.temperature_max_C:
-            raise ConfigValueError("temperature_min_C", "must be < temperature_max_C")
-
-    def timeout_s(self, source: Source) -> float:
-        """Staleness timeout of ``source`` (s)."""
-        return (
-            self.pressure_timeout_s,
-            self.attitude_timeout_s,
-            self.heading_timeout_s,
-            self.accel_timeout_s,
-            self.rates_timeout_s,
-            self.position_timeout_s,
-        )[source]
-
-
-def wrap_to_pi(angle_rad: float) -> float:
-    """Wrap an angle to (−π, π] (rad)."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 class EstimatorOutput:
@@ -279,242 +161,6 @@ class EstimatorOutput:
         self.surface_pressure_Pa = math.nan
 
 
-# ---------------------------------------------------------------------------------------
-# numba kernels: the filter algebra (written out, no allocation).
-# ---------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _cr_predict_nb(X: FloatArray, P: FloatArray, i: int, dt: float, q: float) -> None:
-    """Constant-rate model ``[angle, rate]`` of filter ``i``: predict by ``dt`` (s)."""
-    if dt <= 0.0:
-        return
-    X[i, 0] += X[i, 1] * dt
-    p00 = P[i, 0, 0]
-    p01 = P[i, 0, 1]
-    p11 = P[i, 1, 1]
-    dt2 = dt * dt
-    n00 = p00 + 2.0 * dt * p01 + dt2 * p11 + q * dt2 * dt / 3.0
-    n01 = p01 + dt * p11 + q * dt2 / 2.0
-    P[i, 0, 0] = n00
-    P[i, 0, 1] = n01
-    P[i, 1, 0] = n01
-    P[i, 1, 1] = p11 + q * dt
-
-
-@njit(cache=True)
-def _cr_update_nb(X: FloatArray, P: FloatArray, i: int, k: int, z: float, r: float) -> None:
-    """Scalar update of filter ``i`` with a direct measurement ``z`` of state ``k``."""
-    s = P[i, k, k] + r
-    k0 = P[i, 0, k] / s
-    k1 = P[i, 1, k] / s
-    nu = z - X[i, k]
-    X[i, 0] += k0 * nu
-    X[i, 1] += k1 * nu
-    pk0 = P[i, k, 0]
-    pk1 = P[i, k, 1]
-    P[i, 0, 0] -= k0 * pk0
-    P[i, 0, 1] -= k0 * pk1
-    P[i, 1, 0] = P[i, 0, 1]
-    P[i, 1, 1] -= k1 * pk1
-
-
-@njit(cache=True)
-def _cr_init_nb(
-    X: FloatArray, P: FloatArray, i: int, value: float, rate: float, r: float, r_rate: float
-) -> None:
-    X[i, 0] = value
-    X[i, 1] = rate
-    P[i, 0, 0] = r
-    P[i, 0, 1] = 0.0
-    P[i, 1, 0] = 0.0
-    P[i, 1, 1] = r_rate
-
-
-@njit(cache=True)
-def _depth_predict_nb(
-    x: FloatArray,
-    P: FloatArray,
-    F: FloatArray,
-    Tmp: FloatArray,
-    dt: float,
-    accel_on: bool,
-    a_z: float,
-    q_a: float,
-    q_b: float,
-    q_cv: float,
-) -> None:
-    """Predict the depth filter ``[z, ż, b]`` by ``dt`` (s).
-
-    With the accelerometer (``accel_on``): ``z̈ = a_z − b + n_a``, ``ḃ = n_b``; without it:
-    ``z̈ = n_cv`` and ``ḃ = n_b`` (the bias is then decoupled from z, ż).
-    Q is the exact discretisation of the white noises.
-    """
-    if dt <= 0.0:
-        return
-    dt2 = dt * dt
-    dt3 = dt2 * dt
-    for i in range(3):
-        for j in range(3):
-            F[i, j] = 1.0 if i == j else 0.0
-    F[0, 1] = dt
-    if accel_on:
-        u = a_z - x[2]
-        x[0] += x[1] * dt + 0.5 * u * dt2
-        x[1] += u * dt
-        F[0, 2] = -0.5 * dt2
-        F[1, 2] = -dt
-        q = q_a
-    else:
-        x[0] += x[1] * dt
-        q = q_cv
-    # Tmp = F P
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += F[i, k] * P[k, j]
-            Tmp[i, j] = acc
-    # P = Tmp Fᵀ + Q
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += Tmp[i, k] * F[j, k]
-            P[i, j] = acc
-    P[0, 0] += q * dt3 / 3.0
-    P[0, 1] += q * dt2 / 2.0
-    P[1, 0] += q * dt2 / 2.0
-    P[1, 1] += q * dt
-    if accel_on:
-        # bias random walk seen through the double integrator
-        dt4 = dt3 * dt
-        P[0, 0] += q_b * dt4 * dt / 20.0
-        P[0, 1] += q_b * dt4 / 8.0
-        P[1, 0] += q_b * dt4 / 8.0
-        P[0, 2] -= q_b * dt3 / 6.0
-        P[2, 0] -= q_b * dt3 / 6.0
-        P[1, 1] += q_b * dt3 / 3.0
-        P[1, 2] -= q_b * dt2 / 2.0
-        P[2, 1] -= q_b * dt2 / 2.0
-    P[2, 2] += q_b * dt
-
-
-@njit(cache=True)
-def _depth_update_nb(x: FloatArray, P: FloatArray, z: float, r: float) -> None:
-    """Scalar update of the depth filter with a pressure-depth ``z`` (m), variance ``r``."""
-    s = P[0, 0] + r
-    nu = z - x[0]
-    k0 = P[0, 0] / s
-    k1 = P[1, 0] / s
-    k2 = P[2, 0] / s
-    x[0] += k0 * nu
-    x[1] += k1 * nu
-    x[2] += k2 * nu
-    p0 = (P[0, 0], P[0, 1], P[0, 2])
-    for j in range(3):
-        P[0, j] -= k0 * p0[j]
-        P[1, j] -= k1 * p0[j]
-        P[2, j] -= k2 * p0[j]
-    # keep P symmetric against round-off
-    for i in range(3):
-        for j in range(i + 1, 3):
-            m = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = m
-            P[j, i] = m
-
-
-@njit(cache=True)
-def _euler_rates_nb(
-    phi: float, theta: float, pqr: FloatArray, J: FloatArray, out: FloatArray
-) -> int:
-    """``out = T(φ, θ) @ [p, q, r]`` via ``kinematics.jacobian_into_nb``; STATUS_* code."""
-    status = jacobian_into_nb(phi, theta, 0.0, J)
-    if status != STATUS_OK:
-        return status
-    for i in range(3):
-        out[i] = J[3 + i, 3] * pqr[0] + J[3 + i, 4] * pqr[1] + J[3 + i, 5] * pqr[2]
-    return STATUS_OK
-
-
-@njit(cache=True)
-def _accel_ned_nb(
-    phi: float, theta: float, psi: float, f: FloatArray, g: float, J: FloatArray, out: FloatArray
-) -> None:
-    """``out = R(φ, θ, ψ) f + [0, 0, g]`` (m/s², NED) via ``kinematics.jacobian_into_nb``."""
-    jacobian_into_nb(phi, theta, psi, J)  # R is defined for every angle; T's status ignored
-    for i in range(3):
-        out[i] = J[i, 0] * f[0] + J[i, 1] * f[1] + J[i, 2] * f[2]
-    out[2] += g
-
-
-@njit(cache=True)
-def _extrapolate_nb(
-    t: float,
-    valid: BoolArray,
-    t_depth: float,
-    xd: FloatArray,
-    accel_on: bool,
-    a_z: float,
-    t_ang: FloatArray,
-    Xa: FloatArray,
-    t_pos: float,
-    Xp: FloatArray,
-    board_on: bool,
-    pqr: FloatArray,
-    J: FloatArray,
-    scratch: FloatArray,
-    eta: FloatArray,
-    eta_dot: FloatArray,
-) -> bool:
-    """Fill ``eta``/``eta_dot`` with the filter means predicted to ``t``.
-
-    Invalid DOF hold their filter value with zero rate. Returns True when the Euler rates
-    came from the board's angular rates.
-    """
-    # x, y
-    for i in range(2):
-        if valid[i]:
-            dt = max(t - t_pos, 0.0)
-            eta[i] = Xp[i, 0] + Xp[i, 1] * dt
-            eta_dot[i] = Xp[i, 1]
-        else:
-            eta[i] = Xp[i, 0]
-            eta_dot[i] = 0.0
-    # z
-    if valid[2]:
-        dt = max(t - t_depth, 0.0)
-        if accel_on:
-            u = a_z - xd[2]
-            eta[2] = xd[0] + xd[1] * dt + 0.5 * u * dt * dt
-            eta_dot[2] = xd[1] + u * dt
-        else:
-            eta[2] = xd[0] + xd[1] * dt
-            eta_dot[2] = xd[1]
-    else:
-        eta[2] = xd[0]
-        eta_dot[2] = 0.0
-    # angles
-    for i in range(3):
-        if valid[3 + i]:
-            dt = max(t - t_ang[i], 0.0)
-            eta[3 + i] = Xa[i, 0] + Xa[i, 1] * dt
-            eta_dot[3 + i] = Xa[i, 1]
-        else:
-            eta[3 + i] = Xa[i, 0]
-            eta_dot[3 + i] = 0.0
-    used = False
-    if board_on and _euler_rates_nb(eta[3], eta[4], pqr, J, scratch) == STATUS_OK:
-        used = True
-        for i in range(3):
-            if valid[3 + i]:
-                eta_dot[3 + i] = scratch[i]
-    return used
-
-
-# ---------------------------------------------------------------------------------------
-
-
 _OK = SourceStatus.OK
 _STALE = SourceStatus.STALE
 _OOR = SourceStatus.OUT_OF_RANGE
@@ -534,7 +180,14 @@ class StateEstimator:
 
     def __init__(self, cfg: EstimatorConfig) -> None:
         self.cfg = cfg
-        self._timeout = [cfg.timeout_s(s) for s in Source]
+        self._timeout = [
+            cfg.pressure_timeout_s,
+            cfg.attitude_timeout_s,
+            cfg.heading_timeout_s,
+            cfg.accel_timeout_s,
+            cfg.rates_timeout_s,
+            cfg.position_timeout_s,
+        ]  # indexed by Source
         n = len(Source)
         self._seen = [False] * n
         self._last_good_t = [-math.inf] * n
@@ -570,8 +223,8 @@ class StateEstimator:
         self._last_heading = 0.0
         self._yaw_unwrapped = 0.0
         # surface capture ring of accepted pressure samples
-        self._ring_t = np.full(_SURFACE_RING, np.nan)
-        self._ring_p = np.full(_SURFACE_RING, np.nan)
+        self._ring_t = np.full(SURFACE_RING, np.nan)
+        self._ring_p = np.full(SURFACE_RING, np.nan)
         self._ring_i = 0
         self._surface_Pa = cfg.surface_pressure_Pa
         self._rho_g = cfg.water_density_kg_m3 * cfg.gravity_m_s2
@@ -675,7 +328,7 @@ class StateEstimator:
         z = (pressure_Pa - self._surface_Pa) / self._rho_g
         raw = self._raw[s]
         raw[0], raw[1], raw[2], raw[3] = t, pressure_Pa, temperature_C, z
-        k = self._ring_i % _SURFACE_RING
+        k = self._ring_i % SURFACE_RING
         self._ring_t[k] = t
         self._ring_p[k] = pressure_Pa
         self._ring_i += 1

@@ -1,0 +1,69 @@
+"""The loop, its links, failsafe triggers, pilot scaling and records (``[service]``,
+``[serial]``, ``[can]``, ``[failsafe]``, ``[pilot]``, ``[records]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controller.config.loader import bounded
+
+Vec6 = tuple[float, ...]
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The fixed-rate loop (docs/service.md)."""
+
+    rate_hz: float = bounded(200.0, ge=10.0, le=2000.0)  # control rate, Hz
+    fifo_priority: int = bounded(0, ge=0, le=99)  # SCHED_FIFO priority; 0: stay SCHED_OTHER
+    # the stall watchdog sends neutral commands when no cycle completed for this long, s
+    stall_timeout_s: float = bounded(0.1, gt=0.0, le=5.0)
+    status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s
+    capture_surface_pressure: bool = True  # average pressure over the first cycles as P_surface
+
+
+@dataclass(frozen=True)
+class SerialConfig:
+    """The sensor board's link (docs/protocol.md §1)."""
+
+    url: str = "/dev/ttyUSB0"  # pyserial URL: a device, a pty path, loop://, socket://h:p
+    baudrate: int = bounded(921_600, gt=0)  # Bd, 8N1
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    """The thruster drivers' bus (docs/protocol.md §2), opened through python-can."""
+
+    interface: str = "socketcan"  # python-can interface name: socketcan, virtual, pcan, ...
+    channel: str = "can0"
+    bitrate: int = bounded(500_000, gt=0)  # bit/s
+    send_timeout_s: float = bounded(0.002, gt=0.0, le=0.1)  # per frame
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """Triggers and actions of the failsafes (docs/service.md has the table)."""
+
+    driver_timeout_s: float = bounded(0.25, gt=0.0)  # no status from a driver for this long
+    max_depth_m: float = bounded(100.0, gt=0.0)  # deeper than this: ascend override
+    max_depth_hysteresis_m: float = bounded(0.5, ge=0.0)  # clears this far above max_depth_m
+    ascend_force_N: float = bounded(60.0, gt=0.0)  # upward body heave force while too deep
+    clear_after_s: float = bounded(0.5, ge=0.0)  # a cleared trigger must stay clear this long
+    pilot_input_timeout_s: float = bounded(0.5, gt=0.0)  # pilot share goes to zero after this
+
+
+@dataclass(frozen=True)
+class PilotConfig:
+    """Pilot inputs in [-1, 1] per body DOF become forces: input × max_wrench."""
+
+    max_wrench: Vec6 = bounded((60.0, 60.0, 80.0, 10.0, 10.0, 20.0), length=6, gt=0.0)  # N, N·m
+
+
+@dataclass(frozen=True)
+class RecordsConfig:
+    """Run record and CAN log (written by a background thread, never by the loop)."""
+
+    directory: str = ""  # "" disables the run record; else a folder for run.csv
+    can_log: str = ""  # "" disables; else a .asc or .log path for python-can's logger
+    flush_period_s: float = bounded(0.5, gt=0.0)
+    ring_rows: int = bounded(8192, ge=64)  # rows buffered between the loop and the writer

@@ -1,0 +1,1 @@
+"""The ground-station link: MAVLink telemetry, commands and parameters."""

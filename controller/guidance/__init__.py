@@ -1,0 +1,1 @@
+"""Guidance: what the vehicle is asked to follow (references, setpoints)."""

@@ -1,0 +1,1 @@
+"""The service: the fixed-rate loop, its pipeline, records and process set-up."""

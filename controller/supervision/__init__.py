@@ -1,0 +1,1 @@
+"""Supervision: modes, arming, failsafes and what the drivers report."""
