@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.control.laws import _RAFSMC_ROWS, ControlLaw, Pid, Rafsmc, _SlidingBase
+from controller.control.laws import ControlLaw
 from controller.dof import DOF_NAMES
 from controller.supervision.modes import CommandResult, ResultCode
 
@@ -30,9 +30,8 @@ __all__ = ["GainParam", "GainTable", "param_name"]
 #: MAVLink param_id is 16 characters at most.
 PARAM_ID_LEN = 16
 
-_SLIDING = (("K", "k", "m/s² | rad/s²"), ("LAM", "lam", "1/s"), ("PHI", "phi", "m/s | rad/s"))
-_PID = (("KP", "kp", "N/m | N·m/rad"), ("KI", "ki", "N/(m·s) | N·m/(rad·s)"),
-        ("KD", "kd", "N·s/m | N·m·s/rad"))  # fmt: skip
+#: MAVLink's short name of each tunable gain (the law's attribute otherwise, upper case).
+_SHORT = {"lam": "LAM", "phi": "PHI", "k": "K", "kp": "KP", "ki": "KI", "kd": "KD"}
 
 
 def param_name(law: str, gain: str, dof: int) -> str:
@@ -60,15 +59,11 @@ class GainTable:
 
     def __init__(self, law: ControlLaw, range_factor: float) -> None:
         self.law = law
-        families: tuple[tuple[str, str, str], ...] = ()
-        if isinstance(law, _SlidingBase):
-            families = _SLIDING
-        elif isinstance(law, Pid):
-            families = _PID
         kind = law.kind.value
         params = []
-        for gain, attr, unit in families:
-            arr = getattr(law, attr)
+        for attr, unit in law.TUNABLE:
+            gain = _SHORT.get(attr, attr.upper())
+            arr = law.gain(attr)
             for i in range(len(DOF_NAMES)):
                 v = float(arr[i])
                 params.append(
@@ -89,7 +84,7 @@ class GainTable:
 
     def value(self, p: GainParam) -> float:
         """The gain in use now (read from the law's array)."""
-        return float(getattr(self.law, p.attr)[p.dof])
+        return float(self.law.gain(p.attr)[p.dof])
 
     def check(self, p: GainParam, value: float) -> str | None:
         """Why ``value`` is refused for ``p``, or None."""
@@ -104,17 +99,11 @@ class GainTable:
     def apply(self, p: GainParam, value: float) -> CommandResult:
         """Write ``value`` into the law (on the loop's thread); refused outside the bounds.
 
-        Keeps every copy consistent: ``inv_phi`` with ``phi``, and Rafsmc's kernel gain
-        matrix ``_gains`` (rows :data:`controller.control.laws._RAFSMC_ROWS`) with k, lam, phi.
+        The law keeps its derived copies (1/φ, a kernel's gain matrix) consistent.
         """
         why = self.check(p, value)
         if why is not None:
             return CommandResult(False, why, ResultCode.DENIED_BAD_REQUEST)
         v = min(max(float(value), p.lo), p.hi)
-        law = self.law
-        getattr(law, p.attr)[p.dof] = v
-        if p.attr == "phi" and isinstance(law, _SlidingBase):
-            law.inv_phi[p.dof] = 1.0 / v
-        if isinstance(law, Rafsmc) and p.attr in _RAFSMC_ROWS:
-            law._gains[_RAFSMC_ROWS.index(p.attr), p.dof] = v
+        self.law.set_gain(p.attr, p.dof, v)
         return CommandResult(True, f"{p.name} = {v:g}", ResultCode.ACCEPTED)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -195,3 +196,44 @@ def test_controller_config_requires_gains_for_its_kind() -> None:
 
     with pytest.raises(ConfigValueError, match="needs a \\[pid\\] table"):
         ControllerConfig(kind=ControllerKind.PID)
+
+
+@pytest.mark.parametrize("kind", ["rafsmc", "afsmc2", "smc", "pid"])
+def test_set_gain_acts_as_a_law_built_with_that_gain(kind: str) -> None:
+    """A live gain change (the ground station's PARAM_SET) gives the output of a law
+    configured with that gain from the start: every derived copy follows."""
+    from controller.config import ControllerKind, load_system_config
+
+    base = load_system_config()
+    ctrl = dataclasses.replace(base.controller, kind=ControllerKind(kind))
+    live = make_control_law(ctrl, base.vehicle)
+    rng = np.random.default_rng(3)
+    eta, eta_dot = rng.normal(scale=0.3, size=6), rng.normal(scale=0.1, size=6)
+    z, on = np.zeros(6), np.ones(6, dtype=bool)
+    for attr, _unit in live.TUNABLE:
+        v = float(live.gain(attr)[2]) * 1.7
+        live.set_gain(attr, 2, v)
+        gains = getattr(ctrl, kind)
+        vals = list(getattr(gains, attr))
+        vals[2] = v
+        gains = dataclasses.replace(gains, **{attr: tuple(vals)})
+        ctrl = dataclasses.replace(ctrl, **{kind: gains})
+    fresh = make_control_law(ctrl, base.vehicle)
+    live.reset()
+    a = live.step(0.0, 0.005, eta, eta_dot, z, z, z, on).copy()
+    b = fresh.step(0.0, 0.005, eta, eta_dot, z, z, z, on).copy()
+    np.testing.assert_array_equal(a, b)
+
+
+def test_set_gain_rejects_unknown_names_and_bad_values() -> None:
+    from controller.config import load_system_config
+
+    c = load_system_config()
+    law = make_control_law(c.controller, c.vehicle)
+    with pytest.raises(ValueError, match="no tunable gain 'kp'"):
+        law.set_gain("kp", 0, 1.0)
+    for bad in (math.nan, math.inf, -1.0, 0.0):
+        with pytest.raises(ValueError, match="not a valid gain"):
+            law.set_gain("phi", 0, bad)
+    with pytest.raises(ValueError, match="out of range"):
+        law.set_gain("k", 6, 1.0)

@@ -5,11 +5,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
 import pytest
 
 from controller.config import ControllerKind, load_system_config
-from controller.control.laws import _RAFSMC_ROWS, make_control_law
+from controller.control.laws import make_control_law
 from controller.gcs.params import GainTable
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
@@ -57,8 +56,8 @@ def test_a_gain_within_bounds_is_applied_consistently(rig: Rig) -> None:
     assert law.lam[2] == pytest.approx(lam_new, rel=1e-6)
     assert law.phi[2] == pytest.approx(phi_new, rel=1e-6)
     assert law.inv_phi[2] == pytest.approx(1.0 / law.phi[2])
-    for attr in ("k", "lam", "phi"):  # the kernel's gain matrix agrees with the arrays
-        np.testing.assert_array_equal(law._gains[_RAFSMC_ROWS.index(attr)], getattr(law, attr))
+    for attr, v in (("k", k_new), ("lam", lam_new), ("phi", phi_new)):
+        assert law.gain(attr)[2] == pytest.approx(v, rel=1e-6)
     assert law.k[1] == cfg.k[1]  # the other DOF untouched
 
 
