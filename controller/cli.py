@@ -1,18 +1,15 @@
-"""``rov-controller``: the onboard control service.
+"""rov-controller: the onboard control service of the Ariana-I ROV.
 
-    rov-controller run --config config/ariana-i.toml [--serial URL] [--can IFACE:CHANNEL] ...
-    rov-controller check-config --config FILE
-
-The serial port and the CAN bus come from the config's ``[serial]`` and ``[can]`` tables;
-the options override them. SIGINT and SIGTERM stop the loop after neutral commands were
-sent. Exit status: 0 after a clean stop, 2 for a bad config or command line, 1 when a
-port or bus cannot be opened. Logs go to stderr, one line per event (journalctl-ready).
+Reads the sensor board over serial, runs the estimator and the control law at a fixed
+rate, and commands the thruster drivers over CAN; a ground station (QGroundControl,
+MAVProxy) connects over MAVLink. Logs go to stderr, one line per event (journalctl-ready).
+Exit status: 0 after a clean stop (SIGINT/SIGTERM send neutral commands first), 2 for a
+bad configuration or command line, 1 when a port or bus cannot be opened.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import signal
 import sys
@@ -23,106 +20,98 @@ from typing import Any
 
 import can
 
-from controller.config import DEFAULT_VEHICLE_CONFIG, SystemConfig, load_system_config
-from controller.config.loader import ConfigError
+from controller import version
+from controller.config import (
+    DEFAULT_VEHICLE_CONFIG,
+    CanLogFormat,
+    ConfigError,
+    Override,
+    SystemConfig,
+    load_system_config,
+)
 from firmware_iface.errors import LinkError
 
-log = logging.getLogger("rov-controller")
+log = logging.getLogger("rov.cli")
+
+EXAMPLES = """examples:
+  rov-controller run --config /etc/ariana-rov/ariana-i.toml --serial /dev/ttyUSB0 \\
+      --can socketcan:can0 --record /var/lib/ariana-rov/records --can-log asc
+  rov-controller check-config --config my-vehicle.toml --rate 500
+  rov-controller run --serial /tmp/board --can virtual:hil --mission mission.toml
+
+The configuration file is the shipped config/ariana-i.toml unless --config is given; each
+option overrides one key of it and is checked exactly as the file is."""
 
 
-class LoggingBus(can.BusABC):
-    """A python-can bus that hands every frame it sends or receives to a CAN log."""
+def overrides(args: argparse.Namespace) -> dict[str, Override]:
+    """The command line's overrides as dotted config keys (checked by the file's schema)."""
+    out: dict[str, Override] = {}
 
-    def __init__(self, inner: can.BusABC, sink: Any, clock: Any) -> None:
-        self._inner = inner
-        self._sink = sink
-        self._clock = clock
-        super().__init__(channel=getattr(inner, "channel_info", "logged"))
-        self.channel_info = f"logged:{getattr(inner, 'channel_info', '?')}"
+    def put(key: str, value: Any, flag: str) -> None:
+        if value is not None:
+            out[key] = Override(value, f"command line {flag}")
 
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._inner.send(msg, timeout=timeout)
-        self._sink.log(can.Message(timestamp=self._clock(), arbitration_id=msg.arbitration_id,
-                                   data=msg.data, is_extended_id=msg.is_extended_id,
-                                   is_rx=False))  # fmt: skip
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg = self._inner.recv(timeout=timeout)
-        if msg is not None:
-            self._sink.log(msg)
-        return msg, False
-
-    def shutdown(self) -> None:
-        self._inner.shutdown()
-        super().shutdown()
-
-
-def apply_overrides(cfg: SystemConfig, args: argparse.Namespace) -> SystemConfig:
-    """The command line's overrides of ``[serial]``, ``[can]``, ``[service]``, ``[records]``."""
-    serial_cfg = cfg.serial
-    if args.serial:
-        serial_cfg = dataclasses.replace(serial_cfg, url=args.serial)
-    if args.baud:
-        serial_cfg = dataclasses.replace(serial_cfg, baudrate=args.baud)
-    can_cfg = cfg.can
-    if args.can:
+    put("serial.url", args.serial, "--serial")
+    put("serial.baudrate", args.baud, "--baud")
+    if args.can is not None:
         iface, sep, channel = args.can.partition(":")
         if not sep or not iface or not channel:
-            raise ConfigError("--can", "", f"expected INTERFACE:CHANNEL, got {args.can!r}")
-        can_cfg = dataclasses.replace(can_cfg, interface=iface, channel=channel)
-    if args.bitrate:
-        can_cfg = dataclasses.replace(can_cfg, bitrate=args.bitrate)
-    service = cfg.service
-    if args.rate:
-        if not 10.0 <= args.rate <= 2000.0:
-            raise ConfigError("--rate", "", f"must be in [10, 2000] Hz, got {args.rate}")
-        service = dataclasses.replace(service, rate_hz=args.rate)
-    records = cfg.records
-    if args.record:
-        records = dataclasses.replace(records, directory=args.record)
-    if args.can_log:
-        records = dataclasses.replace(records, can_log=args.can_log)
-    return dataclasses.replace(cfg, serial=serial_cfg, can=can_cfg, service=service,
-                               records=records)  # fmt: skip
+            raise ConfigError("command line --can", "can",
+                              f"expected INTERFACE:CHANNEL, got {args.can!r}")  # fmt: skip
+        put("can.interface", iface, "--can")
+        put("can.channel", channel, "--can")
+    put("can.bitrate", args.bitrate, "--bitrate")
+    put("service.rate_hz", args.rate, "--rate")
+    put("records.directory", args.record, "--record")
+    put("records.can_log", args.can_log, "--can-log")
+    return out
+
+
+def load(args: argparse.Namespace) -> SystemConfig:
+    return load_system_config(args.config, overrides(args))
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    cfg = apply_overrides(load_system_config(args.config), args)
+    cfg = load(args)
+    rec = cfg.records
+    records = f"records in {rec.directory}/<UTC time>/" if rec.directory else "no records"
     print(f"{args.config}: OK — {cfg.vehicle.name}, {len(cfg.vehicle.thrusters)} thrusters, "
           f"controller {cfg.controller.kind.value} at {cfg.service.rate_hz:g} Hz, serial "
           f"{cfg.serial.url} @ {cfg.serial.baudrate} Bd, CAN {cfg.can.interface}:"
-          f"{cfg.can.channel}")  # fmt: skip
+          f"{cfg.can.channel} @ {cfg.can.bitrate} bit/s, {records}")  # fmt: skip
     return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from controller.service.loop import RECORD_COLUMNS, ControlService
+    from controller.guidance.mission import load_mission
+    from controller.service.logging_bus import LoggingBus
+    from controller.service.loop import RECORD_COLUMNS, RECORD_UNITS, ControlService
     from controller.service.realtime import MonotonicClock, tune_process
-    from controller.service.records import CanTrafficLog, RunRecorder
+    from controller.service.records import CanTrafficLog, RunRecorder, new_run_dir
     from controller.service.systemd import SdNotifier
     from firmware_iface.can_link import CanLink
     from firmware_iface.serial_link import SerialLink
 
-    cfg = apply_overrides(load_system_config(args.config), args)
+    cfg = load(args)
+    mission = load_mission(args.mission) if args.mission else None
     clock = MonotonicClock()
     recorder: RunRecorder | None = None
     can_log: CanTrafficLog | None = None
     if cfg.records.directory:
-        path = Path(cfg.records.directory) / "run.csv"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        recorder = RunRecorder(path, RECORD_COLUMNS, ring_rows=cfg.records.ring_rows,
+        run_dir = new_run_dir(Path(cfg.records.directory))
+        recorder = RunRecorder(run_dir / "run.csv", RECORD_COLUMNS, units=RECORD_UNITS,
+                               ring_rows=cfg.records.ring_rows,
                                flush_period_s=cfg.records.flush_period_s)  # fmt: skip
         recorder.start()
-        log.info("run record: %s", path)
-    if cfg.records.can_log:
-        can_log = CanTrafficLog(Path(cfg.records.can_log))
-        can_log.start()
-        log.info("CAN log: %s", cfg.records.can_log)
+        log.info("run record: %s", recorder.path)
+        if cfg.records.can_log is not CanLogFormat.NONE:
+            can_log = CanTrafficLog(run_dir / f"can.{cfg.records.can_log.value}")
+            can_log.start()
+            log.info("CAN log: %s", can_log.path)
     board = SerialLink(cfg.serial.url, cfg.serial.baudrate)
     try:
-        bus_kwargs: dict[str, Any] = {}
         bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel,
-                      bitrate=cfg.can.bitrate, **bus_kwargs)  # fmt: skip
+                      bitrate=cfg.can.bitrate)  # fmt: skip
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         board.close()
         where = f"{cfg.can.interface}:{cfg.can.channel}"
@@ -151,14 +140,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    if args.scenario:
-        _schedule_scenario(service, args.scenario, stop)
+    if mission is not None:
+        _fly_mission(service, mission, args.mission, stop)
     rep = tune_process(cfg.service.fifo_priority)
     slack = f"{rep.timer_slack_ns} ns" if rep.timer_slack_ns else "default"
     detail = f" ({rep.detail})" if rep.detail else ""
     log.info("real-time: gc frozen, timer slack %s, SCHED_FIFO %s%s", slack,
              rep.sched_fifo_priority or "off", detail)  # fmt: skip
-    log.info("control service: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s",
+    log.info("control service %s: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s", version(),
              cfg.vehicle.name, cfg.controller.kind.value, cfg.service.rate_hz, cfg.serial.url,
              cfg.serial.baudrate, cfg.can.interface, cfg.can.channel)  # fmt: skip
     try:
@@ -177,47 +166,64 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _schedule_scenario(service: Any, name: str, stop: threading.Event) -> None:
-    """HIL batch runs: arm at the scenario's ``arm_at_s`` into its mode and reference."""
+def _fly_mission(service: Any, mission: Any, path: str, stop: threading.Event) -> None:
+    """Arm ``mission.arm_at_s`` after start into its mode, then follow its reference: the
+    same requests a ground station makes."""
+    from controller.guidance.mission import make_reference
     from controller.supervision.modes import VehicleMode
-    from hil_sim.demo import make_reference
-    from hil_sim.scenario import load_scenario
 
-    sc = load_scenario(name)
-    t_start = service.clock.now()
-
-    def arm() -> None:
-        if stop.wait(sc.arm_at_s):
+    def fly() -> None:
+        if stop.wait(mission.arm_at_s):
             return
-        mode = VehicleMode(sc.mode.value)
+        mode = VehicleMode(mission.mode.value)
+        t_arm = service.clock.now()
         res = service.request_arm(mode).result(timeout=5.0)
-        log.info("scenario %s: arm into %s: %s", sc.name, mode.name, res.reason)
-        ref = make_reference(sc, t_start + sc.arm_at_s)
+        log.info("mission %s: arm into %s: %s", path, mode.name, res.reason)
+        ref = make_reference(mission, t_arm)
         if res.accepted and ref is not None and mode is VehicleMode.TRACK:
             service.set_reference(ref)
 
-    threading.Thread(target=arm, name="scenario", daemon=True).start()
+    threading.Thread(target=fly, name="mission", daemon=True).start()
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rov-controller", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="rov-controller", description=__doc__, epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    sub = parser.add_subparsers(dest="command", required=True)
-    for name, helptext, fn in (
-        ("run", "run the control loop", _cmd_run),
-        ("check-config", "parse the config and the overrides, then exit", _cmd_check),
-    ):
-        p = sub.add_parser(name, help=helptext)
-        p.add_argument("--config", default=str(DEFAULT_VEHICLE_CONFIG), help="vehicle TOML")
-        p.add_argument("--serial", help="pyserial URL of the sensor board (overrides [serial])")
-        p.add_argument("--baud", type=int, help="baud rate (overrides [serial] baudrate)")
-        p.add_argument("--can", help="python-can INTERFACE:CHANNEL, e.g. socketcan:can0")
-        p.add_argument("--bitrate", type=int, help="CAN bit rate, bit/s")
-        p.add_argument("--rate", type=float, help="control rate, Hz (overrides [service])")
-        p.add_argument("--record", help="folder for the run record (run.csv)")
-        p.add_argument("--can-log", help="CAN log file, .asc or .log (python-can format)")
-        p.add_argument("--duration", type=float, help="stop after this many seconds")
-        p.add_argument("--scenario", help="HIL runs: arm and follow config/scenarios/NAME.toml")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, helptext, desc, fn in (
+        ("run", "run the control loop",
+         "Run the control loop until SIGINT/SIGTERM or --duration: neutral commands are "
+         "sent before it exits.", _cmd_run),
+        ("check-config", "check the configuration and the options, then exit",
+         "Parse the configuration file with the options applied, print a one-line summary "
+         "and exit 0, or print what is wrong (file, key, reason) and exit 2.", _cmd_check),
+    ):  # fmt: skip
+        p = sub.add_parser(name, help=helptext, description=desc, epilog=EXAMPLES,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+        p.add_argument("--config", default=str(DEFAULT_VEHICLE_CONFIG), metavar="FILE",
+                       help="vehicle TOML (default: the shipped config/ariana-i.toml)")  # fmt: skip
+        p.add_argument("--serial", metavar="URL", help="pyserial URL or device of the sensor "
+                       "board ([serial] url)")  # fmt: skip
+        p.add_argument("--baud", type=int, metavar="BD",
+                       help="serial baud rate ([serial] baudrate)")  # fmt: skip
+        p.add_argument("--can", metavar="IFACE:CHANNEL", help="python-can interface and channel, "
+                       "e.g. socketcan:can0 ([can] interface, channel)")  # fmt: skip
+        p.add_argument("--bitrate", type=int, metavar="BIT_S", help="CAN bit rate, bit/s "
+                       "([can] bitrate)")  # fmt: skip
+        p.add_argument("--rate", type=float, metavar="HZ", help="control rate, Hz "
+                       "([service] rate_hz)")  # fmt: skip
+        p.add_argument("--record", metavar="DIR", help="write each run's record into a new "
+                       "DIR/<UTC time>/ ([records] directory)")  # fmt: skip
+        p.add_argument("--can-log", choices=[f.value for f in CanLogFormat if f.value],
+                       help="also log the CAN traffic into the run folder, as can.asc or "
+                       "can.log (candump) ([records] can_log)")  # fmt: skip
+        p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+        p.add_argument("--mission", metavar="FILE", help="arm and fly a mission file "
+                       "(arm time, mode, reference; docs/service.md)")  # fmt: skip
         p.set_defaults(func=fn)
     return parser
 
@@ -230,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
+        if args.duration is not None and not args.duration > 0.0:
+            raise ConfigError("command line --duration", "", f"must be > 0 s (got {args.duration})")
         return int(args.func(args))
     except ConfigError as exc:
         print(f"rov-controller: configuration error: {exc}", file=sys.stderr)

@@ -38,7 +38,7 @@ from firmware_iface.thruster_protocol import (
 
 __all__ = ["CanFault", "CanLink", "CanLinkStats", "SendResult", "TimestampedMessage"]
 
-_log = logging.getLogger(__name__)
+_log = logging.getLogger("rov.link.can")
 
 DEFAULT_SEND_TIMEOUT_S = 0.005  # s per frame; a 500 kbit/s bus sends a frame in ~0.25 ms
 DEFAULT_MAX_RX_PER_POLL = 512  # frames; > one 100 ms burst of the whole bus (~40 frames)

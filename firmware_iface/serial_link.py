@@ -26,7 +26,7 @@ from firmware_iface.errors import LinkClosedError, LinkError
 
 __all__ = ["DEFAULT_BAUDRATE", "LinkState", "SerialLink", "SerialLinkStats", "TimestampedFrame"]
 
-_log = logging.getLogger(__name__)
+_log = logging.getLogger("rov.link.serial")
 
 DEFAULT_BAUDRATE = 921_600  # Bd, 8N1 (docs/protocol.md §1.7)
 DEFAULT_MAX_READ_BYTES = 16_384  # bytes per poll(); ≈ 0.18 s of a saturated 921600 Bd line

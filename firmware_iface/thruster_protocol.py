@@ -21,6 +21,7 @@ import cantools
 import numpy as np
 import numpy.typing as npt
 from cantools.database.can import Database, Message
+from rov_config import shipped
 
 from firmware_iface.errors import CommandRangeError, DatabaseError, EncodeError
 
@@ -58,7 +59,7 @@ __all__ = [
     "status_id",
 ]
 
-DEFAULT_DBC_PATH = Path(__file__).resolve().parents[1] / "config" / "ariana-i.dbc"
+DEFAULT_DBC_PATH = shipped("ariana-i.dbc")  # config/ariana-i.dbc, shipped as package data
 
 PROTOCOL_VERSION = 1  # TOPSIDE_HEARTBEAT.PROTOCOL_VERSION
 NUM_THRUSTERS = 8
@@ -253,7 +254,7 @@ EXPECTED_SIGNALS: dict[int, frozenset[str]] = {
 
 
 def load_database(path: str | Path | None = None) -> Database:
-    """Load and check the CAN database (default: the repository's ``config/ariana-i.dbc``).
+    """Load and check the CAN database (default: the shipped ``config/ariana-i.dbc``).
 
     Raises :class:`DatabaseError` if a frame this package relies on is missing, is not an
     8-byte standard-id frame, lacks a signal, or puts CHECKSUM anywhere but data byte 7.

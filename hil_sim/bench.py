@@ -1,12 +1,12 @@
-"""``rov-bench``: the project's performance figures, as a table or one JSON object.
+"""rov-bench: the project's performance figures, as a table or one JSON object.
 
-    rov-bench [--json] [--quick]
+    rov-bench [--json] [--quick] [--only GROUP,...]
 
 Each timing is the median of many single repetitions (time.perf_counter_ns) after a
 warm-up that also pays for numba's JIT compilation; the repetition counts are printed
-with the table and stored in the JSON under ``"repetitions"``. ``--quick`` cuts the
-counts for a smoke test (a few seconds); the figures then are rough.
-Figures are measurements of this machine, never asserted by tests.
+with the table and stored in the JSON under "repetitions". --quick cuts the counts for a
+smoke test (a few seconds); the figures then are rough. Figures are measurements of this
+machine, never asserted by tests (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from controller import version
 from controller.allocation import ThrustAllocator
 from controller.config import load_system_config
 from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_transpose_into
-
-ROOT = Path(__file__).resolve().parents[1]  # the clone: config/, tests/
+from hil_sim.harness import Harness
+from hil_sim.progress import Progress
 
 
 def controller_step_us_median(n: int = 20000, warmup: int = 2000) -> float:
@@ -90,16 +91,6 @@ def _percentiles(samples_ns: np.ndarray) -> tuple[float, float]:
     return float(p50) / 1e3, float(p99) / 1e3
 
 
-def _harness_class() -> Any:
-    """tests/service/harness.py (the clone's tests folder, not an installed package)."""
-    try:
-        from tests.service.harness import Harness
-    except ImportError:
-        sys.path.insert(0, str(ROOT))
-        from tests.service.harness import Harness
-    return Harness
-
-
 # ---------------------------------------------------------------------- the service cycle
 
 
@@ -111,7 +102,7 @@ def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
     ``virtual`` bus, the service on a stepped clock at its 200 Hz. Only the cycle call
     is timed; the board's writes, the pty hand-over and the drivers are not.
     """
-    harness = _harness_class()(sniff=False)
+    harness = Harness(sniff=False)
     try:
         h = harness
         h.settle(1.0)
@@ -159,7 +150,7 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
     from firmware_iface.board_protocol import Accel, Attitude
     from firmware_iface.thruster_protocol import CMD_B_ID
 
-    h = _harness_class()()
+    h = Harness()
     try:
         h.settle(1.0)
         h.arm("track")
@@ -168,6 +159,8 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
         samples = np.empty(n)
         clock = time.perf_counter_ns
         slave = h.board.slave
+        sniffer = h.sniffer
+        assert sniffer is not None
         for i in range(warmup + n):
             t = h.clock.t
             h._sniff(t)  # the bus is empty before the frame goes out
@@ -177,7 +170,7 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
             select.select([slave], [], [], 0.5)
             svc.cycle()
             while True:
-                m = h.sniffer.recv(timeout=0.5)
+                m = sniffer.recv(timeout=0.5)
                 if m is None:
                     raise RuntimeError("no THR_CMD_B after the cycle")
                 if m.arbitration_id == CMD_B_ID:
@@ -242,7 +235,7 @@ def realtime_loop(rates: tuple[int, ...], seconds: float) -> dict[str, Any]:
         cmd = ["unshare", "-n", "sh", "-c", NETNS_SETUP + child + " --rt-mode process"]
     else:
         cmd = [*shlex.split(child), "--rt-mode", "thread"]
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
+    r = subprocess.run(cmd, capture_output=True, text=True,
                        timeout=60 + 3 * seconds * len(rates))  # fmt: skip
     if r.returncode != 0:
         raise RuntimeError(f"real-time child failed: {r.stderr[-2000:]}")
@@ -277,7 +270,7 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
         proc = subprocess.Popen(
             [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
              "--can", f"{iface}:{channel}", "--pty-link", str(link), "--duration", str(total)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT,
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )  # fmt: skip
         assert proc.stdout is not None
         proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
@@ -460,9 +453,10 @@ def run(quick: bool, only: set[str] | None = None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     reps: dict[str, str] = {}
     t_start = time.perf_counter()
-    for name, fn, rep, keys in GROUPS:
-        if only is not None and name not in only:
-            continue
+    todo = [g for g in GROUPS if only is None or g[0] in only]
+    prog = Progress("rov-bench", len(todo), "groups", period_s=0.0)
+    for i_group, (name, fn, rep, keys) in enumerate(todo):
+        prog.update(i_group, f"running {name}")
         try:
             vals = fn(counts)
         except (ImportError, RuntimeError, OSError, subprocess.SubprocessError) as exc:
@@ -473,6 +467,7 @@ def run(quick: bool, only: set[str] | None = None) -> dict[str, Any]:
         for k, v in vals.items():
             out[k] = round(float(v), 3) if isinstance(v, (int, float)) else v
         reps[name] = rep(counts)
+    prog.finish()
     if "mode" in out:
         out["realtime_simulator"] = out.pop("mode")
     out["repetitions"] = reps
@@ -520,7 +515,9 @@ def format_table(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="rov-bench", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="rov-bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--quick", action="store_true", help="few repetitions (smoke test)")
     parser.add_argument("--only", help="comma-separated groups: " + ", ".join(g[0] for g in GROUPS))
@@ -532,6 +529,11 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(_rt_child(a["rates"], a["seconds"], args.rt_mode)))
         return 0
     only = set(args.only.split(",")) if args.only else None
+    unknown = sorted((only or set()) - {g[0] for g in GROUPS})
+    if unknown:
+        print(f"rov-bench: unknown group(s) {', '.join(unknown)} (groups: "
+              f"{', '.join(g[0] for g in GROUPS)})", file=sys.stderr)  # fmt: skip
+        return 2
     res = run(args.quick, only)
     if args.json:
         print(json.dumps(res, allow_nan=True))

@@ -1,13 +1,9 @@
-"""``rov-hil``: the hardware-in-the-loop simulator's command line.
+"""rov-hil: the Ariana-I hardware-in-the-loop simulator.
 
-    rov-hil demo  [--scenario NAME] [--duration S] [--lockstep] [--out DIR] [--can IFACE:CH]
-    rov-hil serve [--scenario NAME] --can IFACE:CH [--pty-link PATH] [--truth FILE]
-    rov-hil paper [--out DIR] [--case NAME ...] [--no-plots]
-    rov-hil scenarios
-    rov-hil soak [--duration S] ...   (docs/reliability.md)
-
-Bad input (a malformed config, an unknown case) ends with a one-line error and exit
-status 2, never a traceback.
+The simulated vehicle (the paper's 6-DOF model, its sea, the sensor board on a serial
+port and the thruster drivers on a CAN bus) driven by the real control service, which
+cannot tell it from the vehicle. Bad input (a malformed config, an unknown scenario or
+case) ends with a one-line error and exit status 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -18,14 +14,24 @@ import sys
 import time
 from pathlib import Path
 
-from controller.config.loader import ConfigError
+from controller import version
+from controller.config import ConfigError
 from firmware_iface.errors import LinkError
 
-log = logging.getLogger("rov-hil")
+log = logging.getLogger("rov.hil")
+
+EXAMPLES = """examples:
+  rov-hil demo                                 the main job: the default scenario, real time
+  rov-hil demo --scenario current_buoyancy --lockstep --duration 60 --out runs/cb
+  rov-hil scenarios                            list the shipped scenarios
+  rov-hil paper --out runs/paper               the paper's Section V simulation
+  rov-hil serve --can socketcan:vcan0 --pty-link /tmp/board     for a separate service
+  rov-hil soak --duration 3600                 an hour in lockstep: memory, drift, bounds"""
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
-    from hil_sim.paper import PAPER_CASES, format_table, run_paper
+    from hil_sim.paper import PAPER_CASES, RUN_MODES, format_table, run_paper
+    from hil_sim.progress import Progress
 
     cases = tuple(args.case) if args.case else PAPER_CASES
     for c in cases:
@@ -35,9 +41,12 @@ def _cmd_paper(args: argparse.Namespace) -> int:
             return 2
     out = Path(args.out)
     t0 = time.monotonic()
-    print(f"Section V heave run: {len(cases)} controllers × (ideal, saturated), 60 s each ...",
+    n_runs = len(cases) * len(RUN_MODES) * 2
+    print(f"Section V heave run: {len(cases)} controllers × {len(RUN_MODES)} modes, 60 s each, "
+          f"and the start-offset study ({n_runs} runs) ...", file=sys.stderr,
           flush=True)  # fmt: skip
-    results = run_paper(out, cases, plots=not args.no_plots)
+    prog = Progress("rov-hil paper", n_runs, "runs", period_s=0.0)
+    results = run_paper(out, cases, plots=not args.no_plots, progress=prog)
     print(format_table(results))
     print(f"\nresults: {out / 'results.json'}")
     for p in results.get("figures", []):
@@ -46,15 +55,32 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _out_dir(args: argparse.Namespace) -> Path | None:
+    """The demo's folder: a new runs/<UTC time>/ by default; a given --out must not hold a
+    previous run (nothing is overwritten)."""
+    from controller.service.records import new_run_dir
+
+    if not args.out:
+        return new_run_dir(Path("runs"))
+    out = Path(args.out)
+    if (out / "run.csv").exists() or (out / "summary.json").exists():
+        print(f"rov-hil demo: {out} already holds a run (run.csv, summary.json); give a new "
+              "--out or leave it out for runs/<UTC time>/", file=sys.stderr)  # fmt: skip
+        return None
+    return out
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from hil_sim.demo import default_out_dir, run_demo
+    from hil_sim.demo import run_demo
     from hil_sim.demo_metrics import format_summary
     from hil_sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)  # a bad name is a clean error before anything starts
-    out = Path(args.out) if args.out else default_out_dir()
     if args.duration is not None and not 0.0 < args.duration <= 7200.0:
         print("rov-hil demo: --duration must be in (0, 7200] s", file=sys.stderr)
+        return 2
+    out = _out_dir(args)
+    if out is None:
         return 2
     if args.can and not args.can.startswith("virtual:"):
         return _demo_processes(args, out)
@@ -78,6 +104,7 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
     import json
     import subprocess
 
+    from controller.guidance.mission import dump_mission
     from hil_sim.demo_metrics import summarise_files
     from hil_sim.scenario import load_scenario
 
@@ -85,6 +112,8 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
     dur = args.duration if args.duration is not None else sc.duration_s
     link = out / "board.pty"
+    mission = out / "mission.toml"
+    mission.write_text(dump_mission(sc.mission))
     py = sys.executable
     t0 = time.monotonic()
     sim = subprocess.Popen([py, "-m", "hil_sim.cli", "serve", "--scenario", args.scenario,
@@ -97,9 +126,9 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
                 return 1
             time.sleep(0.05)
         ctl = subprocess.run([py, "-m", "controller.cli", "run", "--serial", str(link), "--can",
-                              args.can, "--record", str(out), "--can-log",
-                              str(out / "can.log"), "--scenario", args.scenario,
-                              "--duration", str(dur)], check=False)  # fmt: skip
+                              args.can, "--record", str(out / "service"), "--can-log", "log",
+                              "--mission", str(mission), "--duration", str(dur)],
+                             check=False)  # fmt: skip
     finally:
         if sim.poll() is None:
             sim.terminate()
@@ -107,9 +136,11 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
     if ctl.returncode != 0:
         print(f"rov-hil demo: rov-controller exited with {ctl.returncode}", file=sys.stderr)
         return 1
-    summary = summarise_files(out / "run.csv", out / "truth.csv", sc, time.monotonic() - t0)
+    (run_dir,) = sorted((out / "service").iterdir())
+    summary = summarise_files(run_dir / "run.csv", out / "truth.csv", sc, time.monotonic() - t0)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary["dof"], indent=1))
+    print(f"\nwritten: {out}/summary.json, truth.csv, {run_dir}/run.csv, can.log")
     return 0
 
 
@@ -130,52 +161,89 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from hil_sim.scenario import load_scenario, scenario_names
 
-    for name in scenario_names():
+    names = scenario_names()
+    if not names:
+        print("rov-hil scenarios: no scenario is shipped (the installed package is incomplete)",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    for name in names:
         sc = load_scenario(name)
         print(f"{name:<18} {sc.duration_s:6.0f} s  {sc.description}")
     return 0
 
 
+def _cmd_soak(args: argparse.Namespace) -> int:
+    from hil_sim.soak import run_command
+
+    return run_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rov-hil", description=__doc__.split("\n\n")[0])
+    from hil_sim import soak
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(prog="rov-hil", description=__doc__, epilog=EXAMPLES,
+                                     formatter_class=fmt)  # fmt: skip
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("paper", help="reproduce the paper's Section V simulation")
-    p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
-    p.add_argument("--case", action="append", help="run only this case (repeatable)")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.set_defaults(func=_cmd_paper)
-    d = sub.add_parser("demo", help="run a scenario: simulator + control service (the main job)")
-    d.add_argument("--scenario", default="default", help="config/scenarios/NAME.toml")
-    d.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    d = sub.add_parser("demo", help="run a scenario: simulator + control service (the main job)",
+                       description="Run one scenario: the simulated vehicle and the real control "
+                       "service over a pseudo-terminal and a CAN bus. Writes summary.json, the "
+                       "run record, the CAN log and plots into a new folder.",
+                       formatter_class=fmt)  # fmt: skip
+    d.add_argument("--scenario", default="default", metavar="NAME",
+                   help="a shipped scenario (rov-hil scenarios) or a .toml path")  # fmt: skip
+    d.add_argument("--duration", type=float, metavar="S",
+                   help="simulated seconds (default: the scenario's)")  # fmt: skip
     d.add_argument("--lockstep", action="store_true", help="one simulated clock, as fast as the "
-                   "CPU allows (default: real time)")  # fmt: skip
-    d.add_argument("--out", help="output folder (default: runs/<UTC timestamp>)")
-    d.add_argument("--can", help="python-can INTERFACE:CHANNEL; not virtual: separate processes")
+                   "CPU allows, deterministic for a seed (default: real time)")  # fmt: skip
+    d.add_argument("--out", metavar="DIR", help="output folder, new or empty (default: "
+                   "runs/<UTC time>/)")  # fmt: skip
+    d.add_argument("--can", metavar="IFACE:CH", help="python-can bus; anything but virtual runs "
+                   "simulator and service as two processes")  # fmt: skip
     d.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     d.add_argument("--no-mavlink", action="store_true", help="no telemetry to a ground station "
                    "(default: udpout 127.0.0.1:14550 in real time)")  # fmt: skip
     d.set_defaults(func=_cmd_demo)
-    v = sub.add_parser("serve", help="the simulator alone, in real time, for a separate service")
-    v.add_argument("--scenario", default="default")
-    v.add_argument("--can", help="python-can INTERFACE:CHANNEL for the drivers")
-    v.add_argument("--pty-link", help="publish the board's pty as this symlink")
-    v.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
-    v.add_argument("--truth", help="write the true state to this CSV at the end")
-    v.set_defaults(func=_cmd_serve)
-    sub.add_parser("soak", help="lockstep soak (memory, drift, bounds); see --help of it",
-                   add_help=False)  # fmt: skip
-    ls = sub.add_parser("scenarios", help="list the shipped scenarios")
+
+    ls = sub.add_parser("scenarios", help="list the shipped scenarios",
+                        description="List the shipped scenarios with their length and purpose.")
     ls.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("paper", help="reproduce the paper's Section V simulation",
+                       description="The paper's Section V heave case for RAFSMC, AFSMC2 and SMC, "
+                       "with ideal and saturated thrusters, and a start-offset study: a table, "
+                       "results.json and the paper's figures (docs/paper-reproduction.md).",
+                       formatter_class=fmt)  # fmt: skip
+    p.add_argument("--out", default="runs/paper", metavar="DIR",
+                   help="output folder (default: runs/paper)")  # fmt: skip
+    p.add_argument("--case", action="append", metavar="NAME",
+                   help="run only this case (repeatable): rafsmc, afsmc2, smc")  # fmt: skip
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_paper)
+
+    v = sub.add_parser("serve", help="the simulator alone, in real time, for a separate service",
+                       description="The simulated vehicle alone, on the wall clock: the board "
+                       "on a new pseudo-terminal, the drivers on the given CAN bus. Runs until "
+                       "the duration ends or SIGTERM/SIGINT.", formatter_class=fmt)  # fmt: skip
+    v.add_argument("--scenario", default="default", metavar="NAME")
+    v.add_argument("--can", metavar="IFACE:CH", help="python-can bus for the drivers, e.g. "
+                   "socketcan:vcan0")  # fmt: skip
+    v.add_argument("--pty-link", metavar="PATH", help="publish the board's pty as this symlink")
+    v.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
+    v.add_argument("--truth", metavar="FILE", help="write the true state to this CSV at the end")
+    v.set_defaults(func=_cmd_serve)
+
+    s = sub.add_parser("soak", help="lockstep soak: memory, drift, adaptive bounds",
+                       description=soak.__doc__, formatter_class=fmt)  # fmt: skip
+    soak.add_arguments(s)
+    s.set_defaults(func=_cmd_soak)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["soak"]:  # the soak has its own options (python -m hil_sim.soak --help)
-        from hil_sim.soak import main as soak_main
-
-        return soak_main(argv[1:])
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

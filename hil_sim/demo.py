@@ -35,10 +35,10 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.cli import LoggingBus
 from controller.config import SystemConfig, load_system_config
 from controller.dof import DOF_NAMES
-from controller.guidance.references import PaperHeave, Reference, Waypoints
+from controller.guidance.mission import make_reference
+from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import FixedRateScheduler, MonotonicClock
 from controller.service.records import CanTrafficLog, RunRecorder
@@ -48,14 +48,13 @@ from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
 from hil_sim.scenario import (
     HilConfig,
-    ReferenceKind,
     ScenarioConfig,
     load_hil_config,
     load_scenario,
 )
 from hil_sim.simulator import FaultyBus, HilSimulator
 
-log = logging.getLogger("rov-hil")
+log = logging.getLogger("rov.hil.demo")
 FloatArray = NDArray[np.float64]
 _ids = itertools.count()
 
@@ -103,14 +102,6 @@ class Trace:
     @property
     def times(self) -> FloatArray:
         return self.t[: self.n]
-
-
-def make_reference(sc: ScenarioConfig, t_arm: float) -> Reference | None:
-    if sc.reference is ReferenceKind.WAYPOINTS:
-        return Waypoints([(w.time_s, np.array(w.eta)) for w in sc.waypoints], t0_s=t_arm)
-    if sc.reference is ReferenceKind.PAPER_HEAVE:
-        return PaperHeave(t0_s=t_arm, hold=np.array(sc.initial_eta))
-    return None
 
 
 def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
@@ -232,9 +223,9 @@ class HilRun:
         self.truth.add(s.t, eta=s.x[:6], thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps)
 
     def _arm(self, t_sim: float) -> None:
-        mode = VehicleMode(self.sc.mode.value)
+        mode = VehicleMode(self.sc.mission.mode.value)
         self.service.request_arm(mode)
-        ref = make_reference(self.sc, self._svc_time(t_sim))
+        ref = make_reference(self.sc.mission, self._svc_time(t_sim))
         if ref is not None and mode is VehicleMode.TRACK:
             self.service.set_reference(ref)
         self.armed_at = t_sim
@@ -284,7 +275,7 @@ class HilRun:
                 while self._pending() < written and time.monotonic() - t0 < 0.2:
                     time.sleep(0.00005)
             self.clock.t = self.sim.t
-            if math.isnan(self.armed_at) and self.sim.t >= self.sc.arm_at_s:
+            if math.isnan(self.armed_at) and self.sim.t >= self.sc.mission.arm_at_s:
                 self._arm(self.sim.t)
             deadline, woke = sched.wait()
             svc.cycle(0.0)
@@ -333,7 +324,7 @@ class HilRun:
         try:
             while th_svc.is_alive():
                 t = time.monotonic() - self._t0_wall
-                if math.isnan(self.armed_at) and t >= self.sc.arm_at_s:
+                if math.isnan(self.armed_at) and t >= self.sc.mission.arm_at_s:
                     self._arm(t)
                 if self.progress and t - t_report >= max(1.0, self.duration / 10):
                     t_report = t

@@ -36,6 +36,7 @@ from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_into, jacobian_transpose_into
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
 from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
+from hil_sim.progress import Progress
 
 FloatArray = NDArray[np.float64]
 
@@ -236,9 +237,11 @@ def run_paper(
     cases: tuple[str, ...] = PAPER_CASES,
     plots: bool = True,
     initial_heave_offset_m: float | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run every case in both modes; write results.json and figures when ``out_dir`` is set."""
     results: dict[str, Any] = {"cases": {}}
+    done = 0
     records: dict[str, dict[str, RunRecord]] = {}
     offset_records: dict[str, dict[str, RunRecord]] = {}
     for name in cases:
@@ -254,6 +257,9 @@ def run_paper(
             rec = run_case(case, mode, OFFSET_STUDY_M)
             offset_records[name][mode] = rec
             offset_entry[mode] = rec.metrics()
+            done += 2
+            if progress is not None:
+                progress.update(done, f"{name} {mode}")
         entry[OFFSET_KEY] = offset_entry
         entry["config"] = str(case.path)
         entry["seed"] = case.simulation.seed

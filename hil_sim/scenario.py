@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from controller.config import CONFIG_DIR, RestoringConfig
+from controller.config.guidance import MissionConfig
 from controller.config.loader import ConfigValueError, bounded, load_toml, parse_config
 from hil_sim.board_emulation import STREAMS, BoardConfig
 from hil_sim.disturbances import CurrentSettings, RandomWrenchSettings
@@ -30,20 +31,6 @@ class FaultKind(enum.Enum):
     CAN_SEND_ERRORS = "can_send_errors"  # the service's CAN sends fail
     CURRENT_STEP = "current_step"  # the current changes by ``current_ned_mps``
     BUOYANCY_CHANGE = "buoyancy_change"  # net buoyancy changes by ``buoyancy_N`` (+ = floats up)
-
-
-class Mode(enum.Enum):
-    """The mode the scenario arms the vehicle into."""
-
-    TRACK = "track"
-    DEPTH_HOLD = "depth_hold"
-    MANUAL = "manual"
-
-
-class ReferenceKind(enum.Enum):
-    WAYPOINTS = "waypoints"  # [[waypoints]] with minimum-jerk moves
-    PAPER_HEAVE = "paper_heave"  # z_d = 1 − cos(0.1πt) m from the arming time
-    HOLD = "hold"  # hold the initial pose
 
 
 @dataclass(frozen=True)
@@ -74,12 +61,6 @@ class FaultSpec:
 
 
 @dataclass(frozen=True)
-class WaypointSpec:
-    time_s: float = bounded(ge=0.0)  # after arming
-    eta: tuple[float, ...] = bounded(length=6)  # m, rad
-
-
-@dataclass(frozen=True)
 class ExpectConfig:
     """What the scenario's test asserts (bounds the runs must meet)."""
 
@@ -99,11 +80,8 @@ class ScenarioConfig:
     description: str
     duration_s: float = bounded(gt=0.0, le=7200.0)
     seed: int = bounded(1, ge=0)
-    arm_at_s: float = bounded(2.5, ge=0.0)  # surface pressure is captured before this
-    mode: Mode = Mode.TRACK
-    reference: ReferenceKind = ReferenceKind.WAYPOINTS
-    initial_eta: tuple[float, ...] = bounded((0.0,) * 6, length=6)
-    waypoints: tuple[WaypointSpec, ...] = ()
+    initial_eta: tuple[float, ...] = bounded((0.0,) * 6, length=6)  # the plant's start, m, rad
+    mission: MissionConfig = field(default_factory=MissionConfig)  # what the service is asked
     current: CurrentSettings = field(default_factory=CurrentSettings)
     random_wrench: RandomWrenchSettings | None = None
     faults: tuple[FaultSpec, ...] = ()
@@ -111,10 +89,8 @@ class ScenarioConfig:
     controller_file: str = ""  # another vehicle TOML for the service (relative), "" = default
 
     def __post_init__(self) -> None:
-        if self.reference is ReferenceKind.WAYPOINTS and not self.waypoints:
-            raise ConfigValueError("waypoints", "reference = 'waypoints' needs [[waypoints]]")
-        if self.arm_at_s >= self.duration_s:
-            raise ConfigValueError("arm_at_s", "must be < duration_s")
+        if self.mission.arm_at_s >= self.duration_s:
+            raise ConfigValueError("mission.arm_at_s", "must be < duration_s")
 
 
 @dataclass(frozen=True)

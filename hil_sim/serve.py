@@ -29,7 +29,7 @@ from firmware_iface.errors import LinkError
 from hil_sim.scenario import load_hil_config, load_scenario
 from hil_sim.simulator import HilSimulator
 
-log = logging.getLogger("rov-hil")
+log = logging.getLogger("rov.hil.serve")
 
 
 def serve(

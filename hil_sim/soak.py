@@ -11,10 +11,10 @@ over a pty and a python-can bus, one clock. Measured:
   the complete laps (lap-aligned, so both cover the same manoeuvres);
 * the RAFSMC adaptive estimates (Θ̂_f, Θ̂_m = ĝ rules, σ) within their projections.
 
-    python -m hil_sim.soak --duration 3600 [--out DIR] [--json]
+    rov-hil soak --duration 3600 [--out DIR] [--json]
 
-``main(argv)`` prints a summary line and one JSON object and returns 0 when every check
-passes, 1 when one fails, 2 for a bad command line.
+It prints its progress on stderr, then a summary line and one JSON object; exit status 0
+when every check passes, 1 when one fails, 2 for a bad command line.
 """
 
 from __future__ import annotations
@@ -32,9 +32,11 @@ from typing import Any
 
 import numpy as np
 
+from controller.config.guidance import WaypointSpec
 from controller.service.realtime import FixedRateScheduler
 from hil_sim.demo import HilRun, SimClock, Trace
-from hil_sim.scenario import ScenarioConfig, WaypointSpec, load_scenario
+from hil_sim.progress import Progress
+from hil_sim.scenario import ScenarioConfig, load_scenario
 
 #: The manoeuvre (s after arming, η) repeated by the soak: the default scenario's, starting
 #: and ending at 1 m so each lap begins where the last ended (arming at the surface is
@@ -64,8 +66,8 @@ def soak_scenario(duration_s: float) -> ScenarioConfig:
 
     return dataclasses.replace(
         base, name="soak", description=f"default manoeuvre repeated {laps}×",
-        duration_s=min(7200.0, duration_s + 1.0), arm_at_s=ARM_AT_S,
-        initial_eta=LAP[0][1], waypoints=wps,
+        duration_s=min(7200.0, duration_s + 1.0), initial_eta=LAP[0][1],
+        mission=dataclasses.replace(base.mission, arm_at_s=ARM_AT_S, waypoints=wps),
     )  # fmt: skip
 
 
@@ -75,7 +77,7 @@ def rss_mib() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def soak(duration_s: float, out: Path) -> dict[str, Any]:
+def soak(duration_s: float, out: Path, progress: Progress | None = None) -> dict[str, Any]:
     sc = soak_scenario(duration_s)
     # a short nominal duration keeps HilRun's preallocated traces small; the soak keeps its
     # own bounded statistics instead, and writes no per-cycle record
@@ -115,7 +117,7 @@ def soak(duration_s: float, out: Path) -> dict[str, Any]:
                 while run._pending() < written and time.monotonic() - t0 < 0.2:
                     time.sleep(0.00005)
             run.clock.t = sim.t
-            if math.isnan(run.armed_at) and sim.t >= sc.arm_at_s:
+            if math.isnan(run.armed_at) and sim.t >= sc.mission.arm_at_s:
                 run._arm(sim.t)
             deadline, woke = sched.wait()
             svc.cycle(0.0)
@@ -142,6 +144,8 @@ def soak(duration_s: float, out: Path) -> dict[str, Any]:
                 rss_t.append(t)
                 rss.append(rss_mib())
             events_before = len(run.events)
+            if progress is not None and k % round(rate) == 0:
+                progress.update(round(t), f"RSS {rss[-1]:.0f} MiB" if rss else "")
     finally:
         run.close()
     wall = time.monotonic() - wall0
@@ -183,20 +187,21 @@ def soak(duration_s: float, out: Path) -> dict[str, Any]:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hil_sim.soak", description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=3600.0, help="simulated seconds (≥ 60)")
-    ap.add_argument("--out", type=Path, default=None, help="output directory (default: a temp dir)")
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--duration", type=float, default=3600.0, metavar="S",
+                    help="simulated seconds, 60 to 7200 (default 3600)")  # fmt: skip
+    ap.add_argument("--out", type=Path, default=None, metavar="DIR",
+                    help="output folder (default: a temporary folder)")  # fmt: skip
     ap.add_argument("--json", action="store_true", help="print the JSON object only")
-    try:
-        a = ap.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+
+
+def run_command(a: argparse.Namespace) -> int:
     if not 60.0 <= a.duration <= 7200.0:
         print("rov-hil soak: --duration must be within [60, 7200] s", file=sys.stderr)
         return 2
+    prog = Progress("rov-hil soak", a.duration, "simulated s", period_s=10.0)
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
-        res = soak(a.duration, a.out or Path(tmp))
+        res = soak(a.duration, a.out or Path(tmp), prog)
     if not a.json:
         failed = [k for k, v in res["checks"].items() if not v]
         print(f"soak {a.duration:.0f} s simulated in {res['wall_s']} s: {res['cycles']} cycles, "
@@ -206,6 +211,17 @@ def main(argv: list[str] | None = None) -> int:
               f"{'PASS' if res['ok'] else 'FAIL: ' + ', '.join(failed)}")  # fmt: skip
     print(json.dumps(res))
     return 0 if res["ok"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``rov-hil soak`` with its own argument list (kept for ``python -m hil_sim.soak``)."""
+    ap = argparse.ArgumentParser(prog="rov-hil soak", description=__doc__.split("\n\n")[0])
+    add_arguments(ap)
+    try:
+        a = ap.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return run_command(a)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from controller.kinematics import thruster_matrix
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("rov.allocation")
 
 #: Body-frame DOF of each priority group (surge, sway, heave, roll, pitch, yaw).
 PRIORITY_DOF: dict[AllocationPriority, tuple[int, ...]] = {

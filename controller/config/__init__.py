@@ -22,6 +22,7 @@ from controller.config.guidance import SetpointConfig
 from controller.config.loader import ConfigError, ConfigValueError
 from controller.config.service import (
     CanConfig,
+    CanLogFormat,
     FailsafeConfig,
     PilotConfig,
     RecordsConfig,
@@ -31,6 +32,7 @@ from controller.config.service import (
 from controller.config.system import (
     CONFIG_DIR,
     DEFAULT_VEHICLE_CONFIG,
+    Override,
     SystemConfig,
     load_system_config,
 )
@@ -43,6 +45,7 @@ __all__ = [
     "AllocationConfig",
     "AllocationPriority",
     "CanConfig",
+    "CanLogFormat",
     "ConfigError",
     "ConfigValueError",
     "ControllerConfig",
@@ -51,6 +54,7 @@ __all__ = [
     "FailsafeConfig",
     "FuzzyConfig",
     "MavlinkConfig",
+    "Override",
     "PidConfig",
     "PilotConfig",
     "RafsmcConfig",

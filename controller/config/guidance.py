@@ -1,7 +1,9 @@
-"""Limits of the setpoints a ground station may send (``[setpoint]``)."""
+"""Guidance: limits of the setpoints a ground station may send (``[setpoint]``), and a
+mission (what to arm into, when, and which reference to follow) given as a file."""
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from controller.config.loader import ConfigValueError, bounded
@@ -33,3 +35,45 @@ class SetpointConfig:
                 raise ConfigValueError(
                     f"position_min_m[{i}]", f"must be < position_max_m[{i}] ({name})"
                 )
+
+
+class MissionMode(enum.Enum):
+    """The mode a mission arms the vehicle into."""
+
+    TRACK = "track"
+    DEPTH_HOLD = "depth_hold"
+    MANUAL = "manual"
+
+
+class ReferenceKind(enum.Enum):
+    """The reference a mission follows in TRACK."""
+
+    WAYPOINTS = "waypoints"  # [[waypoints]] with minimum-jerk moves
+    PAPER_HEAVE = "paper_heave"  # z_d = 1 − cos(0.1πt) m from the arming time
+    HOLD = "hold"  # hold the pose the vehicle had when armed
+
+
+@dataclass(frozen=True)
+class WaypointSpec:
+    time_s: float = bounded(ge=0.0)  # s after arming
+    eta: tuple[float, ...] = bounded(length=6)  # m (x3), rad (x3)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """A mission file (``rov-controller run --mission FILE``) or a scenario's ``[mission]``.
+
+    The service arms ``arm_at_s`` after it starts, into ``mode``; in TRACK it follows
+    ``reference``, anchored at the arming time. A ground station can take over at any time.
+    """
+
+    arm_at_s: float = bounded(2.5, ge=0.0)  # s after start; surface pressure is captured before
+    mode: MissionMode = MissionMode.TRACK
+    reference: ReferenceKind = ReferenceKind.WAYPOINTS
+    waypoints: tuple[WaypointSpec, ...] = ()
+    # the pose held in the DOF the paper's heave reference leaves alone (m, rad)
+    hold_eta: tuple[float, ...] = bounded((0.0,) * 6, length=6)
+
+    def __post_init__(self) -> None:
+        if self.reference is ReferenceKind.WAYPOINTS and not self.waypoints:
+            raise ConfigValueError("waypoints", "reference = 'waypoints' needs [[waypoints]]")

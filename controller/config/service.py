@@ -4,9 +4,10 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
-from controller.config.loader import bounded
+from controller.config.loader import ConfigValueError, bounded
 
 Vec6 = tuple[float, ...]
 
@@ -59,11 +60,25 @@ class PilotConfig:
     max_wrench: Vec6 = bounded((60.0, 60.0, 80.0, 10.0, 10.0, 20.0), length=6, gt=0.0)  # N, N·m
 
 
+class CanLogFormat(enum.Enum):
+    """The CAN log's format (python-can's writers): none, Vector ASC, candump."""
+
+    NONE = ""
+    ASC = "asc"  # can.asc
+    CANDUMP = "log"  # can.log (candump -L)
+
+
 @dataclass(frozen=True)
 class RecordsConfig:
     """Run record and CAN log (written by a background thread, never by the loop)."""
 
-    directory: str = ""  # "" disables the run record; else a folder for run.csv
-    can_log: str = ""  # "" disables; else a .asc or .log path for python-can's logger
+    # "" disables the records; else a folder: each run writes a new DIR/<UTC time>/ holding
+    # run.csv (and the CAN log), never overwriting a previous run's
+    directory: str = ""
+    can_log: CanLogFormat = CanLogFormat.NONE  # the CAN log's format in the run folder
     flush_period_s: float = bounded(0.5, gt=0.0)
     ring_rows: int = bounded(8192, ge=64)  # rows buffered between the loop and the writer
+
+    def __post_init__(self) -> None:
+        if self.can_log is not CanLogFormat.NONE and not self.directory:
+            raise ConfigValueError("can_log", "needs a records directory to write into")

@@ -8,14 +8,18 @@ or the comments. Each table's schema lives in its own module of this package.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+from rov_config import shipped
 
 from controller.config.control import AllocationConfig, ControllerConfig
 from controller.config.estimation import EstimatorConfig
 from controller.config.gcs import MavlinkConfig
 from controller.config.guidance import SetpointConfig
-from controller.config.loader import load_toml, parse_config
+from controller.config.loader import ConfigError, load_toml, parse_config
 from controller.config.service import (
     CanConfig,
     FailsafeConfig,
@@ -26,9 +30,9 @@ from controller.config.service import (
 )
 from controller.config.vehicle import VehicleConfig
 
-#: The repository's ``config/`` folder (the project runs from a checkout or an editable install).
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
-DEFAULT_VEHICLE_CONFIG = CONFIG_DIR / "ariana-i.toml"
+#: The shipped configuration folder (``config/`` of the repository, ``rov_config`` installed).
+CONFIG_DIR = shipped()
+DEFAULT_VEHICLE_CONFIG = shipped("ariana-i.toml")
 
 @dataclass(frozen=True)
 class SystemConfig:
@@ -48,7 +52,36 @@ class SystemConfig:
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
 
 
-def load_system_config(path: str | Path = DEFAULT_VEHICLE_CONFIG) -> SystemConfig:
-    """Parse the vehicle file; raises :class:`ConfigError` naming the file and key."""
+def load_system_config(
+    path: str | Path = DEFAULT_VEHICLE_CONFIG, overrides: Mapping[str, Override] | None = None
+) -> SystemConfig:
+    """Parse the vehicle file; raises :class:`ConfigError` naming the file and key.
+
+    ``overrides`` maps a dotted key (``"serial.baudrate"``) to an :class:`Override` (the
+    value and where it came from, e.g. ``--baud``): it replaces the file's value before the
+    file is parsed, so it goes through exactly the same checks, and a rejected override is
+    reported against its source rather than the file.
+    """
     p = Path(path)
-    return parse_config(SystemConfig, load_toml(p), str(p))
+    table = load_toml(p)
+    for key, ov in (overrides or {}).items():
+        *parents, leaf = key.split(".")
+        node = table
+        for k in parents:
+            node = node.setdefault(k, {})
+        node[leaf] = ov.value
+    try:
+        return parse_config(SystemConfig, table, str(p))
+    except ConfigError as exc:
+        given = (overrides or {}).get(exc.key)
+        if given is None:
+            raise
+        raise ConfigError(given.source, exc.key, exc.why) from None
+
+
+@dataclass(frozen=True)
+class Override:
+    """A value given outside the file (a command-line option) for one config key."""
+
+    value: Any
+    source: str  # where it came from, for the error message: "--baud"

@@ -95,7 +95,7 @@ __all__ = [
     "SurfaceCaptureError",
 ]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("rov.estimation")
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -77,7 +77,7 @@ from controller.supervision.modes import CommandResult, ModeEvent, ResultCode, V
 
 __all__ = ["BridgeCounters", "HookStats", "MavlinkBridge", "MavlinkLinkError", "SigningKeyError"]
 
-log = logging.getLogger("rov.mavlink")
+log = logging.getLogger("rov.gcs")
 M = mavlink2
 
 #: The bridge thread wakes at least this often (answers, GCS watch), s.

@@ -109,6 +109,23 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "failsafes",
 )  # fmt: skip
 
+
+def _dof_units(lin: str, ang: str) -> tuple[str, ...]:
+    return (lin,) * 3 + (ang,) * 3
+
+
+#: The unit of every record column (the CSV's ``# units:`` line; codes: docs/service.md).
+RECORD_UNITS: dict[str, str] = dict(zip(RECORD_COLUMNS, (
+    "s", "code", "bool", "code", "us",
+    *_dof_units("m", "rad"), *_dof_units("m/s", "rad/s"), *("bool",) * 6,
+    *_dof_units("m", "rad"), *_dof_units("m/s", "rad/s"),
+    *_dof_units("N", "N·m"), *_dof_units("N", "N·m"),
+    *_dof_units("m/s", "rad/s"), *_dof_units("m/s²", "rad/s²"),
+    *_dof_units("1/kg", "1/(kg·m²)"), *("1",) * 6,
+    *("N",) * 8, *("rev/s",) * 8,
+    "bitmask",
+), strict=True))  # fmt: skip
+
 _MODE_CODE = {m: i for i, m in enumerate(VehicleMode)}
 #: (failsafe, estimator source index, stream name) of the three essential streams.
 _SENSOR_FAILSAFES = (

@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("rov.service.realtime")
 
 _PR_SET_TIMERSLACK = 29
 

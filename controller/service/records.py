@@ -54,12 +54,14 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import errno
 import keyword
 import logging
 import os
 import threading
 import time
 from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO, Final, Self
@@ -76,9 +78,10 @@ __all__ = [
     "GIL_YIELD_S",
     "CanTrafficLog",
     "RunRecorder",
+    "new_run_dir",
 ]
 
-_log = logging.getLogger(__name__)
+_log = logging.getLogger("rov.records")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -92,6 +95,31 @@ CAN_CHUNK_FRAMES: Final = 16
 GIL_YIELD_S: Final = 30e-6
 """Writer pause between chunks (s): a real sleep, so a loop thread woken meanwhile surely
 gets the GIL (``sleep(0)`` often hands it straight back to the writer)."""
+
+
+def new_run_dir(parent: Path, now: datetime | None = None) -> Path:
+    """A new folder ``parent/<UTC time>`` for one run's record and CAN log.
+
+    Never an existing one: a run restarted within the same second (systemd's
+    ``Restart=on-failure``) gets ``<UTC time>-2``, ``-3`` … so no record is overwritten.
+    """
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
+    parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 1000):
+        d = parent / (stamp if k == 1 else f"{stamp}-{k}")
+        try:
+            d.mkdir()
+        except FileExistsError:
+            continue
+        return d
+    raise FileExistsError(f"{parent}: no free run folder name for {stamp}")
+
+
+def _refuse_existing_file(path: Path) -> None:
+    """A record is never overwritten: an existing regular file is an error (counted by the
+    writer); a device or a pipe (``/dev/null``) is written to."""
+    if path.is_file():
+        raise FileExistsError(errno.EEXIST, "a record is never overwritten", str(path))
 
 
 def _yield_gil() -> None:
@@ -181,7 +209,8 @@ class _PeriodicWriter:
 class RunRecorder(_PeriodicWriter):
     """Record float64 rows from the control loop into a CSV file without blocking it.
 
-    :param path: CSV file, created (truncated) by :meth:`start` or the first :meth:`flush`.
+    :param path: CSV file, created by :meth:`start` or the first :meth:`flush`; it must not
+        exist (a record is never overwritten: an existing file is a counted write error).
         Its directory must exist.
     :param columns: column names, ASCII identifiers, unique; a row has ``len(columns)``
         values in this order.
@@ -339,6 +368,7 @@ class RunRecorder(_PeriodicWriter):
         self._opened = True
         try:
             # Unbuffered: one write() per chunk, nothing hidden in a buffer, exact truncation.
+            _refuse_existing_file(self.path)
             self._file = open(self.path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
             self._write_all(self._header)
         except OSError as exc:
@@ -560,6 +590,7 @@ class CanTrafficLog(_PeriodicWriter):
             return
         self._opened = True
         try:
+            _refuse_existing_file(self.path)
             self._writer = can.Logger(self.path)
         except Exception as exc:  # third-party code: OSError, or anything else
             self._fail(exc, lost=0)

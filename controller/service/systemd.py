@@ -12,7 +12,7 @@ import logging
 import os
 import socket
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("rov.service.systemd")
 
 
 class SdNotifier:

@@ -15,7 +15,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("rov.supervision")
 
 
 class Failsafe(enum.Enum):

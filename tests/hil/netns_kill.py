@@ -13,6 +13,9 @@ import sys
 import time
 from pathlib import Path
 
+from controller.guidance.mission import dump_mission
+from hil_sim.scenario import load_scenario
+
 CAN = "udp_multicast:239.74.163.2"
 
 
@@ -29,8 +32,10 @@ def main() -> int:
             print("simulator did not start", file=sys.stderr)
             return 1
         time.sleep(0.05)
+    mission = out / "mission.toml"
+    mission.write_text(dump_mission(load_scenario("default").mission))
     ctl = subprocess.Popen([py, "-m", "controller.cli", "run", "--serial", str(link), "--can", CAN,
-                            "--scenario", "default", "--record", str(out)])  # fmt: skip
+                            "--mission", str(mission), "--record", str(out)])  # fmt: skip
     time.sleep(12.0)  # armed at 3 s, diving by now
     kill_t = time.monotonic()
     ctl.send_signal(signal.SIGKILL)

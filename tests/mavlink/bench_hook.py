@@ -22,8 +22,8 @@ import numpy as np
 from controller.config.gcs import MavlinkConfig
 from controller.gcs.bridge import HOOK_WINDOW, MavlinkBridge
 from controller.service.pipeline import CycleStatus
+from hil_sim.harness import Harness
 from tests.mavlink.gcs import GcsClient, Pacer
-from tests.service.harness import Harness
 
 
 def isolated(n: int = 50_000) -> None:

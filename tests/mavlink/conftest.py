@@ -14,8 +14,8 @@ import pytest
 
 from controller.config.gcs import MavlinkConfig, load_signing_key
 from controller.gcs.bridge import MavlinkBridge
+from hil_sim.harness import Harness
 from tests.mavlink.gcs import GcsClient, Injector, M, Pacer
-from tests.service.harness import Harness
 
 #: Test rates (Hz): high enough that a 3 s window counts enough of each message.
 TEST_RATES: dict[str, Any] = dict(

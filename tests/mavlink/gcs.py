@@ -13,7 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from tests.service.harness import Harness
+from hil_sim.harness import Harness
 
 M = mavlink2
 

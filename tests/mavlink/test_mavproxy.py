@@ -22,9 +22,9 @@ import pytest
 
 from controller.config.gcs import MavlinkConfig, load_signing_key
 from controller.gcs.bridge import MavlinkBridge
+from hil_sim.harness import Harness
 from tests.mavlink.conftest import PASSPHRASE, TEST_RATES
 from tests.mavlink.gcs import M, Pacer, mavutil
-from tests.service.harness import Harness
 
 
 def free_udp_port() -> int:

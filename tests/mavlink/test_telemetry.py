@@ -9,9 +9,9 @@ from collections.abc import Callable
 
 import pytest
 
+from hil_sim.harness import P_SURFACE, RHO_G
 from tests.mavlink.conftest import TEST_RATES, Rig
 from tests.mavlink.gcs import M
-from tests.service.harness import P_SURFACE, RHO_G
 
 #: message type → its rate key in TEST_RATES
 RATE_OF = {

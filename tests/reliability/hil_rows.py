@@ -6,8 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from controller.config.guidance import MissionConfig, WaypointSpec
 from hil_sim.demo import HilRun
-from hil_sim.scenario import FaultKind, FaultSpec, ReferenceKind, ScenarioConfig, WaypointSpec
+from hil_sim.scenario import FaultKind, FaultSpec, ScenarioConfig
 
 FREEZE_START_S = 10.0
 FREEZE_END_S = 14.0
@@ -17,9 +18,10 @@ def hold_scenario(name: str, duration_s: float, faults: tuple[FaultSpec, ...] = 
                   ) -> ScenarioConfig:  # fmt: skip
     return ScenarioConfig(
         name=name, description="hold 2 m with a fault", duration_s=duration_s, seed=3,
-        arm_at_s=2.5, reference=ReferenceKind.WAYPOINTS, initial_eta=(0.0, 0.0, 1.0, 0, 0, 0),
-        waypoints=(WaypointSpec(0.0, (0.0, 0.0, 1.0, 0, 0, 0)),
-                   WaypointSpec(6.0, (0.0, 0.0, 2.0, 0, 0, 0))),
+        initial_eta=(0.0, 0.0, 1.0, 0, 0, 0),
+        mission=MissionConfig(arm_at_s=2.5, waypoints=(
+            WaypointSpec(0.0, (0.0, 0.0, 1.0, 0, 0, 0)),
+            WaypointSpec(6.0, (0.0, 0.0, 2.0, 0, 0, 0)))),
         faults=faults,
     )  # fmt: skip
 

@@ -18,8 +18,8 @@ import pytest
 from controller.estimation import Source, SourceStatus
 from controller.supervision.failsafes import Failsafe
 from firmware_iface.thruster_protocol import DriverFault
+from hil_sim.harness import Harness
 from hil_sim.simulator import FaultyBus
-from tests.service.harness import Harness
 
 
 @pytest.fixture

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import VehicleMode
+from hil_sim.harness import Harness
 from tests.mavlink.conftest import Rig
 from tests.mavlink.gcs import M
-from tests.service.harness import Harness
 
 
 def test_f2_a_truncated_datagram_does_not_swallow_the_next_command(rig: Rig) -> None:

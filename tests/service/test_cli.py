@@ -51,23 +51,32 @@ def test_missing_serial_port_is_a_clear_error_exit_1() -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_sends_neutral_frames_then_exits_cleanly(tmp_path: Path, sig: int) -> None:
+    """Waits for what it checks (the record and the CAN log filling), not for a wall time:
+    on a loaded machine the service may run fewer cycles in the same seconds."""
     master, slave = os.openpty()
     tty.setraw(slave)
-    log_path = tmp_path / "can.log"
+    rec_dir = tmp_path / "rec"
     proc = subprocess.Popen(
         [*CLI, "run", "--serial", os.ttyname(slave), "--can", "virtual:cli-test",
-         "--can-log", str(log_path), "--record", str(tmp_path / "rec"), "--duration", "60"],
+         "--can-log", "log", "--record", str(rec_dir), "--duration", "120"],
         stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    run_dir: Path | None = None
     try:
         t0 = time.monotonic()
         seq = 0
-        while time.monotonic() - t0 < 2.5:  # the board streams for a while
+        rows = 0
+        # the board streams until the record holds 150 rows (written every 0.5 s), at most 60 s
+        while rows < 150 and time.monotonic() - t0 < 60.0 and proc.poll() is None:
             t_us = int((time.monotonic() - t0) * 1e6)
             for m in (Attitude(0.0, 0.0), Heading(0.1), Pressure(101325.0 + 10000.0, 12.0)):
                 os.write(master, encode(m, seq, t_us))
                 seq = (seq + 1) & 0xFFFF
             time.sleep(0.02)
+            dirs = sorted(rec_dir.glob("*/run.csv")) if rec_dir.exists() else []
+            if dirs:
+                run_dir = dirs[0].parent
+                rows = sum(1 for _ in dirs[0].open()) - 2  # header and units lines
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=20)
     finally:
@@ -78,16 +87,58 @@ def test_signal_sends_neutral_frames_then_exits_cleanly(tmp_path: Path, sig: int
     assert proc.returncode == 0, err
     assert "neutral commands sent" in err
     assert "Traceback" not in err
+    assert run_dir is not None, err
     dec = ThrusterBusDecoder()
     cmds: list[ThrusterCommand] = []
-    for msg in can.LogReader(str(log_path)):
+    for msg in can.LogReader(str(run_dir / "can.log")):
         if msg.arbitration_id in (CMD_A_ID, CMD_B_ID):
             c = dec.decode(msg.arbitration_id, bytes(msg.data))
             assert isinstance(c, ThrusterCommand)
             cmds.append(c)
-    assert len(cmds) > 100  # ~200 Hz × 2 frames for ~2 s
+    assert len(cmds) > 100  # 2 frames per cycle, ≥ 150 cycles recorded
     last = cmds[-6:]
     assert all(not c.armed and all(v == 0.0 for v in c.speeds_rps) for c in last)
-    rec = (tmp_path / "rec" / "run.csv").read_text().splitlines()
+    rec = (run_dir / "run.csv").read_text().splitlines()
     assert rec[0].startswith("t,mode,armed")
-    assert len(rec) > 100
+    assert rec[1].startswith("# units: t=s,mode=code")
+    assert len(rec) > 150
+
+
+def test_a_restart_writes_a_new_record_and_keeps_the_old_one(tmp_path: Path) -> None:
+    """systemd's Restart=on-failure: the crashed run's record must survive the restart."""
+    rec_dir = tmp_path / "rec"
+    for _ in range(2):
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        r = subprocess.run([*CLI, "run", "--serial", os.ttyname(slave), "--can", "virtual:x",
+                            "--record", str(rec_dir), "--can-log", "asc", "--duration", "0.5"],
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+        os.close(master)
+        os.close(slave)
+        assert r.returncode == 0, r.stderr
+    runs = sorted(rec_dir.iterdir())
+    assert len(runs) == 2, runs
+    for d in runs:
+        assert (d / "run.csv").stat().st_size > 0 and (d / "can.asc").exists()
+
+
+def test_overrides_are_checked_as_the_file_is() -> None:
+    r = subprocess.run([*CLI, "check-config", "--baud", "-5", "--bitrate", "0"],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2
+    assert "command line --baud: serial.baudrate: must be > 0 (got -5)" in r.stderr
+    r = subprocess.run([*CLI, "check-config", "--bitrate", "0"], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "command line --bitrate: can.bitrate: must be > 0" in r.stderr
+    r = subprocess.run([*CLI, "check-config", "--rate", "5000"], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "service.rate_hz: must be <= 2000" in r.stderr
+
+
+@pytest.mark.parametrize("cmd", [["rov-controller"], ["rov-hil"], ["rov-bench"]])
+def test_every_command_has_a_version_and_plain_help(cmd: list[str]) -> None:
+    v = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=60)
+    assert v.returncode == 0 and v.stdout.startswith(f"{cmd[0]} ")
+    h = subprocess.run([*cmd, "--help"], capture_output=True, text=True, timeout=60)
+    assert h.returncode == 0
+    assert "``" not in h.stdout and ":class:" not in h.stdout  # no raw reStructuredText

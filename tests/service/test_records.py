@@ -245,7 +245,7 @@ def test_unwritable_path_counts_an_error_and_never_raises(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "no_such_dir" / "run.csv"
-    caplog.set_level(logging.ERROR, logger="controller.service.records")
+    caplog.set_level(logging.ERROR, logger="rov.records")
     with RunRecorder(path, COLS, flush_period_s=0.001) as rec:
         assert rec.write_errors == 1  # known right after start()
         assert rec.failed
@@ -263,7 +263,7 @@ def test_unwritable_path_counts_an_error_and_never_raises(
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_disk_full_counts_an_error(caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.service.records")
+    caplog.set_level(logging.ERROR, logger="rov.records")
     rec = RunRecorder(Path("/dev/full"), COLS)  # every write: ENOSPC
     rec.start()
     assert rec.write_errors == 1
@@ -294,7 +294,7 @@ def test_error_mid_run_keeps_whole_rows_and_drops_the_rest(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "run.csv"
-    caplog.set_level(logging.ERROR, logger="controller.service.records")
+    caplog.set_level(logging.ERROR, logger="rov.records")
     rec = RunRecorder(path, COLS, units=UNITS)
     good = np.arange(20, dtype=np.float64).reshape(5, 4) + 0.125
     for row in good:
@@ -436,7 +436,7 @@ def test_can_close_is_idempotent_and_refuses_later_frames(tmp_path: Path) -> Non
 def test_can_unwritable_path_counts_an_error(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.service.records")
+    caplog.set_level(logging.ERROR, logger="rov.records")
     path = tmp_path / "no_such_dir" / "traffic.log"
     with CanTrafficLog(path, flush_period_s=0.001) as log:
         assert log.write_errors == 1
@@ -449,7 +449,7 @@ def test_can_unwritable_path_counts_an_error(
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_can_disk_full_is_counted(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.ERROR, logger="controller.service.records")
+    caplog.set_level(logging.ERROR, logger="rov.records")
     path = tmp_path / "full.log"
     path.symlink_to("/dev/full")  # opens fine; every flush: ENOSPC
     with CanTrafficLog(path, flush_period_s=NEVER_S) as log:
@@ -489,3 +489,16 @@ def test_can_frames_from_a_virtual_bus(tmp_path: Path) -> None:
     assert [(m.arbitration_id, m.is_rx) for m in back] == [
         (0x300 + k, rx_) for k in range(20) for rx_ in (False, True)
     ]
+
+
+def test_an_existing_record_is_never_overwritten(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.ERROR, logger="rov.records")
+    for path, make in ((tmp_path / "run.csv", lambda p: RunRecorder(p, COLS)),
+                       (tmp_path / "can.log", lambda p: CanTrafficLog(p))):  # fmt: skip
+        path.write_text("the previous run\n")
+        with make(path) as rec:
+            assert rec.failed and rec.write_errors == 1
+        assert path.read_text() == "the previous run\n"
+    assert len(caplog.records) == 2

@@ -14,7 +14,7 @@ import pytest
 from controller.service.pipeline import ControlPipeline, CycleStatus
 from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import VehicleMode
-from tests.service.harness import Harness
+from hil_sim.harness import Harness
 
 
 @pytest.fixture

@@ -1,5 +1,9 @@
 """A scripted board on a real pseudo-terminal and emulated drivers on a python-can
-``virtual`` bus, around a real :class:`ControlService` on a stepped clock."""
+``virtual`` bus, around a real :class:`ControlService` on a stepped clock.
+
+The tests drive the service with it and ``rov-bench`` times its cycle: the scripted board
+writes exactly the frames a test asks for, where :class:`hil_sim.simulator.HilSimulator`
+simulates a vehicle."""
 
 from __future__ import annotations
 
