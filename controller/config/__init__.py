@@ -23,6 +23,8 @@ from controller.config.loader import ConfigError, ConfigValueError
 from controller.config.service import (
     CanConfig,
     CanLogFormat,
+    FailsafeAction,
+    FailsafeActionsConfig,
     FailsafeConfig,
     PilotConfig,
     RecordsConfig,
@@ -51,6 +53,8 @@ __all__ = [
     "ControllerConfig",
     "ControllerKind",
     "EstimatorConfig",
+    "FailsafeAction",
+    "FailsafeActionsConfig",
     "FailsafeConfig",
     "FuzzyConfig",
     "MavlinkConfig",

@@ -9,7 +9,6 @@ what MAVProxy's ``signing setup <passphrase>`` / ``signing key <passphrase>`` de
 
 from __future__ import annotations
 
-import enum
 import hashlib
 import os
 import stat
@@ -20,7 +19,6 @@ from controller.config.loader import ConfigValueError, bounded
 from controller.dof import DOF_NAMES
 
 __all__ = [
-    "GcsLossAction",
     "MavlinkConfig",
     "SigningKeyError",
     "load_signing_key",
@@ -30,15 +28,6 @@ __all__ = [
 
 #: Longest passphrase accepted (MAVProxy has no limit; a line, not a document).
 MAX_PASSPHRASE_LEN = 256
-
-
-class GcsLossAction(enum.Enum):
-    """What the vehicle does when the ground station's heartbeat stops (armed only)."""
-
-    WARN = "warn"  # raise the gcs_link failsafe and say so; nothing else
-    DEPTH_HOLD = "depth_hold"  # DEPTH_HOLD at the current depth (ArduSub FS_GCS_ENABLE=3)
-    SURFACE = "surface"  # TRACK with the depth target 0 m (ascend at the setpoint speed)
-    DISARM = "disarm"  # disarm (thrusters neutral)
 
 
 class SigningKeyError(ValueError):
@@ -122,7 +111,6 @@ class MavlinkConfig:
     named_value_dofs: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
     # no HEARTBEAT from gcs_system_id for this long (after one was seen): the failsafe, s
     gcs_timeout_s: float = bounded(5.0, gt=0.0, le=60.0)
-    gcs_loss_action: GcsLossAction = GcsLossAction.DEPTH_HOLD
     # "" = no signing; else a file holding the passphrase (docs/mavlink.md)
     signing_key_file: str = ""
     # without a key: act on unsigned commands (True) or be telemetry-only (False)

@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controller.config.loader import ConfigValueError, bounded
 
@@ -41,6 +41,68 @@ class CanConfig:
     send_timeout_s: float = bounded(0.002, gt=0.0, le=0.1)  # per frame
 
 
+class FailsafeAction(enum.Enum):
+    """What a failsafe does while armed, chosen per failsafe as ArduSub's FS_* parameters do.
+
+    The action applies in the modes that use the failsafe's input (a lost depth sensor does
+    nothing to MANUAL but warn); a mode change it asks for that is refused disarms.
+    """
+
+    WARN = "warn"  # the event and a STATUSTEXT; nothing else
+    NEUTRAL = "neutral"  # every thruster at zero while it lasts; the vehicle stays armed
+    ASCEND = "ascend"  # an upward heave force while it lasts, the pilot cannot dive
+    HOLD = "hold"  # DEPTH_HOLD at the current depth (ArduSub's "depth hold")
+    SURFACE = "surface"  # ascend to the surface at the setpoint speed (TRACK, z target 0)
+    DISARM = "disarm"
+
+
+_W, _N, _A = FailsafeAction.WARN, FailsafeAction.NEUTRAL, FailsafeAction.ASCEND
+_H, _S, _D = FailsafeAction.HOLD, FailsafeAction.SURFACE, FailsafeAction.DISARM
+#: The actions each failsafe may take: none that needs what the failsafe has lost (a lost
+#: depth cannot hold depth), none that needs what it cannot do (a bus that refuses frames
+#: cannot make the thrusters neutral).
+FAILSAFE_ACTIONS_ALLOWED: dict[str, frozenset[FailsafeAction]] = {
+    "board_link": frozenset({_W, _N, _D}),
+    "depth": frozenset({_W, _N, _A, _D}),
+    "attitude": frozenset({_W, _N, _D}),
+    "heading": frozenset({_W, _N, _H, _S, _D}),
+    "position": frozenset({_W, _N, _H, _S, _D}),
+    "accel": frozenset({_W, _N, _H, _S, _D}),
+    "driver": frozenset({_W, _N, _H, _S, _D}),
+    "can_send": frozenset({_W, _D}),
+    "max_depth": frozenset({_W, _A, _S, _D}),
+    "gcs_link": frozenset({_W, _N, _H, _S, _D}),
+}
+
+
+@dataclass(frozen=True)
+class FailsafeActionsConfig:
+    """``[failsafe.actions]``: one action per failsafe (docs/service.md has the table)."""
+
+    board_link: FailsafeAction = FailsafeAction.NEUTRAL  # serial port down / no valid frame
+    depth: FailsafeAction = FailsafeAction.NEUTRAL  # depth estimate invalid
+    attitude: FailsafeAction = FailsafeAction.NEUTRAL  # roll/pitch estimate invalid
+    heading: FailsafeAction = FailsafeAction.WARN  # yaw invalid (yaw itself goes neutral)
+    position: FailsafeAction = FailsafeAction.WARN  # x/y invalid (x, y go neutral)
+    accel: FailsafeAction = FailsafeAction.WARN  # depth rate from pressure only
+    driver: FailsafeAction = FailsafeAction.WARN  # a driver silent or faulted: reallocated
+    can_send: FailsafeAction = FailsafeAction.WARN  # command frames not sent
+    max_depth: FailsafeAction = FailsafeAction.ASCEND  # deeper than max_depth_m
+    gcs_link: FailsafeAction = FailsafeAction.HOLD  # no ground-station heartbeat
+
+    def __post_init__(self) -> None:
+        for name, allowed in FAILSAFE_ACTIONS_ALLOWED.items():
+            a = getattr(self, name)
+            if a not in allowed:
+                ok = ", ".join(sorted(x.value for x in allowed))
+                raise ConfigValueError(name, f"{a.value!r} is not an action of {name} ({ok})")
+
+    def action(self, name: str) -> FailsafeAction:
+        """The action configured for failsafe ``name`` (its value, e.g. ``"depth"``)."""
+        action: FailsafeAction = getattr(self, name)
+        return action
+
+
 @dataclass(frozen=True)
 class FailsafeConfig:
     """Triggers and actions of the failsafes (docs/service.md has the table)."""
@@ -51,6 +113,7 @@ class FailsafeConfig:
     ascend_force_N: float = bounded(60.0, gt=0.0)  # upward body heave force while too deep
     clear_after_s: float = bounded(0.5, ge=0.0)  # a cleared trigger must stay clear this long
     pilot_input_timeout_s: float = bounded(0.5, gt=0.0)  # pilot share goes to zero after this
+    actions: FailsafeActionsConfig = field(default_factory=FailsafeActionsConfig)
 
 
 @dataclass(frozen=True)

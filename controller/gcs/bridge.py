@@ -44,7 +44,6 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from controller.config.gcs import (
-    GcsLossAction,
     MavlinkConfig,
     SigningKeyError,
     key_file_is_private,
@@ -106,7 +105,6 @@ COMMAND_TYPES = frozenset(
     }
 )  # fmt: skip
 
-_DOF_Z_ONLY = (False, False, True, False, False, False)
 
 
 class MavlinkLinkError(OSError):
@@ -238,12 +236,10 @@ class MavlinkBridge:
         self._hook_ns_max = 0
         self._hook_ns_ring = [0] * HOOK_WINDOW
         self._outbox: deque[FailsafeEvent | ModeEvent | tuple[int, str]] = deque(maxlen=512)
-        # ---- GCS link (bridge thread state; _gcs_fs_on is read by the hook)
+        # ---- GCS link (bridge thread state; the failsafe is the service's: report_failsafe)
         self._gcs_seen = False
         self._gcs_last = -math.inf
         self._gcs_lost = False
-        self._gcs_fs_on = False
-        self._gcs_detail = ""
         # ---- commands
         self._arm_mode = VehicleMode.MANUAL  # what ARM enters; DO_SET_MODE sets it disarmed
         self._pending: list[_Pending] = []
@@ -263,7 +259,6 @@ class MavlinkBridge:
         self._stop = threading.Event()
         self._started = False
         self._closed = False
-        self._closing = False
         self._streams: list[list[Any]] = []
 
     # ------------------------------------------------------------------ lifecycle
@@ -359,29 +354,20 @@ class MavlinkBridge:
                 self._conn.close()
         with contextlib.suppress(ValueError):
             self.service.event_hooks.remove(self._on_event)
-        self._gcs_lost = False
-        self._gcs_fs_on = False
-        if Failsafe.GCS_LINK in self.service.failsafes.active:
-            self._closing = True  # the hook clears gcs_link (hold-off), then removes itself
-        else:
-            with contextlib.suppress(ValueError):
-                self.service.cycle_hooks.remove(self._on_cycle)
+        if self._gcs_lost:
+            self._gcs_lost = False
+            self.service.report_failsafe(Failsafe.GCS_LINK, False)  # cleared after the hold-off
+        with contextlib.suppress(ValueError):
+            self.service.cycle_hooks.remove(self._on_cycle)
 
     # ------------------------------------------------------------------ loop thread
 
     def _on_cycle(self, t: float) -> None:
-        """The cycle hook (loop thread): observe gcs_link, copy the cycle; never waits."""
+        """The cycle hook (loop thread): copy the cycle; never waits."""
         t_ns = time.perf_counter_ns()
         self._hook_calls += 1
         svc = self.service
-        fsm = svc.failsafes
-        active = fsm.active
-        if self._gcs_fs_on or (active and Failsafe.GCS_LINK in active):  # (an Enum hash: slow)
-            fsm.observe(t, Failsafe.GCS_LINK, self._gcs_fs_on, self._gcs_detail)
-        elif self._closing:
-            self._closing = False
-            with contextlib.suppress(ValueError):
-                svc.cycle_hooks.remove(self._on_cycle)
+        active = svc.failsafes.active
         if t - self._last_copy_t >= self._copy_period or t < self._last_copy_t:
             lock = self._snap_lock
             if lock.acquire(blocking=False):
@@ -940,12 +926,12 @@ class MavlinkBridge:
             self._send_text(M.MAV_SEVERITY_INFO, f"GCS {self.cfg.gcs_system_id} connected")
         if self._gcs_lost:
             self._gcs_lost = False
-            self._gcs_fs_on = False
             log.warning("MAVLink: GCS %d heartbeat back", self.cfg.gcs_system_id)
+            self.service.report_failsafe(Failsafe.GCS_LINK, False)
 
     def _watch_gcs(self, now: float) -> None:
-        if not self._gcs_lost:
-            self._gcs_fs_on = False  # heals a loss action that ran after the link came back
+        """No heartbeat from the GCS for ``gcs_timeout_s``: the service's gcs_link failsafe,
+        whose action ``[failsafe.actions] gcs_link`` chooses (armed only)."""
         if not self._gcs_seen or self._gcs_lost or not self.cfg.accepts_commands:
             return
         silence = now - self._gcs_last
@@ -953,43 +939,9 @@ class MavlinkBridge:
             return
         self._gcs_lost = True
         self.counters.gcs_losses += 1
-        action = self.cfg.gcs_loss_action
-        self._gcs_detail = (f"no heartbeat from GCS {self.cfg.gcs_system_id} for "
-                            f"{silence:.1f} s: {action.value}")  # fmt: skip
-        log.error("MAVLink: %s", self._gcs_detail)
-        self.service.submit(self._gcs_loss_action)
-
-    def _gcs_loss_action(self, t: float) -> None:
-        """Loop thread: the configured action (armed only), then raise gcs_link.
-
-        The failsafe is raised by a command queued *after* the action's requests, so that
-        the mode change is not refused by the failsafe it answers.
-        """
-        svc = self.service
-        if not self._gcs_lost:
-            return
-        action = self.cfg.gcs_loss_action
-        mode = svc.modes.mode
-        if svc.modes.armed and action is not GcsLossAction.WARN:
-            if action is GcsLossAction.DISARM:
-                svc.request_disarm()
-            elif action is GcsLossAction.DEPTH_HOLD and mode is not VehicleMode.DEPTH_HOLD:
-                svc.request_mode(VehicleMode.DEPTH_HOLD).add_done_callback(self._or_disarm)
-            elif action is GcsLossAction.SURFACE:
-                if mode is not VehicleMode.TRACK:
-                    svc.request_mode(VehicleMode.TRACK).add_done_callback(self._or_disarm)
-                svc.set_target((0.0,) * 6, _DOF_Z_ONLY)
-        svc.submit(self._raise_gcs_failsafe)
-
-    def _raise_gcs_failsafe(self, t: float) -> None:
-        self._gcs_fs_on = self._gcs_lost
-
-    def _or_disarm(self, fut: Future[CommandResult]) -> None:
-        """Loop thread: the GCS-loss mode change was refused: disarm (as ArduSub does)."""
-        res = fut.result()
-        if not res.accepted:
-            self.text(M.MAV_SEVERITY_CRITICAL, f"GCS failsafe: {res.reason}: disarming")
-            self.service.request_disarm()
+        detail = f"no heartbeat from GCS {self.cfg.gcs_system_id} for {silence:.1f} s"
+        log.error("MAVLink: %s", detail)
+        self.service.report_failsafe(Failsafe.GCS_LINK, True, detail)
 
     # ---- security notices
 

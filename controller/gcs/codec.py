@@ -30,7 +30,7 @@ from controller.dof import DOF_NAMES
 from controller.estimation import Source, SourceStatus
 from controller.service.pipeline import CycleStatus
 from controller.supervision.failsafes import Failsafe
-from controller.supervision.modes import VehicleMode, controlled_dofs
+from controller.supervision.modes import MODES, ModeReference, VehicleMode, controlled_dofs
 
 __all__ = [
     "ARDUSUB_MODE",
@@ -52,11 +52,9 @@ M = mavlink2
 
 # --------------------------------------------------------------------------- modes
 
-#: Our armed modes as ArduSub custom modes (ArduSub/mode.h: Mode::Number).
+#: Our armed modes as ArduSub custom modes (ArduSub/mode.h: Mode::Number), from the table.
 ARDUSUB_MODE: dict[VehicleMode, int] = {
-    VehicleMode.MANUAL: 19,  # MANUAL
-    VehicleMode.DEPTH_HOLD: 2,  # ALT_HOLD (depth hold)
-    VehicleMode.TRACK: 4,  # GUIDED (follows the setpoints the GCS sends)
+    m: s.ardusub_mode for m, s in MODES.items() if s.allows_arming and s.ardusub_mode is not None
 }
 #: ArduSub's custom mode names, for refusals that name what was asked.
 ARDUSUB_MODE_NAMES: dict[int, str] = {
@@ -323,11 +321,12 @@ def heartbeat_fields(
     base = int(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     if armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode in (VehicleMode.MANUAL, VehicleMode.DEPTH_HOLD):
+    spec = MODES[mode]
+    if any(spec.pilot):
         base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    if mode in (VehicleMode.DEPTH_HOLD, VehicleMode.TRACK):
+    if spec.closes_loops:
         base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode is VehicleMode.TRACK:
+    if spec.reference is ModeReference.TRACK:
         base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
     return (
         base,
@@ -513,7 +512,7 @@ class TelemetryEncoder:
         """η_d and η̇_d in LOCAL_NED while a closed-loop mode runs; the DOF not closed-loop
         carry their IGNORE bits (accelerations always ignored)."""
         mode = snap.mode
-        if mode not in (VehicleMode.DEPTH_HOLD, VehicleMode.TRACK):
+        if MODES[mode].reference is ModeReference.NONE:
             return None
         closed = controlled_dofs(mode, snap.valid)
         mask = (

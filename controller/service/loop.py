@@ -32,7 +32,7 @@ from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
-from controller.config import SystemConfig
+from controller.config import FailsafeAction, SystemConfig
 from controller.dof import DOF_NAMES
 from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError
 from controller.guidance.references import (
@@ -52,11 +52,19 @@ from controller.service.realtime import (
 )
 from controller.service.systemd import SdNotifier
 from controller.supervision.drivers import DriverMonitor
-from controller.supervision.failsafes import Failsafe, FailsafeEvent, FailsafeMonitor
+from controller.supervision.failsafes import (
+    FAILSAFES,
+    Failsafe,
+    FailsafeEvent,
+    FailsafeMonitor,
+    action_in,
+)
 from controller.supervision.modes import (
+    MODES,
     CommandResult,
     ModeEvent,
     ModeManager,
+    ModeReference,
     PreArmChecks,
     ResultCode,
     VehicleMode,
@@ -135,6 +143,9 @@ _SENSOR_FAILSAFES = (
 )
 #: Source states that make a stream's failsafe fire (NEVER_SEEN only while armed).
 _LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
+#: Failsafes raised through report_failsafe (watched outside the loop).
+_REPORTED = (Failsafe.GCS_LINK,)
+_Z_ONLY = (False, False, True, False, False, False)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
 
@@ -254,6 +265,9 @@ class ControlService:
         #: called with each new failsafe or mode event, on the loop's thread (never block).
         self.event_hooks: list[Callable[[FailsafeEvent | ModeEvent], None]] = []
         self._dof_notice_logged = False
+        self._actions = cfg.failsafe.actions
+        #: failsafes other parts of the service watch (report_failsafe), with their text
+        self._reported: dict[Failsafe, str] = {}
 
     # ------------------------------------------------------------------ commands (any thread)
 
@@ -274,10 +288,7 @@ class ControlService:
         """Pre-arm checks (``for_arming``), or the per-cycle checks ModeManager.update needs."""
         est = self.estimator.output
         answering = self.drivers.all_answering() if for_arming else self.drivers.any_answering()
-        # warnings that do not stop a vehicle from being armed
-        blocking = [
-            fs for fs in self.failsafes.active if fs not in (Failsafe.POSITION, Failsafe.ACCEL)
-        ]
+        blocking = [fs for fs in self.failsafes.active if FAILSAFES[fs].blocks_arming]
         return PreArmChecks.from_mask(
             est.valid,
             answering,
@@ -360,21 +371,34 @@ class ControlService:
 
         return self.submit(run)
 
+    def report_failsafe(self, fs: Failsafe, active: bool, detail: str = "") -> None:
+        """A failsafe another part of the service watches (the ground-station link): raised
+        or cleared from the next cycle, its configured action applied there. Any thread."""
+
+        def run(t: float) -> None:
+            if active:
+                self._reported[fs] = detail
+            else:
+                self._reported.pop(fs, None)
+
+        self.submit(run)
+
     def _enter_mode(self, t: float, mode: VehicleMode) -> None:
         est = self.estimator.output
-        if mode is VehicleMode.DEPTH_HOLD:
+        ref_kind = MODES[mode].reference
+        if ref_kind is ModeReference.HOLD:
             hold = np.zeros(6)
             hold[2] = est.eta[2]
             hold[5] = est.eta[5]
             self.reference = Hold(hold)
-        elif mode is VehicleMode.TRACK and isinstance(self.reference, Hold):
+        elif ref_kind is ModeReference.TRACK and isinstance(self.reference, Hold):
             start = est.eta.copy()
             start[3:5] = 0.0
             # a pose a hair outside the bounds (depth −2 mm at the surface) starts on them
             sp = self.cfg.setpoint
             start[:3] = np.clip(start[:3], sp.position_min_m, sp.position_max_m)
             self.reference = SetpointFollower(self.cfg.setpoint, start, t)
-        if mode is VehicleMode.TRACK:
+        if MODES[mode].needs_any_dof:
             bad = self.estimator.invalid_dofs(t)
             if bad:
                 log.warning(
@@ -473,6 +497,11 @@ class ControlService:
             fails >= CAN_FAIL_LIMIT,
             lambda: f"{fails} consecutive sends failed ({self.can.fault.value})",
         )
+        for rf, detail in self._reported.items():
+            fs.observe(now, rf, True, detail)
+        for rf in _REPORTED:
+            if rf in fs.active and rf not in self._reported:
+                fs.observe(now, rf, False)
         limit = self.cfg.failsafe.max_depth_m
         z = float(est.eta[2])
         too_deep = bool(est.valid[2]) and (
@@ -515,18 +544,24 @@ class ControlService:
         self._evaluate_failsafes(now)
         if self.modes.armed:
             self.modes.update(now, self._checks(now, False))
+        raised = self.failsafes.take_raised()
+        if raised and self.modes.armed:
+            self._failsafe_actions(now, raised)
         mode = self.modes.mode
-        if mode is VehicleMode.TRACK or mode is VehicleMode.DEPTH_HOLD:
+        if MODES[mode].reference is not ModeReference.NONE:
             self.reference.sample(now, self.eta_d, self.eta_d_dot, self.eta_d_ddot)
         else:
             self.eta_d[:] = est.eta
             self.eta_d_dot[:] = 0.0
             self.eta_d_ddot[:] = 0.0
-        fs = self.failsafes.active
-        closed_loop = mode in (VehicleMode.TRACK, VehicleMode.DEPTH_HOLD)
-        neutral_all = closed_loop and (
-            Failsafe.BOARD_LINK in fs or Failsafe.DEPTH in fs or Failsafe.ATTITUDE in fs
-        )
+        neutral_all = ascend = False
+        if self.failsafes.active:
+            for f in self.failsafes.active:
+                action = action_in(f, mode, self._actions)
+                if action is FailsafeAction.NEUTRAL:
+                    neutral_all = True
+                elif action is FailsafeAction.ASCEND:
+                    ascend = True
         neutral_dof = ~est.valid
         pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
         status = self.pipeline.compute(
@@ -543,7 +578,7 @@ class ControlService:
             pilot_fresh,
             neutral_dof,
             neutral_all,
-            Failsafe.MAX_DEPTH in fs,
+            ascend,
         )
         if status in (CycleStatus.NON_FINITE, CycleStatus.SINGULAR):
             self.failsafes.raise_once(
@@ -565,6 +600,39 @@ class ControlService:
         self.notifier.watchdog(now)
         self._last_done_mono = time.monotonic()
         return status
+
+    def _failsafe_actions(self, now: float, raised: list[Failsafe]) -> None:
+        """The mode changes the newly raised failsafes ask for (armed only): HOLD enters
+        DEPTH_HOLD, SURFACE heads for the surface in TRACK, DISARM disarms; a mode change
+        that is refused disarms (as ArduSub does). WARN, NEUTRAL and ASCEND act each cycle."""
+        for f in raised:
+            action = action_in(f, self.modes.mode, self._actions)
+            if action is FailsafeAction.DISARM:
+                self.modes.request_disarm(now)
+            elif action in (FailsafeAction.HOLD, FailsafeAction.SURFACE):
+                target = (VehicleMode.DEPTH_HOLD if action is FailsafeAction.HOLD
+                          else VehicleMode.TRACK)  # fmt: skip
+                res = self.modes.failsafe_mode(now, target, self._checks(now, False))
+                if not res.accepted:
+                    log.error("FAILSAFE %s: %s; disarming", f.value, res.reason)
+                    self.modes.request_disarm(now)
+                    continue
+                if res.code is ResultCode.ACCEPTED:
+                    self._enter_mode(now, target)
+                if action is FailsafeAction.SURFACE:
+                    self._surface(now)
+            if not self.modes.armed:
+                return
+
+    def _surface(self, now: float) -> None:
+        """Depth target 0 m in TRACK, the other DOF where they are (the setpoint speed)."""
+        ref = self.reference
+        if not isinstance(ref, SetpointFollower):
+            ref = SetpointFollower(self.cfg.setpoint, self.eta_d, now)
+            self.reference = ref
+        target = ref.target.copy()
+        target[2] = 0.0
+        ref.set_target(now, target, _Z_ONLY)
 
     def _maybe_capture_surface(self, now: float) -> None:
         if self._surface_captured or self.modes.armed:

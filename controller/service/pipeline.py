@@ -21,7 +21,7 @@ from controller.allocation import ThrustAllocator
 from controller.config import SystemConfig
 from controller.control.laws import make_control_law
 from controller.kinematics import EulerSingularityError, jacobian_transpose_into
-from controller.supervision.modes import VehicleMode, controlled_dofs, pilot_dofs
+from controller.supervision.modes import VehicleMode, controlled_dofs_into, pilot_dofs
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -98,7 +98,7 @@ class ControlPipeline:
             self.closed[:] = False
             return CycleStatus.NEUTRAL
         closed = self.closed
-        closed[:] = controlled_dofs(mode, valid)
+        controlled_dofs_into(mode, valid, closed)
         closed &= ~neutral_dof
         tau_bar = self.tau_bar
         if closed.any():

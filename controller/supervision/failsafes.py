@@ -1,10 +1,16 @@
-"""Failsafe bookkeeping: each trigger raised at once, cleared only after it stayed clear.
+"""Failsafes: each declared once (:data:`FAILSAFES`), raised at once, cleared only after it
+stayed clear.
+
+A :class:`FailsafeSpec` says what a failsafe watches (the sensor input it concerns, if
+any), how loud it is, whether it blocks arming, and whether it lasts or is a one-cycle
+event. What it *does* is an action chosen per failsafe in ``[failsafe.actions]``
+(:class:`controller.config.FailsafeAction`: warn, neutral, ascend, hold, surface, disarm),
+applied by the service in the modes that use the failsafe's input (:func:`action_in`).
 
 The service evaluates every trigger each cycle and calls :meth:`FailsafeMonitor.observe`;
-the monitor turns those observations into activations and clearings (with a hold-off
-of ``clear_after_s`` before clearing, so a flickering input does not toggle the vehicle),
-and into :class:`FailsafeEvent` records for the log and for STATUSTEXT. What each
-failsafe *does* is the service's business (docs/service.md has the table).
+the monitor turns those observations into activations and clearings (with a hold-off of
+``clear_after_s`` before clearing, so a flickering input does not toggle the vehicle), and
+into :class:`FailsafeEvent` records for the log and for STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -14,6 +20,9 @@ import logging
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from controller.config import FailsafeAction, FailsafeActionsConfig
+from controller.supervision.modes import MODES, Input, VehicleMode
 
 log = logging.getLogger("rov.supervision")
 
@@ -49,6 +58,59 @@ class Severity(enum.IntEnum):
 
 
 @dataclass(frozen=True)
+class FailsafeSpec:
+    """One failsafe, declared once."""
+
+    failsafe: Failsafe
+    watches: Input | None  # the sensor input it concerns; None: every mode that closes a loop
+    any_mode: bool  # its action applies in every armed mode (not only those using its input)
+    severity: Severity  # of the event that raises it
+    blocks_arming: bool  # arming and mode changes are refused while it is active
+    lasting: bool  # False: a one-cycle event (NON_FINITE …), no state, no action of its own
+    configurable: bool  # its action is chosen in [failsafe.actions]
+
+
+_C, _W = Severity.CRITICAL, Severity.WARNING
+#: Every failsafe, declared once.
+FAILSAFES: dict[Failsafe, FailsafeSpec] = {
+    s.failsafe: s
+    for s in (
+        FailsafeSpec(Failsafe.BOARD_LINK, None, False, _C, True, True, True),
+        FailsafeSpec(Failsafe.DEPTH, Input.DEPTH, False, _C, True, True, True),
+        FailsafeSpec(Failsafe.ATTITUDE, Input.ATTITUDE, False, _C, True, True, True),
+        FailsafeSpec(Failsafe.HEADING, Input.HEADING, False, _W, True, True, True),
+        FailsafeSpec(Failsafe.POSITION, Input.POSITION, False, _W, False, True, True),
+        FailsafeSpec(Failsafe.ACCEL, Input.DEPTH, False, _W, False, True, True),
+        FailsafeSpec(Failsafe.DRIVER, None, True, _C, True, True, True),
+        FailsafeSpec(Failsafe.CAN_SEND, None, True, _W, True, True, True),
+        FailsafeSpec(Failsafe.MAX_DEPTH, None, True, _C, True, True, True),
+        FailsafeSpec(Failsafe.NON_FINITE, None, True, _C, False, False, False),
+        FailsafeSpec(Failsafe.SINGULAR, None, True, _C, False, False, False),
+        FailsafeSpec(Failsafe.LOOP_STALL, None, True, _C, False, False, False),
+        FailsafeSpec(Failsafe.GCS_LINK, None, True, _C, True, True, True),
+    )
+}  # fmt: skip
+
+
+def action_in(
+    fs: Failsafe, mode: VehicleMode, actions: FailsafeActionsConfig
+) -> FailsafeAction:
+    """What ``fs`` does in ``mode``: its configured action where the mode uses what the
+    failsafe watches, WARN elsewhere (and in DISARMED)."""
+    spec = FAILSAFES[fs]
+    ms = MODES[mode]
+    if not spec.configurable or not ms.allows_arming:
+        return FailsafeAction.WARN
+    if spec.any_mode:
+        applies = True
+    elif spec.watches is None:
+        applies = ms.closes_loops
+    else:
+        applies = spec.watches in ms.uses
+    return actions.action(fs.value) if applies else FailsafeAction.WARN
+
+
+@dataclass(frozen=True)
 class FailsafeEvent:
     """A failsafe raised (``active``) or cleared, with a one-line text."""
 
@@ -70,6 +132,8 @@ class FailsafeMonitor:
         self.events: deque[FailsafeEvent] = deque(maxlen=max_events)
         self._pending: deque[FailsafeEvent] = deque(maxlen=max_events)
         self.counts: dict[Failsafe, int] = dict.fromkeys(Failsafe, 0)
+        #: lasting failsafes raised since the service last took them (:meth:`take_raised`)
+        self._raised: list[Failsafe] = []
 
     def observe(
         self, t: float, fs: Failsafe, triggered: bool, detail: str | Callable[[], str] = ""
@@ -88,6 +152,7 @@ class FailsafeMonitor:
                 self.active[fs] = t
                 self.detail[fs] = detail
                 self.counts[fs] += 1
+                self._raised.append(fs)
                 self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}" if detail else
                            f"FAILSAFE {fs.value}")  # fmt: skip
             return
@@ -99,6 +164,13 @@ class FailsafeMonitor:
             self._clear_since.pop(fs, None)
             self.detail.pop(fs, None)
             self._emit(t, fs, False, f"failsafe {fs.value} cleared after {t - raised:.2f} s")
+
+    def take_raised(self) -> list[Failsafe]:
+        """The lasting failsafes raised since the last call (their actions are due)."""
+        if not self._raised:
+            return self._raised
+        out, self._raised = self._raised, []
+        return out
 
     def raise_once(self, t: float, fs: Failsafe, detail: str) -> None:
         """A one-cycle failsafe (NON_FINITE): an event, no lasting state."""
@@ -125,10 +197,7 @@ class FailsafeMonitor:
         return out
 
     def _emit(self, t: float, fs: Failsafe, active: bool, text: str) -> None:
-        sev = Severity.CRITICAL if active else Severity.NOTICE
-        warn_only = (Failsafe.POSITION, Failsafe.HEADING, Failsafe.CAN_SEND, Failsafe.ACCEL)
-        if fs in warn_only and active:
-            sev = Severity.WARNING
+        sev = FAILSAFES[fs].severity if active else Severity.NOTICE
         ev = FailsafeEvent(t, fs, active, text, sev)
         self.events.append(ev)
         self._pending.append(ev)

@@ -1,27 +1,22 @@
 """Vehicle modes and the arming/mode state machine of the control service.
 
-Pure and deterministic: time is passed in (s), nothing is read from a clock, no I/O. The
-caller (the control service) gives a :class:`PreArmChecks` snapshot with each request;
-every request returns a :class:`CommandResult` (accepted or refused, why, a code), and
-every state change or refusal is recorded as a :class:`ModeEvent` for the log and,
-later, MAVLink STATUSTEXT (severities use MAVLink's ``MAV_SEVERITY`` numbers).
+Each mode is declared once, in :data:`MODES` (a :class:`ModeSpec`): what it holds
+closed-loop, what the pilot's sticks drive, the state it needs to be entered, whether it
+may be armed into, which reference it follows, the ArduSub mode a ground station knows it
+by, and which sensor inputs it uses (a failsafe on an input acts only in the modes that
+use it: docs/service.md). Nothing else keeps a list of modes: the service, the pipeline,
+the MAVLink link and the docs ask the table.
 
-Modes (DOF order ``x, y, z, roll, pitch, yaw``):
-
-===========  ==============================================================================
-DISARMED     drivers disabled, zero speed; nothing controlled.
-MANUAL       the pilot's forces per DOF, open loop; nothing closed-loop.
-DEPTH_HOLD   z, roll, pitch closed-loop; surge, sway and yaw rate from the pilot.
-             Needs valid depth and attitude (refused otherwise).
-TRACK        every DOF with a valid state follows the trajectory; the others are
-             uncontrolled (zero force) and reported. Refused only if no DOF is valid.
-===========  ==============================================================================
+The state machine is pure and deterministic: time is passed in (s), nothing is read from a
+clock, no I/O. The caller gives a :class:`PreArmChecks` snapshot with each request; every
+request returns a :class:`CommandResult` (accepted or refused, why, a code), and every
+state change or refusal is recorded as a :class:`ModeEvent` for the log and MAVLink
+STATUSTEXT (severities use MAVLink's ``MAV_SEVERITY`` numbers).
 
 Arming and every change to an armed mode need the drivers answering and no failsafe
-active. Disarming is always accepted. :meth:`ModeManager.update` applies the automatic
-degradations each cycle: failsafe or silent drivers → DISARMED; DEPTH_HOLD without valid
-depth/attitude → MANUAL; TRACK with no valid DOF → MANUAL; TRACK's set of uncontrolled
-DOF changing → a notice.
+active; a failsafe's own action (:meth:`ModeManager.failsafe_mode`) needs only the state
+the mode needs. Disarming is always accepted. :meth:`ModeManager.update` applies the
+automatic degradations each cycle.
 """
 
 from __future__ import annotations
@@ -37,22 +32,24 @@ import numpy.typing as npt
 from controller.dof import DOF_NAMES
 
 __all__ = [
+    "MODES",
     "CommandResult",
     "EventKind",
+    "Input",
     "ModeEvent",
     "ModeManager",
+    "ModeReference",
+    "ModeSpec",
     "PreArmChecks",
     "ResultCode",
     "Severity",
     "VehicleMode",
     "controlled_dofs",
+    "controlled_dofs_into",
     "pilot_dofs",
 ]
 
 BoolArray = npt.NDArray[np.bool_]
-
-_DEPTH_HOLD_DOFS = np.array([False, False, True, True, True, False])
-_DEPTH_HOLD_PILOT = np.array([True, True, False, False, False, True])  # surge, sway, yaw rate
 
 
 class VehicleMode(enum.Enum):
@@ -62,6 +59,87 @@ class VehicleMode(enum.Enum):
     MANUAL = "manual"
     DEPTH_HOLD = "depth_hold"
     TRACK = "track"
+
+
+class Input(enum.Enum):
+    """A sensor input a mode may need or use, and the DOF whose validity stands for it."""
+
+    POSITION = (0, 1)  # x, y: a DVL/USBL fix
+    DEPTH = (2,)  # z: pressure
+    ATTITUDE = (3, 4)  # roll, pitch: the MEMS inclinometer
+    HEADING = (5,)  # yaw: the compass
+
+    @property
+    def dofs(self) -> tuple[int, ...]:
+        dofs: tuple[int, ...] = self.value
+        return dofs
+
+
+class ModeReference(enum.Enum):
+    """What η_d is in a mode."""
+
+    NONE = "none"  # η_d follows the estimate: nothing held
+    HOLD = "hold"  # z and yaw held where they were on entry, roll and pitch level
+    TRACK = "track"  # the trajectory or the setpoints the mission or the GCS gives
+
+
+_ALL = (True,) * 6
+_NONE = (False,) * 6
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """One mode, declared once (see the module docstring)."""
+
+    mode: VehicleMode
+    description: str
+    closed_loop: tuple[bool, ...]  # DOF held closed-loop (x … yaw), those with a valid state
+    pilot: tuple[bool, ...]  # body DOF the pilot's inputs drive (surge … yaw)
+    needs: frozenset[Input]  # inputs that must be valid to enter the mode
+    needs_any_dof: bool  # entering needs at least one valid DOF (TRACK)
+    allows_arming: bool
+    reference: ModeReference
+    uses: frozenset[Input]  # inputs whose failsafe acts in this mode (else it warns)
+    ardusub_mode: int | None  # ArduSub's custom_mode (ArduSub/mode.h Mode::Number)
+
+    def __post_init__(self) -> None:
+        if len(self.closed_loop) != 6 or len(self.pilot) != 6:
+            raise ValueError(f"{self.mode.name}: closed_loop and pilot need 6 entries")
+        if any(c and p for c, p in zip(self.closed_loop, self.pilot, strict=True)):
+            raise ValueError(f"{self.mode.name}: a DOF cannot be both closed-loop and piloted")
+
+    @property
+    def closes_loops(self) -> bool:
+        return any(self.closed_loop)
+
+
+_SENSORS = frozenset(Input)
+
+#: Every mode, declared once.
+MODES: dict[VehicleMode, ModeSpec] = {
+    spec.mode: spec
+    for spec in (
+        ModeSpec(VehicleMode.DISARMED, "drivers disabled, zero speed; nothing controlled",
+                 _NONE, _NONE, frozenset(), False, False, ModeReference.NONE, frozenset(),
+                 None),
+        ModeSpec(VehicleMode.MANUAL, "the pilot's forces per DOF, open loop",
+                 _NONE, _ALL, frozenset(), False, True, ModeReference.NONE, frozenset(), 19),
+        ModeSpec(VehicleMode.DEPTH_HOLD,
+                 "z, roll, pitch held; surge, sway and yaw rate from the pilot",
+                 (False, False, True, True, True, False), (True, True, False, False, False, True),
+                 frozenset({Input.DEPTH, Input.ATTITUDE}), False, True, ModeReference.HOLD,
+                 frozenset({Input.DEPTH, Input.ATTITUDE}), 2),  # ArduSub ALT_HOLD
+        ModeSpec(VehicleMode.TRACK,
+                 "every DOF with a valid state follows the trajectory; the others are "
+                 "uncontrolled (zero force) and reported",
+                 _ALL, _NONE, frozenset(), True, True, ModeReference.TRACK, _SENSORS,
+                 4),  # ArduSub GUIDED: follows the setpoints the GCS sends
+    )
+}  # fmt: skip
+
+#: Each mode's masks as numpy arrays, built once (the pipeline reads them every cycle).
+_CLOSED = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
+_PILOT = {m: np.array(s.pilot, dtype=bool) for m, s in MODES.items()}
 
 
 class ResultCode(enum.Enum):
@@ -169,37 +247,29 @@ def controlled_dofs(mode: VehicleMode, valid: npt.ArrayLike) -> BoolArray:
         valid: (6,) bools, the estimate's validity (``x … yaw``).
 
     Returns:
-        (6,) bool mask: DISARMED, MANUAL: none; DEPTH_HOLD: z, roll, pitch (those valid);
-        TRACK: every valid DOF.
+        (6,) bool mask (a new array): the mode's closed-loop DOF that have a valid state.
     """
     v = np.asarray(valid, dtype=bool)
     if v.shape != (6,):
         raise ValueError(f"valid must have shape (6,), got {v.shape}")
-    if mode is VehicleMode.TRACK:
-        return v.copy()
-    if mode is VehicleMode.DEPTH_HOLD:
-        return _DEPTH_HOLD_DOFS & v
-    return np.zeros(6, dtype=bool)
+    return _CLOSED[mode] & v
+
+
+def controlled_dofs_into(mode: VehicleMode, valid: BoolArray, out: BoolArray) -> BoolArray:
+    """:func:`controlled_dofs` into ``out`` (the hot path: no allocation)."""
+    np.logical_and(_CLOSED[mode], valid, out=out)
+    return out
 
 
 def pilot_dofs(mode: VehicleMode) -> BoolArray:
-    """Which DOF take the pilot's input in ``mode``: (6,) bool mask.
-
-    MANUAL: all (forces per DOF); DEPTH_HOLD: x, y (surge, sway) and yaw (rate);
-    DISARMED, TRACK: none.
-    """
-    if mode is VehicleMode.MANUAL:
-        return np.ones(6, dtype=bool)
-    if mode is VehicleMode.DEPTH_HOLD:
-        return _DEPTH_HOLD_PILOT.copy()
-    return np.zeros(6, dtype=bool)
+    """Which body DOF take the pilot's input in ``mode``: (6,) bool mask (read-only view)."""
+    return _PILOT[mode]
 
 
 def _names(mask: Sequence[bool] | BoolArray) -> str:
     return ", ".join(n for n, m in zip(DOF_NAMES, mask, strict=True) if m)
 
 
-_ARMED_MODES = (VehicleMode.MANUAL, VehicleMode.DEPTH_HOLD, VehicleMode.TRACK)
 
 
 class ModeManager:
@@ -266,25 +336,29 @@ class ModeManager:
         return CommandResult(False, reason, code)
 
     @staticmethod
-    def _check(mode: VehicleMode, checks: PreArmChecks) -> tuple[ResultCode, str] | None:
-        """Why ``mode`` cannot be entered now, or None."""
-        if checks.failsafe_active:
+    def _check(
+        mode: VehicleMode, checks: PreArmChecks, failsafe_ok: bool = False
+    ) -> tuple[ResultCode, str] | None:
+        """Why ``mode`` cannot be entered now, or None (``failsafe_ok``: a failsafe's own
+        action, which the active failsafe must not refuse)."""
+        if checks.failsafe_active and not failsafe_ok:
             why = f" ({checks.failsafe_reason})" if checks.failsafe_reason else ""
             return ResultCode.DENIED_FAILSAFE, f"{mode.name}: failsafe active{why}"
         if not checks.drivers_answering:
             return ResultCode.DENIED_DRIVERS, f"{mode.name}: thruster drivers not answering"
-        v = np.array(checks.valid)
-        if mode is VehicleMode.DEPTH_HOLD:
-            missing = _DEPTH_HOLD_DOFS & ~v
-            if missing.any():
-                return ResultCode.DENIED_ESTIMATE, f"DEPTH_HOLD: no valid {_names(missing)}"
-        if mode is VehicleMode.TRACK and not v.any():
-            return ResultCode.DENIED_ESTIMATE, "TRACK: no DOF has a valid state"
+        spec = MODES[mode]
+        v = checks.valid
+        missing = [d for need in spec.needs for d in need.dofs if not v[d]]
+        if missing:
+            mask = [i in missing for i in range(6)]
+            return ResultCode.DENIED_ESTIMATE, f"{mode.name}: no valid {_names(mask)}"
+        if spec.needs_any_dof and not any(v):
+            return ResultCode.DENIED_ESTIMATE, f"{mode.name}: no DOF has a valid state"
         return None
 
     def _enter(self, t: float, mode: VehicleMode, checks: PreArmChecks, kind: EventKind) -> str:
         text = f"{'armed' if kind is EventKind.ARMED else 'mode'}: {mode.name}"
-        if mode is VehicleMode.TRACK:
+        if MODES[mode].needs_any_dof:
             self._uncontrolled = tuple(not x for x in checks.valid)
             if any(self._uncontrolled):
                 text += f", uncontrolled: {_names(self._uncontrolled)}"
@@ -298,7 +372,7 @@ class ModeManager:
         self, t: float, checks: PreArmChecks, mode: VehicleMode = VehicleMode.MANUAL
     ) -> CommandResult:
         """Arm into ``mode`` (MANUAL by default) at time ``t`` (s) if the checks pass."""
-        if mode not in _ARMED_MODES:
+        if not MODES[mode].allows_arming:
             return self._refuse(t, ResultCode.DENIED_BAD_REQUEST, f"cannot arm into {mode.name}")
         if self.armed:
             if mode is self._mode:
@@ -334,6 +408,21 @@ class ModeManager:
         text = self._enter(t, mode, checks, EventKind.MODE_CHANGED)
         return CommandResult(True, text, ResultCode.ACCEPTED)
 
+    def failsafe_mode(self, t: float, mode: VehicleMode, checks: PreArmChecks) -> CommandResult:
+        """A failsafe's action asks for ``mode`` (armed only): the active failsafe does not
+        refuse it, the state the mode needs must still be valid. A refusal is the caller's
+        to answer (ArduSub: a failsafe whose mode change fails disarms)."""
+        if not self.armed:
+            return CommandResult(False, "disarmed", ResultCode.DENIED_NOT_ARMED)
+        if mode is self._mode:
+            return CommandResult(True, f"already in {mode.name}", ResultCode.UNCHANGED)
+        why = self._check(mode, checks, failsafe_ok=True)
+        if why is not None:
+            code, reason = why
+            return self._refuse(t, code, f"failsafe mode refused: {reason}")
+        text = self._enter(t, mode, checks, EventKind.DEGRADED)
+        return CommandResult(True, text, ResultCode.ACCEPTED)
+
     # ------------------------------------------------------------------ monitoring
 
     def update(self, t: float, checks: PreArmChecks) -> list[ModeEvent]:
@@ -352,22 +441,24 @@ class ModeManager:
                 why = "drivers not answering"
             return [self._degrade(t, Severity.CRITICAL, VehicleMode.DISARMED, f"{why}: disarmed")]
         v = checks.valid
-        if self._mode is VehicleMode.DEPTH_HOLD and self.degrade_on_sensor_loss:
-            missing = [d for d in (2, 3, 4) if not v[d]]
+        spec = MODES[self._mode]
+        if self.degrade_on_sensor_loss:
+            missing = [d for need in spec.needs for d in need.dofs if not v[d]]
             if missing:
                 names = ", ".join(DOF_NAMES[d] for d in missing)
-                text = f"DEPTH_HOLD lost ({names} invalid): MANUAL"
+                text = f"{self._mode.name} lost ({names} invalid): MANUAL"
                 return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
-        elif self._mode is VehicleMode.TRACK:
+        if spec.needs_any_dof:
             if not any(v) and self.degrade_on_sensor_loss:
-                text = "TRACK lost (no valid DOF): MANUAL"
+                text = f"{self._mode.name} lost (no valid DOF): MANUAL"
                 return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
             unc = tuple(not x for x in v)
             if unc != self._uncontrolled:
                 self._uncontrolled = unc
-                text = f"TRACK uncontrolled: {_names(unc)}" if any(unc) else "TRACK: all DOF"
+                name = self._mode.name
+                text = f"{name} uncontrolled: {_names(unc)}" if any(unc) else f"{name}: all DOF"
                 kind, sev = EventKind.UNCONTROLLED, Severity.NOTICE
-                return [self._event(t, kind, sev, VehicleMode.TRACK, text)]
+                return [self._event(t, kind, sev, self._mode, text)]
         return []
 
     def _degrade(self, t: float, sev: Severity, to: VehicleMode, text: str) -> ModeEvent:

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from controller.config import FailsafeAction, load_system_config
 from controller.config.gcs import MavlinkConfig, load_signing_key
 from controller.gcs.bridge import MavlinkBridge
 from hil_sim.harness import Harness
@@ -91,8 +92,16 @@ def key_file(tmp_path: Path) -> Path:
 def make_rig() -> Iterator[Callable[..., Rig]]:
     made: list[Rig] = []
 
-    def make(gcs_key: bytes | None = None, depth_m: float = 2.0, **overrides: Any) -> Rig:
-        h = Harness()
+    def make(gcs_key: bytes | None = None, depth_m: float = 2.0,
+             gcs_action: FailsafeAction | None = None, **overrides: Any) -> Rig:  # fmt: skip
+        system = None
+        if gcs_action is not None:
+            base = load_system_config()
+            acts = dataclasses.replace(base.failsafe.actions, gcs_link=gcs_action)
+            system = dataclasses.replace(
+                base, failsafe=dataclasses.replace(base.failsafe, actions=acts)
+            )
+        h = Harness(system)
         h.truth.depth_m = depth_m
         h.settle(1.0)
         gcs = GcsClient(key=gcs_key, accept_unsigned=False) if gcs_key else GcsClient()

@@ -10,7 +10,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.config.gcs import (
-    GcsLossAction,
     MavlinkConfig,
     SigningKeyError,
     load_signing_key,
@@ -94,10 +93,10 @@ def test_heartbeat_fields() -> None:
 
 
 def test_config_defaults_and_enum() -> None:
-    cfg = parse_config(MavlinkConfig, {"gcs_loss_action": "surface"}, "x.toml", "mavlink")
-    assert cfg.gcs_loss_action is GcsLossAction.SURFACE
+    cfg = parse_config(MavlinkConfig, {"gcs_timeout_s": 3.0}, "x.toml", "mavlink")
+    assert cfg.gcs_timeout_s == 3.0
     assert cfg.address == "udpout:127.0.0.1:14550" and cfg.gcs_system_id == 255
-    assert (cfg.source_system, cfg.source_component, cfg.gcs_timeout_s) == (1, 1, 5.0)
+    assert (cfg.source_system, cfg.source_component) == (1, 1)
     assert not cfg.signing and cfg.accepts_commands
 
 
@@ -106,7 +105,7 @@ def test_config_defaults_and_enum() -> None:
     [
         ({"signing_key_file": "/nonexistent/mavlink.key"}, "mavlink.signing_key_file"),
         ({"attitude_hz": 500.0}, "mavlink.attitude_hz"),
-        ({"gcs_loss_action": "explode"}, "mavlink.gcs_loss_action"),
+        ({"gcs_loss_action": "surface"}, "mavlink.gcs_loss_action"),  # now [failsafe.actions]
         ({"named_value_dofs": ["z", "heave"]}, "mavlink.named_value_dofs[1]"),
         ({"gcs_system_id": 1}, "mavlink.gcs_system_id"),
         ({"rate": 1.0}, "mavlink.rate"),

@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 import pytest
 
-from controller.config.gcs import GcsLossAction
+from controller.config import FailsafeAction
 from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import VehicleMode
 from tests.mavlink.conftest import Rig
@@ -34,16 +34,17 @@ def lose_gcs(rig: Rig) -> float:
 @pytest.mark.parametrize(
     ("action", "mode_after"),
     [
-        (GcsLossAction.DEPTH_HOLD, VehicleMode.DEPTH_HOLD),
-        (GcsLossAction.SURFACE, VehicleMode.TRACK),
-        (GcsLossAction.DISARM, VehicleMode.DISARMED),
-        (GcsLossAction.WARN, VehicleMode.MANUAL),
+        (FailsafeAction.HOLD, VehicleMode.DEPTH_HOLD),
+        (FailsafeAction.SURFACE, VehicleMode.TRACK),
+        (FailsafeAction.DISARM, VehicleMode.DISARMED),
+        (FailsafeAction.WARN, VehicleMode.MANUAL),
+        (FailsafeAction.NEUTRAL, VehicleMode.MANUAL),
     ],
 )
 def test_gcs_loss_raises_the_failsafe_in_time_and_acts(
-    make_rig: Callable[..., Rig], action: GcsLossAction, mode_after: VehicleMode
+    make_rig: Callable[..., Rig], action: FailsafeAction, mode_after: VehicleMode
 ) -> None:
-    rig = make_rig(gcs_timeout_s=TIMEOUT_S, gcs_loss_action=action)
+    rig = make_rig(gcs_timeout_s=TIMEOUT_S, gcs_action=action)
     assert rig.arm().result == M.MAV_RESULT_ACCEPTED
     since = time.monotonic()
     late = lose_gcs(rig)
@@ -53,7 +54,7 @@ def test_gcs_loss_raises_the_failsafe_in_time_and_acts(
     rig.run(0.1)
     assert rig.svc.modes.mode is mode_after
     assert rig.bridge.counters.gcs_losses == 1
-    if action is GcsLossAction.SURFACE:
+    if action is FailsafeAction.SURFACE:
         rig.run(1.0)
         assert rig.svc.reference.target[2] == 0.0
         assert rig.svc.eta_d[2] < 2.0 - 0.01  # heading up

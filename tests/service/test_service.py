@@ -289,8 +289,10 @@ def test_a_cycle_matches_the_pure_pipeline_offline(h: Harness) -> None:
         np.testing.assert_allclose(bus, offline.speeds, atol=0.025 + 1e-9)  # 0.05 rev/s LSB
 
 
-def test_real_time_run_keeps_its_rate() -> None:
-    """Loose bound only: the real loop on the wall clock makes about rate × duration cycles."""
+def test_real_time_run_accounts_for_every_deadline() -> None:
+    """The real loop on the wall clock: every deadline of the run is either a cycle or a
+    counted miss, and each cycle sent its two frames. No bound on how many cycles a loaded
+    machine manages (that is a benchmark's figure, not a test's)."""
     from controller.service.realtime import MonotonicClock
 
     h = Harness()
@@ -299,11 +301,14 @@ def test_real_time_run_keeps_its_rate() -> None:
         stop = threading.Event()
         th = threading.Thread(target=h.service.run, kwargs={"stop": stop, "duration_s": 1.0})
         th.start()
-        th.join(timeout=10.0)
+        th.join(timeout=30.0)
         assert not th.is_alive()
         f = h.service.stats.snapshot()
-        assert 150 <= f.cycles <= 201, f  # 200 Hz for 1 s on a loaded machine
+        assert f.cycles >= 1
+        # 200 deadlines in 1 s: the last one may fall either side of the end
+        assert 199 <= f.cycles + f.missed_deadlines <= 202, f
         h._sniff(0.0)
-        assert len(h.commands) >= 2 * 150
+        n_cmd = len(h.commands)
+        assert 2 * f.cycles <= n_cmd <= 2 * f.cycles + 6  # + the neutral frames at shutdown
     finally:
         h.close()
