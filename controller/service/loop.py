@@ -35,13 +35,13 @@ import numpy as np
 from controller.config import FailsafeAction, SystemConfig
 from controller.dof import DOF_NAMES
 from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError
+from controller.estimation.board_input import BoardInput
 from controller.guidance.references import (
     Hold,
     Reference,
     SetpointFollower,
     SetpointOutOfBoundsError,
 )
-from controller.kinematics import wrap_to_pi
 from controller.service.pipeline import ControlPipeline, CycleStatus
 from controller.service.realtime import (
     Clock,
@@ -68,17 +68,6 @@ from controller.supervision.modes import (
     PreArmChecks,
     ResultCode,
     VehicleMode,
-)
-from firmware_iface.board_protocol import (
-    Accel,
-    AngularRate,
-    Attitude,
-    BoardFrame,
-    BoardStatus,
-    BoardTimeUnwrapper,
-    Heading,
-    PositionFix,
-    Pressure,
 )
 from firmware_iface.can_link import CanLink, SendResult
 from firmware_iface.serial_link import SerialLink
@@ -176,30 +165,6 @@ class ServiceStatus:
     cycle_status: CycleStatus
 
 
-class BoardClockMapper:
-    """Board time (µs, wrapping) → host time (s): offset = the smallest host − board seen.
-
-    The smallest observed delay is the transport's fixed latency; it is allowed to grow
-    by ``drift_ppm`` so that a board clock slower than the host is followed.
-    """
-
-    def __init__(self, drift_ppm: float = 200.0) -> None:
-        self._unwrap = BoardTimeUnwrapper()
-        self._offset = math.inf
-        self._last_host = -math.inf
-        self._drift = drift_ppm * 1e-6
-
-    def host_time(self, board_time_us: int, host_rx_s: float) -> float:
-        b = self._unwrap.unwrap(board_time_us) * 1e-6
-        if math.isfinite(self._last_host):
-            self._offset += self._drift * max(0.0, host_rx_s - self._last_host)
-        self._last_host = host_rx_s
-        off = host_rx_s - b
-        if off < self._offset:
-            self._offset = off
-        return min(b + self._offset, host_rx_s)
-
-
 class ControlService:
     """The onboard loop. Links and clock are injected: hardware, HIL simulator or tests."""
 
@@ -228,8 +193,7 @@ class ControlService:
         self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
         node_ids = tuple(t.node_id for t in cfg.vehicle.thrusters)
         self.drivers = DriverMonitor(node_ids, cfg.failsafe.driver_timeout_s)
-        self.board_clock = BoardClockMapper()
-        self.board_status: BoardStatus | None = None
+        self.board_input = BoardInput(self.estimator)
         self.last_board_frame_t = -math.inf
         self._reopen_t = -math.inf
         self.reference: Reference = Hold(np.zeros(6))
@@ -418,26 +382,6 @@ class ControlService:
 
     # ------------------------------------------------------------------ inputs
 
-    def _on_board_frame(self, host_t: float, frame: BoardFrame) -> None:
-        t = self.board_clock.host_time(frame.board_time_us, host_t)
-        m = frame.message
-        est = self.estimator
-        if isinstance(m, Attitude):
-            est.on_attitude(t, m.roll_rad, m.pitch_rad)
-        elif isinstance(m, Heading):
-            est.on_heading(t, wrap_to_pi(m.heading_rad))
-        elif isinstance(m, Accel):
-            est.on_accel(t, m.fx_mps2, m.fy_mps2, m.fz_mps2)
-        elif isinstance(m, Pressure):
-            est.on_pressure(t, m.pressure_Pa, m.temperature_C)
-        elif isinstance(m, AngularRate):
-            est.on_angular_rate(t, m.p_radps, m.q_radps, m.r_radps)
-        elif isinstance(m, PositionFix):
-            est.on_position(t, m.x_m, m.y_m)
-        elif isinstance(m, BoardStatus):
-            self.board_status = m
-        self.last_board_frame_t = host_t
-
     def _poll_board(self, now: float) -> None:
         if not self.board.link_up:
             if now - self._reopen_t >= REOPEN_PERIOD_S:
@@ -446,7 +390,9 @@ class ControlService:
                     log.info("board link: port reopened")
             return
         for tf in self.board.poll(now):
-            self._on_board_frame(tf.host_time_s, tf.frame)
+            self.board_input.on_frame(tf.host_time_s, tf.frame)
+        if self.board_input.last_frame_t > self.last_board_frame_t:
+            self.last_board_frame_t = self.board_input.last_frame_t
 
     def _poll_can(self, now: float) -> None:
         for host_t, msg in self.can.poll(now):
