@@ -138,3 +138,11 @@ def test_a_refused_failsafe_mode_change_disarms(made: list[Harness]) -> None:
     assert h.service.failsafes.is_active(Failsafe.POSITION)
     assert not h.service.modes.armed
     assert any("failsafe mode refused" in e.text for e in h.service.event_log)
+
+
+def test_docs_list_every_mode_and_failsafe() -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "service.md").read_text()
+    for m in VehicleMode:
+        assert f"| {m.name} |" in doc, m
+    for f in Failsafe:
+        assert f"| `{f.value}` |" in doc, f
