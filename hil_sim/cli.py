@@ -75,6 +75,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from hil_sim.demo_metrics import format_summary
     from hil_sim.scenario import load_scenario
 
+    if args.replay:
+        return _replay(args)
     sc = load_scenario(args.scenario)  # a bad name is a clean error before anything starts
     if args.duration is not None and not 0.0 < args.duration <= 7200.0:
         print("rov-hil demo: --duration must be in (0, 7200] s", file=sys.stderr)
@@ -96,6 +98,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"\nwritten: {out}/summary.json, run.csv, can.log"
           + (", tracking.png, thrusters.png, controller.png, lateness.png"
              if not args.no_plots else ""))  # fmt: skip
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    import json
+
+    from hil_sim.campaign.cli import replay_episode
+
+    out = _out_dir(args)
+    if out is None:
+        return 2
+    print(f"rov-hil demo: replaying {args.replay} in the lockstep HIL -> {out}", file=sys.stderr,
+          flush=True)  # fmt: skip
+    row = replay_episode(args.replay, out, plots=not args.no_plots)
+    (out / "episode.json").write_text(json.dumps(row, indent=2, default=str) + "\n")
+    print(json.dumps({k: v for k, v in row.items() if k.startswith(("rms_", "status"))},
+                     indent=1))  # fmt: skip
+    print(f"\nwritten: {out}/episode.json, run.csv, can.log")
     return 0
 
 
@@ -172,6 +192,12 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from hil_sim.campaign.cli import cmd_campaign
+
+    return cmd_campaign(args)
+
+
 def _cmd_soak(args: argparse.Namespace) -> int:
     from hil_sim.soak import run_command
 
@@ -206,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     d.add_argument("--no-mavlink", action="store_true", help="no telemetry to a ground station "
                    "(default: udpout 127.0.0.1:14550 in real time)")  # fmt: skip
+    d.add_argument("--replay", metavar="DIR:EPISODE_ID", help="a campaign's episode again, in "
+                   "the full lockstep HIL over the serial and CAN path")  # fmt: skip
     d.set_defaults(func=_cmd_demo)
 
     ls = sub.add_parser("scenarios", help="list the shipped scenarios",
@@ -235,6 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
     v.add_argument("--truth", metavar="FILE", help="write the true state to this CSV at the end")
     v.set_defaults(func=_cmd_serve)
+
+    c = sub.add_parser("campaign", help="many perturbed episodes on Ray: robustness envelopes",
+                       description="Draw N episodes per controller from a campaign file "
+                       "(distributions of model error, sea, sensors, failures), run them on "
+                       "Ray (a local instance by default, or a cluster) and write "
+                       "episodes.parquet, summary.json and the envelope plots "
+                       "(docs/campaigns.md).", formatter_class=fmt)  # fmt: skip
+    from hil_sim.campaign.cli import add_campaign_arguments
+
+    add_campaign_arguments(c)
+    c.set_defaults(func=_cmd_campaign)
 
     s = sub.add_parser("soak", help="lockstep soak: memory, drift, adaptive bounds",
                        description=soak.__doc__, formatter_class=fmt)  # fmt: skip

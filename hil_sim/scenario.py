@@ -102,7 +102,8 @@ class HilConfig:
     board: BoardConfig = field(default_factory=BoardConfig)
 
 
-def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The file of a shipped scenario's name, or a ``.toml`` path; ConfigError if none."""
     p = Path(name_or_path)
     if p.suffix != ".toml":
         p = SCENARIO_DIR / f"{name_or_path}.toml"
@@ -111,6 +112,11 @@ def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
 
         names = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
         raise ConfigError(str(p), "", f"no such scenario (shipped: {', '.join(names)})")
+    return p
+
+
+def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
+    p = scenario_path(name_or_path)
     return parse_config(ScenarioConfig, load_toml(p), str(p))
 
 
