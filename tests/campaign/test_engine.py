@@ -13,12 +13,12 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from rov_config import shipped
 
 from hil_sim.campaign.engine import connect, run_episodes
 from hil_sim.campaign.episodes import EpisodeSpec, draw_episodes
 from hil_sim.campaign.spec import load_campaign
 from hil_sim.campaign.store import CampaignStore
-from rov_config import shipped
 
 SMOKE = shipped("campaigns", "smoke.toml")
 CLI = [sys.executable, "-m", "hil_sim.cli"]

@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from rov_config import shipped
 
 from controller.config import ConfigError
 from hil_sim.campaign.episodes import build_episode, draw_episodes
 from hil_sim.campaign.spec import load_campaign, parse_campaign
-from rov_config import shipped
 
 SMOKE = shipped("campaigns", "smoke.toml")
 
