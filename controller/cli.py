@@ -64,6 +64,26 @@ def overrides(args: argparse.Namespace) -> dict[str, Override]:
     put("service.rate_hz", args.rate, "--rate")
     put("records.directory", args.record, "--record")
     put("records.can_log", args.can_log, "--can-log")
+    if args.gains:
+        out.update(gain_overrides(args.gains))
+    return out
+
+
+def gain_overrides(path: str) -> dict[str, Override]:
+    """A gains file (``rov-hil tune``'s gains.toml): ``[controller.<law>]`` tables only,
+    each key an override of the vehicle file's, checked as the file is."""
+    from controller.config.loader import load_toml
+
+    table = load_toml(Path(path))
+    out: dict[str, Override] = {}
+    for top, sub in table.items():
+        if top != "controller" or not isinstance(sub, dict):
+            raise ConfigError(path, top, "a gains file holds [controller.<law>] tables only")
+        for law, gains in sub.items():
+            if not isinstance(gains, dict):
+                raise ConfigError(path, f"controller.{law}", "expected a table of gains")
+            for key, value in gains.items():
+                out[f"controller.{law}.{key}"] = Override(value, path)
     return out
 
 
@@ -224,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
         p.add_argument("--mission", metavar="FILE", help="arm and fly a mission file "
                        "(arm time, mode, reference; docs/service.md)")  # fmt: skip
+        p.add_argument("--gains", metavar="FILE", help="override [controller.<law>] gains "
+                       "with a gains file (rov-hil tune's gains.toml)")  # fmt: skip
         p.set_defaults(func=fn)
     return parser
 

@@ -198,6 +198,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return cmd_campaign(args)
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from hil_sim.campaign.tune import cmd_tune
+
+    return cmd_tune(args)
+
+
 def _cmd_soak(args: argparse.Namespace) -> int:
     from hil_sim.soak import run_command
 
@@ -274,6 +280,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_campaign_arguments(c)
     c.set_defaults(func=_cmd_campaign)
+
+    tu = sub.add_parser("tune", help="search a controller's gains against a campaign (optuna)",
+                        description="Search the gains of one control law with optuna, each "
+                        "trial a small campaign on Ray; writes gains.toml (rov-controller run "
+                        "--gains FILE), tune.json and objective.png.",
+                        formatter_class=fmt)  # fmt: skip
+    from hil_sim.campaign.tune import add_tune_arguments
+
+    add_tune_arguments(tu)
+    tu.set_defaults(func=_cmd_tune)
 
     s = sub.add_parser("soak", help="lockstep soak: memory, drift, adaptive bounds",
                        description=soak.__doc__, formatter_class=fmt)  # fmt: skip

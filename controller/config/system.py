@@ -73,10 +73,10 @@ def load_system_config(
     try:
         return parse_config(SystemConfig, table, str(p))
     except ConfigError as exc:
-        given = (overrides or {}).get(exc.key)
-        if given is None:
-            raise
-        raise ConfigError(given.source, exc.key, exc.why) from None
+        for key, given in (overrides or {}).items():
+            if exc.key == key or exc.key.startswith((f"{key}[", f"{key}.")):
+                raise ConfigError(given.source, exc.key, exc.why) from None
+        raise
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,204 @@
+"""``rov-hil tune``: a controller's gains searched with optuna against a campaign.
+
+Each trial is a small campaign on Ray (the same draws for every trial: the episodes differ
+only in the gains) and scores
+
+    J = Σ_DOF p95(RMS_DOF) / scale_DOF  +  w · p50(thrust total variation) / 100 N/s
+
+over the DOF the scenario controls, with ``scale`` 1 cm for x, y, z and 0.3° for the
+angles (the targets of docs/robustness.md), and ``w`` (``--tv-weight``, default 0.1) the
+price of a restless thruster. The search space is every tunable gain of the law
+(``ControlLaw.TUNABLE``: K, Λ, Φ of the sliding-mode laws, Kp, Ki, Kd of the PID) in each
+chosen DOF, log-uniform within [configured / f, configured × f] (``--range``, default 4).
+An episode that diverges or fails costs ``FAILED_COST``.
+
+Written: ``gains.toml`` (the best trial's gains, which ``rov-controller run --gains FILE``
+and ``check-config --gains FILE`` take as an override of ``[controller.<law>]``),
+``tune.json`` (every trial), ``objective.png`` and each trial's episode table under
+``trials/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.config import ConfigError, load_system_config
+from controller.dof import DOF_NAMES
+
+__all__ = ["FAILED_COST", "add_tune_arguments", "cmd_tune", "objective"]
+
+FAILED_COST = 1000.0  # per diverged or failed episode
+SCALE = (0.01, 0.01, 0.01, math.radians(0.3), math.radians(0.3), math.radians(0.3))
+TV_SCALE_N_PER_S = 100.0
+_TUNABLE = {
+    "rafsmc": ("k", "lam", "phi"),
+    "afsmc2": ("k", "lam", "phi"),
+    "smc": ("k", "lam", "phi"),
+    "pid": ("kp", "ki", "kd"),
+}
+
+
+def objective(rows: list[dict[str, Any]], tv_weight: float) -> float:
+    """J of one trial's episodes (see the module docstring); lower is better."""
+    if not rows:
+        return math.inf
+    bad = sum(1 for r in rows if r["status"] != "ok")
+    ok = [r for r in rows if r["status"] == "ok"]
+    j = FAILED_COST * bad
+    if ok:
+        for i, d in enumerate(DOF_NAMES):
+            if not any(r.get(f"controlled_{d}") == 1.0 for r in ok):
+                continue
+            v = np.array([r[f"rms_{d}"] for r in ok], dtype=float)
+            v = v[np.isfinite(v)]
+            j += float(np.percentile(v, 95)) / SCALE[i] if v.size else FAILED_COST
+        tv = np.array([r["thrust_tv_N_per_s"] for r in ok], dtype=float)
+        j += tv_weight * float(np.median(tv)) / TV_SCALE_N_PER_S
+    return j
+
+
+def add_tune_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", required=True, choices=sorted(_TUNABLE), help="the law")
+    p.add_argument("--campaign", required=True, metavar="FILE", help="the campaign file each "
+                   "trial runs (docs/campaigns.md)")  # fmt: skip
+    p.add_argument("--trials", type=int, required=True, metavar="T", help="optuna trials")
+    p.add_argument("--runs", type=int, default=8, metavar="N", help="episodes per trial (8)")
+    p.add_argument("--dofs", default="", metavar="LIST", help="tune only these DOF "
+                   "(default: every DOF the scenario controls), e.g. z,yaw")  # fmt: skip
+    p.add_argument("--range", type=float, default=4.0, dest="range_factor", metavar="F",
+                   help="search within [configured/F, configured×F] (4)")  # fmt: skip
+    p.add_argument("--tv-weight", type=float, default=0.1, metavar="W",
+                   help="weight of the thrust's total variation in J (0.1)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=1, metavar="S")
+    p.add_argument("--address", metavar="ADDR", help="a Ray cluster (default: local)")
+    p.add_argument("--out", metavar="DIR", help="a new folder (default: runs/tune-<UTC time>/)")
+    p.add_argument("--chunk", type=int, default=2, metavar="N", help="episodes per Ray task")
+
+
+def _gains_toml(law: str, gains: dict[str, list[float]], header: str) -> str:
+    lines = [f"# {line}" for line in header.splitlines()]
+    lines += ["", f"[controller.{law}]"]
+    for k, v in gains.items():
+        lines.append(f"{k} = [{', '.join(f'{x:.6g}' for x in v)}]")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    import optuna
+
+    from hil_sim.campaign.engine import ClusterError, connect, run_episodes
+    from hil_sim.campaign.episodes import build_episode, draw_episodes
+    from hil_sim.campaign.spec import load_campaign
+    from hil_sim.campaign.store import CampaignStore
+
+    if args.trials < 1 or args.runs < 1 or not args.range_factor > 1.0:
+        print("rov-hil tune: --trials and --runs must be ≥ 1, --range > 1", file=sys.stderr)
+        return 2
+    spec = load_campaign(args.campaign)
+    law = args.controller
+    base = load_system_config()
+    cfg = getattr(base.controller, law)
+    if cfg is None:
+        raise ConfigError("config/ariana-i.toml", f"controller.{law}", "no gains configured")
+    build_episode(draw_episodes(spec, 1, (law,), args.seed)[0], spec)  # fails before Ray starts
+    dofs = [d.strip() for d in args.dofs.split(",") if d.strip()] or list(DOF_NAMES)
+    for d in dofs:
+        if d not in DOF_NAMES:
+            print(f"rov-hil tune: unknown DOF {d!r} ({', '.join(DOF_NAMES)})", file=sys.stderr)
+            return 2
+    out = Path(args.out) if args.out else Path("runs") / time.strftime(
+        "tune-%Y%m%dT%H%M%SZ", time.gmtime())  # fmt: skip
+    if (out / "tune.json").exists():
+        print(f"rov-hil tune: {out} already holds a search; give another --out", file=sys.stderr)
+        return 2
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    configured = {k: list(getattr(cfg, k)) for k in _TUNABLE[law]}
+    try:
+        started = connect(args.address)
+    except ClusterError as exc:
+        print(f"rov-hil tune: {exc}", file=sys.stderr)
+        return 1
+    trials: list[dict[str, Any]] = []
+    t0 = time.monotonic()
+
+    def trial_fn(trial: optuna.Trial) -> float:
+        gains = {k: list(v) for k, v in configured.items()}
+        for k in gains:
+            for i, d in enumerate(DOF_NAMES):
+                if d in dofs and gains[k][i] > 0.0:
+                    lo, hi = gains[k][i] / args.range_factor, gains[k][i] * args.range_factor
+                    gains[k][i] = trial.suggest_float(f"{k}_{d}", lo, hi, log=True)
+        eps = draw_episodes(spec, args.runs, (law,), args.seed,
+                            gains={law: {k: tuple(v) for k, v in gains.items()}})  # fmt: skip
+        store = CampaignStore(out / "trials" / f"trial-{trial.number:04d}")
+        store.create({"trial": trial.number, "gains": gains})
+        run_episodes(eps, spec, store, chunk_size=args.chunk)
+        j = objective(store.rows(), args.tv_weight)
+        trials.append({"number": trial.number, "objective": j, "gains": gains})
+        print(f"rov-hil tune: trial {trial.number + 1}/{args.trials}: J = {j:.3f} "
+              f"(best {min(t['objective'] for t in trials):.3f}), "
+              f"{time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
+        return j
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction="minimize",
+                                sampler=optuna.samplers.TPESampler(seed=args.seed))  # fmt: skip
+    try:
+        study.enqueue_trial({f"{k}_{d}": configured[k][i] for k in configured
+                             for i, d in enumerate(DOF_NAMES)
+                             if d in dofs and configured[k][i] > 0.0})  # the configured gains
+        study.optimize(trial_fn, n_trials=args.trials)
+    except KeyboardInterrupt:
+        print("rov-hil tune: interrupted; writing what the finished trials found",
+              file=sys.stderr)  # fmt: skip
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+    if not trials:
+        return 1
+    best = min(trials, key=lambda t: t["objective"])
+    baseline = trials[0]["objective"]
+    header = (f"rov-hil tune --controller {law} --campaign {args.campaign} --trials "
+              f"{args.trials} --runs {args.runs} --seed {args.seed}\n"
+              f"best: trial {best['number']}, J = {best['objective']:.4g} (configured gains: "
+              f"J = {baseline:.4g}); use: rov-controller run --gains FILE")  # fmt: skip
+    (out / "gains.toml").write_text(_gains_toml(law, best["gains"], header))
+    report = {"controller": law, "campaign": str(args.campaign), "runs_per_trial": args.runs,
+              "dofs": dofs, "tv_weight": args.tv_weight, "range_factor": args.range_factor,
+              "seed": args.seed, "configured": configured, "configured_objective": baseline,
+              "best": best, "trials": trials,
+              "top": sorted(trials, key=lambda t: t["objective"])[:5]}  # fmt: skip
+    (out / "tune.json").write_text(json.dumps(report, indent=2) + "\n")
+    _plot(out, trials)
+    print(f"best trial {best['number']}: J = {best['objective']:.4g} (configured gains "
+          f"{baseline:.4g})\nwritten: {out}/gains.toml, tune.json, objective.png")  # fmt: skip
+    return 0
+
+
+def _plot(out: Path, trials: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    j = np.array([t["objective"] for t in trials])
+    fig, ax = plt.subplots(figsize=(6.0, 3.2))
+    ax.plot(np.arange(j.size), j, "o", ms=3, label="trial")
+    ax.plot(np.arange(j.size), np.minimum.accumulate(j), "-", label="best so far")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("J")
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "objective.png", dpi=90)
+    plt.close(fig)
