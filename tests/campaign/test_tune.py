@@ -8,8 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hil_sim.campaign.tune import FAILED_COST, objective
 from rov_config import shipped
+
+from hil_sim.campaign.tune import FAILED_COST, objective
 
 SMOKE = shipped("campaigns", "smoke.toml")
 
