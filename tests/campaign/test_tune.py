@@ -19,14 +19,16 @@ def test_a_short_search_writes_gains_rov_controller_accepts(tmp_path: Path) -> N
     out = tmp_path / "t"
     r = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
                         "--campaign", str(SMOKE), "--trials", "2", "--runs", "1", "--dofs", "z",
-                        "--out", str(out)], capture_output=True, text=True, timeout=900)  # fmt: skip
+                        "--out", str(out)],
+                       capture_output=True, text=True, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((out / "tune.json").read_text())
     assert len(rep["trials"]) == 2 and rep["best"]["objective"] <= rep["configured_objective"]
     assert rep["trials"][0]["gains"] == rep["configured"]  # trial 0: the configured gains
     assert (out / "objective.png").stat().st_size > 0
     c = subprocess.run([sys.executable, "-m", "controller.cli", "check-config", "--gains",
-                        str(out / "gains.toml")], capture_output=True, text=True, timeout=60)  # fmt: skip
+                        str(out / "gains.toml")],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
     assert c.returncode == 0, c.stderr
 
 
