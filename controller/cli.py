@@ -106,7 +106,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controller.guidance.mission import load_mission
     from controller.service.logging_bus import LoggingBus
     from controller.service.loop import RECORD_COLUMNS, RECORD_UNITS, ControlService
-    from controller.service.realtime import MonotonicClock, tune_process
+    from controller.service.realtime import MonotonicClock, merge, tune_process
     from controller.service.records import CanTrafficLog, RunRecorder, new_run_dir
     from controller.service.systemd import SdNotifier
     from firmware_iface.can_link import CanLink
@@ -162,16 +162,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     if mission is not None:
         _fly_mission(service, mission, args.mission, stop)
-    rep = tune_process(cfg.service.fifo_priority)
-    slack = f"{rep.timer_slack_ns} ns" if rep.timer_slack_ns else "default"
-    detail = f" ({rep.detail})" if rep.detail else ""
-    log.info("real-time: gc frozen, timer slack %s, SCHED_FIFO %s%s", slack,
-             rep.sched_fifo_priority or "off", detail)  # fmt: skip
+    service.warm_up()  # the kernels compiled before the heap is frozen and locked
+    proc = tune_process(cfg.service.lock_memory)
+    if proc.refused:
+        log.warning("real-time: %s; the service runs on without (docs/service.md)", proc.detail)
     log.info("control service %s: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s", version(),
              cfg.vehicle.name, cfg.controller.kind.value, cfg.service.rate_hz, cfg.serial.url,
              cfg.serial.baudrate, cfg.can.interface, cfg.can.channel)  # fmt: skip
     try:
-        service.run(stop, duration_s=args.duration)
+        service.run(stop, duration_s=args.duration, on_start=lambda rep: log.info(
+            "real-time: %s", merge(rep, proc).describe()))
     finally:
         if bridge is not None:
             bridge.close()

@@ -40,7 +40,13 @@ from controller.dof import DOF_NAMES
 from controller.guidance.mission import make_reference
 from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
-from controller.service.realtime import FixedRateScheduler, MonotonicClock
+from controller.service.realtime import (
+    FixedRateScheduler,
+    MonotonicClock,
+    TuningReport,
+    merge,
+    tune_process,
+)
 from controller.service.records import CanTrafficLog, RunRecorder
 from controller.supervision.failsafes import FailsafeEvent
 from controller.supervision.modes import ModeEvent, VehicleMode
@@ -188,6 +194,7 @@ class HilRun:
         self.service.cycle_hooks.append(self._on_cycle)
         self.service.event_hooks.append(self.events.append)
         self.armed_at = math.nan
+        self._process_tuning: TuningReport | None = None
 
     # ------------------------------------------------------------------ wiring
 
@@ -285,6 +292,11 @@ class HilRun:
             if self.progress and k % report_every == 0:
                 self._report(self.sim.t)
 
+    def _say_tuning(self, rep: TuningReport) -> None:
+        if self.progress:
+            rep = merge(rep, self._process_tuning) if self._process_tuning else rep
+            print(f"  real-time loop: {rep.describe()}", file=sys.stderr, flush=True)
+
     def _run_realtime(self) -> None:
         svc = self.service
         stop = threading.Event()
@@ -313,8 +325,12 @@ class HilRun:
                 stop.set()
 
         def control() -> None:
-            svc.run(stop, duration_s=self.duration)
+            svc.run(stop, duration_s=self.duration, on_start=self._say_tuning)
 
+        svc.warm_up()  # the kernels compiled before the heap is frozen and locked
+        self._process_tuning = tune_process(self.system.service.lock_memory)
+        if self._process_tuning.refused:
+            log.warning("real-time: %s; the demo runs on without", self._process_tuning.detail)
         th_sim = threading.Thread(target=simulate, name="hil-sim", daemon=True)
         th_svc = threading.Thread(target=control, name="control-loop", daemon=True)
         self._t0_wall = time.monotonic()

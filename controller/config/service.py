@@ -16,7 +16,11 @@ class ServiceConfig:
     """The fixed-rate loop (docs/service.md)."""
 
     rate_hz: float = bounded(200.0, ge=10.0, le=2000.0)  # control rate, Hz
-    fifo_priority: int = bounded(0, ge=0, le=99)  # SCHED_FIFO priority; 0: stay SCHED_OTHER
+    # the loop's thread asks for SCHED_FIFO at this priority (0: stay SCHED_OTHER) and for
+    # these CPUs (empty: any); without the privilege it runs on with one warning
+    fifo_priority: int = bounded(20, ge=0, le=99)
+    cpu_affinity: tuple[int, ...] = bounded((), ge=0, le=1023)
+    lock_memory: bool = True  # mlockall(): no page of the service is ever paged out
     # the stall watchdog sends neutral commands when no cycle completed for this long, s
     stall_timeout_s: float = bounded(0.1, gt=0.0, le=5.0)
     status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s

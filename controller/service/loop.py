@@ -48,7 +48,8 @@ from controller.service.realtime import (
     FixedRateScheduler,
     LoopStats,
     MonotonicClock,
-    set_timer_slack_ns,
+    TuningReport,
+    tune_thread,
 )
 from controller.service.systemd import SdNotifier
 from controller.supervision.drivers import DriverMonitor
@@ -230,6 +231,7 @@ class ControlService:
         self.event_hooks: list[Callable[[FailsafeEvent | ModeEvent], None]] = []
         self._dof_notice_logged = False
         self._actions = cfg.failsafe.actions
+        self.tuning: TuningReport | None = None  # what the loop's thread got (run())
         #: failsafes other parts of the service watch (report_failsafe), with their text
         self._reported: dict[Failsafe, str] = {}
 
@@ -728,11 +730,27 @@ class ControlService:
         self.estimator.estimate(self.clock.now())
         log.info("warm-up: %.0f ms", (time.perf_counter() - t0) * 1e3)
 
-    def run(self, stop: threading.Event | None = None, duration_s: float | None = None) -> None:
-        """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed."""
+    def run(
+        self,
+        stop: threading.Event | None = None,
+        duration_s: float | None = None,
+        on_start: Callable[[TuningReport], None] | None = None,
+    ) -> None:
+        """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed.
+
+        The calling thread asks for ``[service]`` fifo_priority and cpu_affinity first
+        (refusals: one warning); ``on_start`` gets what it got.
+        """
         stop = stop or threading.Event()
-        set_timer_slack_ns(1)  # per thread: the loop's own, whichever thread runs it
+        svc = self.cfg.service
+        # per thread: the loop's own, whichever thread runs it
+        self.tuning = tune_thread(svc.fifo_priority, svc.cpu_affinity)
+        if self.tuning.refused:
+            log.warning("real-time: %s; the loop runs on without (docs/service.md)",
+                        self.tuning.detail)  # fmt: skip
         self.warm_up()
+        if on_start is not None:
+            on_start(self.tuning)
         self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
         t_end = math.inf if duration_s is None else self.clock.now() + duration_s

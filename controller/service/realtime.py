@@ -157,47 +157,97 @@ class FixedRateScheduler:
 
 @dataclass(frozen=True)
 class TuningReport:
-    """What the process got when asking the OS for lower jitter."""
+    """What the loop asked the OS for to keep its deadlines, and what it got."""
 
     gc_frozen: bool
     timer_slack_ns: int | None
-    sched_fifo_priority: int | None
-    detail: str
+    sched_fifo_priority: int | None  # None: SCHED_OTHER (not asked for, or refused)
+    cpu_affinity: tuple[int, ...] | None  # None: not set
+    memory_locked: bool
+    refused: tuple[str, ...]  # what was asked for and refused, with why
+
+    @property
+    def detail(self) -> str:
+        return "; ".join(self.refused)
+
+    def describe(self) -> str:
+        """One line for the log: what the loop runs with."""
+        prio = self.sched_fifo_priority
+        fifo = f"SCHED_FIFO {prio}" if prio else "SCHED_OTHER"
+        cpus = f"CPUs {','.join(map(str, self.cpu_affinity))}" if self.cpu_affinity else "any CPU"
+        slack = f"timer slack {self.timer_slack_ns} ns" if self.timer_slack_ns else "default slack"
+        mem = "memory locked" if self.memory_locked else "memory not locked"
+        gcs = "gc frozen" if self.gc_frozen else "gc running"
+        return f"{fifo}, {cpus}, {slack}, {mem}, {gcs}"
+
+
+def _libc() -> ctypes.CDLL | None:
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
 
 
 def set_timer_slack_ns(ns: int = 1) -> bool:
     """The calling thread's timer slack (Linux ``PR_SET_TIMERSLACK``; per thread). True if set."""
+    libc = _libc()
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return bool(libc.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0)
-    except (OSError, AttributeError):
+        return libc is not None and bool(libc.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0)
+    except AttributeError:
         return False
 
 
-def tune_process(fifo_priority: int = 0) -> TuningReport:
-    """gc.freeze(), 1 ns timer slack, SCHED_FIFO when permitted; says what it got.
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
 
-    Call once after start-up (configuration loaded, buffers allocated).
-    """
-    notes: list[str] = []
-    gc.collect()
-    gc.freeze()
-    slack: int | None = None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
-            slack = 1
-        else:
-            notes.append(f"timer slack refused (errno {ctypes.get_errno()})")
-    except (OSError, AttributeError) as exc:
-        notes.append(f"timer slack unavailable ({exc})")
+
+def tune_thread(fifo_priority: int = 0, cpu_affinity: tuple[int, ...] = ()) -> TuningReport:
+    """The calling thread's scheduling: 1 ns timer slack, SCHED_FIFO at ``fifo_priority``
+    (0: not asked), the CPUs of ``cpu_affinity`` (empty: not asked). Refusals are reported,
+    never raised (an unprivileged user runs on with the default scheduler)."""
+    refused: list[str] = []
+    slack = 1 if set_timer_slack_ns(1) else None
+    if slack is None:
+        refused.append("timer slack refused")
     prio: int | None = None
     if fifo_priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
             prio = fifo_priority
-        except (PermissionError, OSError, AttributeError) as exc:
-            notes.append(f"SCHED_FIFO {fifo_priority} refused ({exc})")
-    return TuningReport(
-        gc_frozen=True, timer_slack_ns=slack, sched_fifo_priority=prio, detail="; ".join(notes)
-    )
+        except (OSError, AttributeError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            refused.append(f"SCHED_FIFO {fifo_priority} refused ({why}; needs CAP_SYS_NICE "
+                           "or LimitRTPRIO)")  # fmt: skip
+    cpus: tuple[int, ...] | None = None
+    if cpu_affinity:
+        try:
+            os.sched_setaffinity(0, cpu_affinity)
+            cpus = tuple(sorted(os.sched_getaffinity(0)))
+        except (OSError, ValueError, AttributeError) as exc:
+            refused.append(f"CPU affinity {list(cpu_affinity)} refused ({exc})")
+    return TuningReport(False, slack, prio, cpus, False, tuple(refused))
+
+
+def tune_process(lock_memory: bool = False) -> TuningReport:
+    """Process-wide, once after start-up (configuration loaded, buffers allocated, kernels
+    compiled): ``gc.freeze()``, and ``mlockall`` when ``lock_memory`` and permitted."""
+    refused: list[str] = []
+    gc.collect()
+    gc.freeze()
+    locked = False
+    if lock_memory:
+        libc = _libc()
+        try:
+            if libc is not None and libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+                locked = True
+            else:
+                err = ctypes.get_errno()
+                refused.append(f"mlockall refused ({os.strerror(err)}; needs LimitMEMLOCK)")
+        except AttributeError:
+            refused.append("mlockall unavailable")
+    return TuningReport(True, None, None, None, locked, tuple(refused))
+
+
+def merge(thread: TuningReport, process: TuningReport) -> TuningReport:
+    return TuningReport(process.gc_frozen, thread.timer_slack_ns, thread.sched_fifo_priority,
+                        thread.cpu_affinity, process.memory_locked,
+                        process.refused + thread.refused)  # fmt: skip

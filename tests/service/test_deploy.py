@@ -20,6 +20,9 @@ def test_unit_file_has_notify_watchdog_restart() -> None:
     assert svc["KillSignal"] == "SIGTERM"
     assert "rov-controller run" in svc["ExecStart"]
     assert cp["Install"]["WantedBy"] == "multi-user.target"
+    # the real-time set-up the service asks for is permitted
+    assert svc["CPUSchedulingPolicy"] == "fifo" and int(svc["LimitRTPRIO"]) >= 20
+    assert svc["LimitMEMLOCK"] == "infinity" and svc["CPUAffinity"]
 
 
 def test_console_script_is_installed() -> None:

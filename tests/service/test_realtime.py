@@ -8,7 +8,13 @@ import tempfile
 
 import pytest
 
-from controller.service.realtime import FixedRateScheduler, LoopStats, tune_process
+from controller.service.realtime import (
+    FixedRateScheduler,
+    LoopStats,
+    TuningReport,
+    tune_process,
+    tune_thread,
+)
 from controller.service.systemd import SdNotifier
 
 
@@ -89,12 +95,36 @@ def test_bad_rate_rejected() -> None:
 
 
 def test_tune_process_reports_what_it_got() -> None:
-    rep = tune_process(fifo_priority=0)
-    assert rep.gc_frozen
-    assert rep.sched_fifo_priority is None
+    rep = tune_process(lock_memory=False)
+    assert rep.gc_frozen and not rep.memory_locked and not rep.refused
     import gc
 
     gc.unfreeze()
+
+
+def test_tune_thread_reports_refusals_and_never_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    import threading
+
+    got: list[object] = []
+
+    def in_thread(**kw: object) -> None:
+        got.append(tune_thread(**kw))  # type: ignore[arg-type]
+
+    def denied(*_a: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", denied)
+    th = threading.Thread(target=in_thread, kwargs={"fifo_priority": 20,
+                                                    "cpu_affinity": (1023,)})  # fmt: skip
+    th.start()
+    th.join()
+    (rep,) = got
+    assert isinstance(rep, TuningReport)
+    assert rep.sched_fifo_priority is None and rep.cpu_affinity is None
+    assert "SCHED_FIFO 20 refused (Operation not permitted" in rep.detail
+    assert "CPU affinity [1023] refused" in rep.detail
+    assert "SCHED_OTHER" in rep.describe()
 
 
 def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
