@@ -1,10 +1,10 @@
 """Soak: hours of simulated operation in HIL lockstep, with the figures that show drift.
 
 The default scenario's 6-DOF manoeuvre (dive, turn, lateral offset, back) repeated for
-``--duration`` seconds in the paper's random disturbances, simulator + the real service
+--duration seconds in the paper's random disturbances, simulator + the real service
 over a pty and a python-can bus, one clock. Measured:
 
-* memory: RSS (``/proc/self/statm``) sampled every 10 s, least-squares slope in MiB/hour
+* memory: RSS (/proc/self/statm) sampled every 10 s, least-squares slope in MiB/hour
   after a warm-up of 10 % of the run;
 * missed cycles of the lockstep scheduler (must be 0);
 * tracking error (truth − reference): RMS per DOF over the first and the last third of

@@ -136,9 +136,21 @@ def test_overrides_are_checked_as_the_file_is() -> None:
 
 
 @pytest.mark.parametrize("cmd", [["rov-controller"], ["rov-hil"], ["rov-bench"]])
-def test_every_command_has_a_version_and_plain_help(cmd: list[str]) -> None:
+def test_every_command_has_a_version(cmd: list[str]) -> None:
     v = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=60)
     assert v.returncode == 0 and v.stdout.startswith(f"{cmd[0]} ")
+
+
+@pytest.mark.parametrize("cmd", [
+    ["rov-controller"], ["rov-controller", "run"], ["rov-controller", "check-config"],
+    ["rov-hil"], ["rov-hil", "demo"], ["rov-hil", "paper"], ["rov-hil", "serve"],
+    ["rov-hil", "soak"], ["rov-hil", "campaign"], ["rov-hil", "tune"], ["rov-hil", "scenarios"],
+    ["rov-bench"],
+])  # fmt: skip
+def test_every_help_is_plain_text_with_a_description(cmd: list[str]) -> None:
     h = subprocess.run([*cmd, "--help"], capture_output=True, text=True, timeout=60)
     assert h.returncode == 0
-    assert "``" not in h.stdout and ":class:" not in h.stdout  # no raw reStructuredText
+    for rst in ("``", ":class:", ":func:", ":meth:", ":data:"):  # no raw reStructuredText
+        assert rst not in h.stdout, (cmd, rst)
+    body = h.stdout.split("\n\n", 2)
+    assert len(body) >= 2 and len(body[1].strip()) > 20, h.stdout[:300]  # a description
