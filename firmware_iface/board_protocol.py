@@ -27,6 +27,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import ClassVar, NamedTuple
 
+from cobs import cobs as _c_cobs
+
 from firmware_iface.errors import EncodeError
 
 __all__ = [
@@ -64,7 +66,9 @@ __all__ = [
     "PositionSource",
     "Pressure",
     "cobs_decode",
+    "cobs_decode_reference",
     "cobs_encode",
+    "cobs_encode_reference",
     "crc16_ccitt_false",
     "encode",
     "frame_body",
@@ -254,6 +258,15 @@ def crc16_ccitt_false(data: bytes) -> int:
 def cobs_encode(data: bytes) -> bytes:
     """Consistent Overhead Byte Stuffing (Cheshire & Baker 1999) without the delimiter.
 
+    The ``cobs`` package's C implementation; :func:`cobs_encode_reference` is the same in
+    Python (the tests check they agree byte for byte).
+    """
+    return _c_cobs.encode(data)
+
+
+def cobs_encode_reference(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing (Cheshire & Baker 1999) without the delimiter.
+
     The result contains no 0x00 byte and is ``len(data) + 1`` bytes long for ``len(data) < 254``.
     A full 254-byte group at the very end is not followed by an empty group (as in the
     Wikipedia reference).
@@ -326,7 +339,20 @@ def _cobs_decode_general(enc: bytes) -> bytes | None:
 
 
 def cobs_decode(enc: bytes) -> bytes | None:
-    """Decode one COBS block (no delimiter). Returns ``None`` if ``enc`` is not valid COBS."""
+    """Decode one COBS block (no delimiter). Returns ``None`` if ``enc`` is not valid COBS.
+
+    The ``cobs`` package's C implementation; :func:`cobs_decode_reference` in Python.
+    """
+    if not enc:
+        return None
+    try:
+        return bytes(_c_cobs.decode(enc))
+    except _c_cobs.DecodeError:
+        return None
+
+
+def cobs_decode_reference(enc: bytes) -> bytes | None:
+    """Decode one COBS block (no delimiter), in Python; ``None`` if not valid COBS."""
     if 0 in enc:
         return None
     return _cobs_decode_nz(bytes(enc))
@@ -725,6 +751,8 @@ class BoardDecoder:
         append = out.append
         layouts = _LAYOUT_BY_BYTE
         crc_hqx = binascii.crc_hqx
+        cobs_c_decode = _c_cobs.decode
+        cobs_error = _c_cobs.DecodeError
         last_seq = self._last_seq
         n_ok = 0
         for frame in parts:
@@ -738,8 +766,12 @@ class BoardDecoder:
                 enc_len = frame[m + 1]
                 crc = frame[m + 2] | (frame[m + 3] << 8)
             else:
-                trailer = _cobs_decode_nz(frame[m:])
-                if trailer is None or len(trailer) != 3:
+                try:
+                    trailer = cobs_c_decode(frame[m:])
+                except cobs_error:
+                    stats._add(DecodeEvent.COBS)
+                    continue
+                if len(trailer) != 3:
                     stats._add(DecodeEvent.COBS)
                     continue
                 enc_len = trailer[0]
@@ -750,38 +782,32 @@ class BoardDecoder:
             if crc_hqx(frame[:m], 0xFFFF) != crc:
                 stats._add(DecodeEvent.CRC)
                 continue
-            # In-place COBS decode: walk the code chain, zeroing each code byte; the body is
-            # then b[1:m]. No code byte can be 0xFF here (MAX_FRAME_LEN < 255), so every
-            # group but the last ends in an implied zero, and the chain must end exactly at m.
-            b = bytearray(frame)
-            i = b[0]
-            while i < m:
-                c = b[i]
-                b[i] = 0
-                i += c
-            if i != m:
+            # COBS decode in C (the cobs package): the chain must end exactly at m.
+            try:
+                b = cobs_c_decode(frame[:m])
+            except cobs_error:
                 stats._add(DecodeEvent.COBS)
                 continue
-            if b[1] != PROTOCOL_VERSION:
+            if b[0] != PROTOCOL_VERSION:
                 stats._add(DecodeEvent.VERSION)
-                stats.last_bad_version = b[1]
+                stats.last_bad_version = b[0]
                 continue
-            seq = b[3] | (b[4] << 8)
+            seq = b[2] | (b[3] << 8)
             if last_seq is not None and seq != (last_seq + 1) & 0xFFFF:
                 stats._add(DecodeEvent.SEQUENCE_GAP)
                 skipped = (seq - last_seq - 1) & 0xFFFF
                 if skipped < 0x8000:
                     stats.frames_lost += skipped
             last_seq = seq
-            layout = layouts.get(b[2])
+            layout = layouts.get(b[1])
             if layout is None:
                 stats._add(DecodeEvent.UNKNOWN_TYPE)
                 continue
             size, unpack_from, factory = layout
-            if m - 1 != size:
+            if len(b) != size:
                 stats._add(DecodeEvent.LENGTH)
                 continue
-            v = unpack_from(b, 1)
+            v = unpack_from(b, 0)
             msg = factory(v)
             if msg is None:
                 stats._add(DecodeEvent.VALUE)

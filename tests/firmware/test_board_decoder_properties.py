@@ -265,3 +265,15 @@ def test_every_message_type_has_a_strategy() -> None:
 
         collect()
     assert seen == set(bp.MessageType)
+
+
+@given(st.binary(max_size=600))
+def test_c_cobs_agrees_with_the_reference_byte_for_byte(raw: bytes) -> None:
+    enc = bp.cobs_encode(raw)
+    assert enc == bp.cobs_encode_reference(raw)
+    assert bp.cobs_decode(enc) == bp.cobs_decode_reference(enc) == raw
+
+
+@given(st.binary(min_size=1, max_size=300))
+def test_c_cobs_rejects_what_the_reference_rejects(junk: bytes) -> None:
+    assert bp.cobs_decode(junk) == bp.cobs_decode_reference(junk)
