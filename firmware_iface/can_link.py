@@ -10,6 +10,12 @@ no send or receive failure raises. Every send has an explicit timeout (python-ca
 ``virtual`` bus with a bounded rx queue blocks forever on ``send(timeout=None)``). A failed
 send returns a :class:`SendResult`, is counted, and sets :attr:`CanLink.fault` until a later
 send succeeds, so the control loop can act on it.
+
+Own frames: a bus that hands a node its own frames back (``udp_multicast``, a socketcan
+socket with ``recv_own_msgs``) would make this link's commands look like another node's.
+The link remembers the last :data:`ECHO_MEMORY` frames it sent and drops a received frame
+equal to one of them (counted in ``stats.own_echoes``, each remembered frame matched once),
+so every topside frame :meth:`CanLink.poll` returns was sent by another node.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ _log = logging.getLogger("rov.link.can")
 
 DEFAULT_SEND_TIMEOUT_S = 0.005  # s per frame; a 500 kbit/s bus sends a frame in ~0.25 ms
 DEFAULT_MAX_RX_PER_POLL = 512  # frames; > one 100 ms burst of the whole bus (~40 frames)
+ECHO_MEMORY = 16  # frames sent that a received copy is matched against (≥ 4 cycles of 3 frames)
 
 
 class SendResult(enum.Enum):
@@ -71,8 +78,8 @@ class TimestampedMessage(NamedTuple):
 class CanLinkStats:
     """Transport counters of a :class:`CanLink` (decoder counters: ``link.decoder.stats``)."""
 
-    __slots__ = ("error_frames", "rx_errors", "rx_frames", "tx_errors", "tx_frames",
-                 "tx_timeouts", "undecoded")
+    __slots__ = ("error_frames", "own_echoes", "rx_errors", "rx_frames", "tx_errors",
+                 "tx_frames", "tx_timeouts", "undecoded")
 
     def __init__(self) -> None:
         self.tx_frames = 0
@@ -82,6 +89,7 @@ class CanLinkStats:
         self.rx_errors = 0  # exceptions raised by bus.recv
         self.error_frames = 0  # CAN error frames received
         self.undecoded = 0  # frames the decoder returned None for (unknown id, malformed)
+        self.own_echoes = 0  # this link's own frames handed back by the bus, dropped
 
     def as_dict(self) -> dict[str, int]:
         """Snapshot for logging/telemetry."""
@@ -141,6 +149,9 @@ class CanLink:
             except (can.CanError, OSError, ValueError, ImportError) as exc:
                 raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._bus: can.BusABC = bus
+        # the last frames sent (CanFrame objects, not copies), for the echo check
+        self._sent: list[CanFrame | None] = [None] * ECHO_MEMORY
+        self._sent_i = 0
 
     @property
     def fault(self) -> CanFault:
@@ -171,6 +182,8 @@ class CanLink:
         except (can.CanError, OSError) as exc:
             return self._send_failed(SendResult.ERROR, CanFault.SEND_ERROR, exc)
         self.stats.tx_frames += 1
+        self._sent[self._sent_i] = frame
+        self._sent_i = (self._sent_i + 1) % ECHO_MEMORY
         if self.consecutive_send_failures:
             _log.info("CAN send recovered after %d failures", self.consecutive_send_failures)
         self.consecutive_send_failures = 0
@@ -189,19 +202,33 @@ class CanLink:
         self.last_error = f"{type(exc).__name__}: {exc}"
         return result
 
-    def send_command(self, speeds_rps: npt.ArrayLike, armed: bool) -> SendResult:
-        """Encode and send one control cycle's command frames (T1..T4, then T5..T8).
+    def send_command(self, speeds_rps: npt.ArrayLike, armed: bool | npt.ArrayLike) -> SendResult:
+        """Encode and send one control cycle's command frames (T1..T4, then T5..T8), back to
+        back (both frames are encoded before the first is sent).
 
-        ``speeds_rps``: shape (8,), rev/s. Invalid speeds raise
+        ``speeds_rps``: shape (8,), rev/s; ``armed``: one flag or the 8 per-node ARM bits.
+        Invalid speeds raise
         :class:`~firmware_iface.errors.CommandRangeError` before anything is sent (the
         drivers' 250 ms watchdog then stops the motors). Returns the worst result of the
         two sends; the second frame is attempted even if the first failed.
         """
-        results = [self.send_frame(f) for f in self.encoder.encode(speeds_rps, armed)]
+        a, b = self.encoder.encode(speeds_rps, armed)
+        ra = self.send_frame(a)
+        rb = self.send_frame(b)
         for r in (SendResult.ERROR, SendResult.TIMEOUT):
-            if r in results:
+            if r is ra or r is rb:
                 return r
         return SendResult.OK
+
+    def _own_echo(self, arbitration_id: int, data: bytes) -> bool:
+        """A frame this link sent, handed back by the bus (matched once)."""
+        sent = self._sent
+        for i in range(ECHO_MEMORY):
+            f = sent[i]
+            if f is not None and f.arbitration_id == arbitration_id and f.data == data:
+                sent[i] = None
+                return True
+        return False
 
     def send_heartbeat(self, state: TopsideState) -> SendResult:
         """Send one TOPSIDE_HEARTBEAT (nominal 10 Hz)."""
@@ -229,7 +256,12 @@ class CanLink:
             if msg.is_error_frame:
                 stats.error_frames += 1
                 continue
-            value = decode(msg.arbitration_id, bytes(msg.data), is_extended_id=msg.is_extended_id,
+            data = bytes(msg.data)
+            if (not msg.is_extended_id and msg.arbitration_id < 0x180
+                    and self._own_echo(msg.arbitration_id, data)):
+                stats.own_echoes += 1  # topside ids only: drivers' frames are never ours
+                continue
+            value = decode(msg.arbitration_id, data, is_extended_id=msg.is_extended_id,
                            is_remote_frame=msg.is_remote_frame)
             if value is None:
                 stats.undecoded += 1

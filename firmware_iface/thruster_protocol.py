@@ -1,9 +1,10 @@
-"""Thruster CAN protocol, version 1: typed values <-> CAN frames through cantools (sans-I/O).
+"""Thruster CAN protocol, version 2: typed values <-> CAN frames through cantools (sans-I/O).
 
 Normative description: ``docs/protocol.md`` §2; the single description of every frame's bit
 layout is ``config/ariana-i.dbc``. Every payload is packed and unpacked by cantools from that
 file; this module adds what a DBC cannot say: the CRC-8 end-to-end checksum, the rolling
-counter rules (:class:`CommandValidator`) and the driver watchdog (:class:`DriverCommandGate`).
+counter rules (:class:`CommandValidator`, :class:`StatusValidator`) and the driver's states,
+watchdogs and arming rules (:class:`DriverCommandGate`).
 
 No I/O and no clock: times are arguments (seconds, any monotonic origin).
 """
@@ -26,16 +27,22 @@ from rov_config import shipped
 from firmware_iface.errors import CommandRangeError, DatabaseError, EncodeError
 
 __all__ = [
+    "ARM_SEQUENCE_CYCLES",
+    "BOOT_MAX_S",
     "CMD_A_ID",
     "CMD_B_ID",
     "COMMAND_WATCHDOG_S",
     "DEFAULT_DBC_PATH",
+    "DRIVER_RATING_RPS",
     "HEARTBEAT_ID",
+    "HEARTBEAT_PERIOD_S",
+    "HEARTBEAT_TIMEOUT_S",
     "MAX_COUNTER_STEP",
     "NUM_THRUSTERS",
     "PROTOCOL_VERSION",
     "SPEED_CMD_MAX_RPS",
     "STATUS_BASE_ID",
+    "STATUS_PERIOD_S",
     "BusDecoderStats",
     "BusMessage",
     "CanFrame",
@@ -46,6 +53,7 @@ __all__ = [
     "DriverState",
     "DriverStatus",
     "DriverStatusEncoder",
+    "StatusValidator",
     "Thruster",
     "ThrusterBusDecoder",
     "ThrusterCommand",
@@ -61,13 +69,19 @@ __all__ = [
 
 DEFAULT_DBC_PATH = shipped("ariana-i.dbc")  # config/ariana-i.dbc, shipped as package data
 
-PROTOCOL_VERSION = 1  # TOPSIDE_HEARTBEAT.PROTOCOL_VERSION
+PROTOCOL_VERSION = 2  # TOPSIDE_HEARTBEAT.PROTOCOL_VERSION (docs/protocol.md §2.7)
 NUM_THRUSTERS = 8
 HEARTBEAT_ID = 0x010  # TOPSIDE_HEARTBEAT, 10 Hz
-CMD_A_ID = 0x100  # THR_CMD_A, thrusters 1..4, every control cycle (nominal 100 Hz)
-CMD_B_ID = 0x101  # THR_CMD_B, thrusters 5..8, same cycle
+CMD_A_ID = 0x100  # THR_CMD_A, thrusters 1..4, every control cycle (nominal 200 Hz)
+CMD_B_ID = 0x101  # THR_CMD_B, thrusters 5..8, same cycle, right after THR_CMD_A
 STATUS_BASE_ID = 0x180  # THR_STATUS_n = 0x180 + n, n = 1..8, 20 Hz
+HEARTBEAT_PERIOD_S = 0.100  # s, TOPSIDE_HEARTBEAT period (±1 ms)
+STATUS_PERIOD_S = 0.050  # s, THR_STATUS_n period
 COMMAND_WATCHDOG_S = 0.250  # s without a valid armed command before a driver stops its motor
+HEARTBEAT_TIMEOUT_S = 0.350  # s without a good heartbeat before an armed driver stops (2 lost)
+BOOT_MAX_S = 0.200  # s, longest a driver stays in BOOT after a reset (status sent meanwhile)
+ARM_SEQUENCE_CYCLES = 2  # disarmed cycles the topside sends a driver before ARM = 1 (§2.6)
+DRIVER_RATING_RPS = 60.0  # rev/s (3600 rpm): the motors' rating, drivers clamp set-points to it
 MAX_COUNTER_STEP = 3  # largest accepted counter advance (mod 16): up to 2 lost frames
 SPEED_CMD_MAX_RPS = 100.0  # rev/s, THR_CMD_x.Tn_SPEED_CMD range in the DBC (raw ±2000)
 COUNTER_MODULUS = 16  # 4-bit rolling counters
@@ -87,22 +101,22 @@ class Thruster(enum.IntEnum):
 
 
 class TopsideState(enum.IntEnum):
-    """TOPSIDE_HEARTBEAT.TOP_STATE."""
+    """TOPSIDE_HEARTBEAT.TOP_STATE (5..15 are invalid: a driver treats them as ESTOP)."""
 
-    BOOT = 0
-    STANDBY = 1
-    ACTIVE = 2
-    FAULT = 3
+    BOOT = 0  # the topside is starting: drivers do not run
+    STANDBY = 1  # the topside is not commanding motion: drivers do not run (an armed one trips)
+    ACTIVE = 2  # the topside commands the thrusters: the only state a driver runs in
+    FAULT = 3  # the topside has a fault: drivers stop and latch, as for ESTOP
     ESTOP = 4  # every driver stops and latches, as for a watchdog trip
 
 
 class DriverState(enum.IntEnum):
     """THR_STATUS_n.DRV_STATE."""
 
-    BOOT = 0
+    BOOT = 0  # from a reset until ready (≤ BOOT_MAX_S): motor off, commands ignored
     DISARMED = 1
     ARMED = 2
-    WATCHDOG = 3  # stopped by the 250 ms command watchdog or an ESTOP; latched
+    WATCHDOG = 3  # stopped by a watchdog (command, heartbeat) or a stop heartbeat; latched
     FAULT = 4  # stopped by a driver fault
 
 
@@ -121,6 +135,7 @@ class DriverFault(enum.Flag):
 
 
 _HARDWARE_FAULTS = ~(DriverFault.WATCHDOG | DriverFault.CMD_REJECTED)
+_TOP_STATES = frozenset(int(s) for s in TopsideState)
 
 _FAULT_SIGNALS: tuple[tuple[str, DriverFault], ...] = tuple(
     (f"FLT_{f.name}", f) for f in DriverFault if f.name and f is not DriverFault.NONE
@@ -150,33 +165,60 @@ class DriverStatus:
 
 @dataclass(frozen=True, slots=True)
 class ThrusterCommand:
-    """THR_CMD_A or THR_CMD_B, decoded. ``speeds_rps`` are for nodes first_node..first_node+3."""
+    """THR_CMD_A or THR_CMD_B, decoded. ``speeds_rps`` and ``arm`` (the per-node ARM bits,
+    protocol version 2) are for nodes first_node..first_node+3."""
 
     arbitration_id: int
     first_node: int
     speeds_rps: tuple[float, float, float, float]
-    armed: bool
+    arm: tuple[bool, bool, bool, bool]
     counter: int
     checksum: int
     checksum_ok: bool
 
-    def speed_for(self, node: int) -> float:
-        """Commanded speed of ``node`` (rev/s); ValueError if this frame does not carry it."""
+    @property
+    def armed(self) -> bool:
+        """Some node of this frame is armed (``not armed``: every node is disarmed)."""
+        return any(self.arm)
+
+    def _k(self, node: int) -> int:
         k = node - self.first_node
         if not 0 <= k < 4:
             raise ValueError(f"frame 0x{self.arbitration_id:03X} does not carry node {node}")
-        return self.speeds_rps[k]
+        return k
+
+    def speed_for(self, node: int) -> float:
+        """Commanded speed of ``node`` (rev/s); ValueError if this frame does not carry it."""
+        return self.speeds_rps[self._k(node)]
+
+    def arm_for(self, node: int) -> bool:
+        """ARM bit of ``node``; ValueError if this frame does not carry it."""
+        return self.arm[self._k(node)]
 
 
 @dataclass(frozen=True, slots=True)
 class TopsideHeartbeat:
-    """TOPSIDE_HEARTBEAT, decoded."""
+    """TOPSIDE_HEARTBEAT, decoded. ``state`` is None for the invalid values 5..15
+    (``state_raw`` holds the value)."""
 
-    state: TopsideState
+    state: TopsideState | None
     protocol_version: int
     counter: int
     checksum: int
     checksum_ok: bool
+    state_raw: int = -1
+
+    @property
+    def lets_drivers_run(self) -> bool:
+        """ACTIVE with this protocol's version: the only heartbeat a driver runs under."""
+        return self.state is TopsideState.ACTIVE and self.protocol_version == PROTOCOL_VERSION
+
+    @property
+    def stops_drivers(self) -> bool:
+        """ESTOP, BOOT, FAULT, an invalid state or another version: every driver stops and
+        latches (STANDBY stops only an armed driver)."""
+        return self.protocol_version != PROTOCOL_VERSION or self.state not in (
+            TopsideState.STANDBY, TopsideState.ACTIVE)
 
 
 BusMessage = DriverStatus | ThrusterCommand | TopsideHeartbeat
@@ -241,14 +283,20 @@ _SPEED_SIGNALS = {
     CMD_A_ID: tuple(f"T{n}_SPEED_CMD" for n in range(1, 5)),
     CMD_B_ID: tuple(f"T{n}_SPEED_CMD" for n in range(5, 9)),
 }
+_ARM_SIGNALS = {
+    CMD_A_ID: tuple(f"T{n}_ARM" for n in range(1, 5)),
+    CMD_B_ID: tuple(f"T{n}_ARM" for n in range(5, 9)),
+}
 _STATUS_SIGNALS = (
     "SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE", "DRV_STATE", "COUNTER",
     *(s for s, _ in _FAULT_SIGNALS),
 )
 EXPECTED_SIGNALS: dict[int, frozenset[str]] = {
     HEARTBEAT_ID: frozenset({"TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM"}),
-    CMD_A_ID: frozenset({*_SPEED_SIGNALS[CMD_A_ID], "ARM", "COUNTER", "CHECKSUM"}),
-    CMD_B_ID: frozenset({*_SPEED_SIGNALS[CMD_B_ID], "ARM", "COUNTER", "CHECKSUM"}),
+    CMD_A_ID: frozenset({*_SPEED_SIGNALS[CMD_A_ID], *_ARM_SIGNALS[CMD_A_ID], "COUNTER",
+                         "CHECKSUM"}),
+    CMD_B_ID: frozenset({*_SPEED_SIGNALS[CMD_B_ID], *_ARM_SIGNALS[CMD_B_ID], "COUNTER",
+                         "CHECKSUM"}),
     **{STATUS_BASE_ID + n: frozenset(_STATUS_SIGNALS) for n in range(1, NUM_THRUSTERS + 1)},
 }
 
@@ -321,8 +369,8 @@ class ThrusterCommandEncoder:
     refuses NaN/inf/out-of-range/mis-shaped input with :class:`CommandRangeError` (nothing
     is encoded then, and the counter does not advance), and returns
     ``[CanFrame(0x100, ...), CanFrame(0x101, ...)]`` sharing one rolling counter value that
-    advances by 1 (mod 16) per call. With ``armed=False`` the speeds are validated but sent
-    as 0 rev/s.
+    advances by 1 (mod 16) per call. ``armed`` is one flag for all eight nodes or eight
+    flags (the per-node ARM bits); a disarmed node's speed is validated but sent as 0 rev/s.
     """
 
     def __init__(
@@ -344,18 +392,23 @@ class ThrusterCommandEncoder:
         self.max_speed_rps = float(max_speed_rps)
         self._counter = int(initial_counter) % COUNTER_MODULUS
         self._values = [
-            {**dict.fromkeys(_SPEED_SIGNALS[m.frame_id], 0.0), "ARM": 0, "COUNTER": 0,
-             "CHECKSUM": 0}
+            {**dict.fromkeys(_SPEED_SIGNALS[m.frame_id], 0.0),
+             **dict.fromkeys(_ARM_SIGNALS[m.frame_id], 0), "COUNTER": 0, "CHECKSUM": 0}
             for m in self._msgs
         ]
         self._names = [_SPEED_SIGNALS[m.frame_id] for m in self._msgs]
+        self._arm_names = [_ARM_SIGNALS[m.frame_id] for m in self._msgs]
 
     @property
     def counter(self) -> int:
         """Counter value the next :meth:`encode` call will put on the bus (0..15)."""
         return self._counter
 
-    def encode(self, speeds_rps: npt.ArrayLike, armed: bool) -> list[CanFrame]:
+    @counter.setter
+    def counter(self, value: int) -> None:
+        self._counter = int(value) % COUNTER_MODULUS
+
+    def encode(self, speeds_rps: npt.ArrayLike, armed: bool | npt.ArrayLike) -> list[CanFrame]:
         """Two command frames for one control cycle (see the class docstring)."""
         arr = np.asarray(speeds_rps, dtype=np.float64)
         if arr.shape != (NUM_THRUSTERS,):
@@ -366,14 +419,21 @@ class ThrusterCommandEncoder:
             if not -lim <= v <= lim:  # also false for NaN
                 what = "is not finite" if not math.isfinite(v) else f"exceeds ±{lim:g} rev/s"
                 raise CommandRangeError(f"T{i + 1} speed {v!r} rev/s {what}")
-        arm = 1 if armed else 0
+        if isinstance(armed, bool | np.bool_):
+            arms = [bool(armed)] * NUM_THRUSTERS
+        else:
+            arms = np.asarray(armed, dtype=bool).tolist()
+            if len(arms) != NUM_THRUSTERS:
+                raise CommandRangeError(f"armed must be one flag or 8, got {len(arms)}")
         counter = self._counter
         frames = []
         for k, msg in enumerate(self._msgs):
             values = self._values[k]
+            arm_names = self._arm_names[k]
             for j, name in enumerate(self._names[k]):
-                values[name] = speeds[4 * k + j] if arm else 0.0
-            values["ARM"] = arm
+                on = arms[4 * k + j]
+                values[name] = speeds[4 * k + j] if on else 0.0
+                values[arm_names[j]] = 1 if on else 0
             values["COUNTER"] = counter
             frames.append(CanFrame(msg.frame_id, _with_checksum(msg, values)))
         self._counter = (counter + 1) % COUNTER_MODULUS
@@ -530,13 +590,14 @@ class ThrusterBusDecoder:
             return None
         v = _decode(msg, data)
         names = _SPEED_SIGNALS[arbitration_id]
+        arms = _ARM_SIGNALS[arbitration_id]
         checksum = int(v["CHECKSUM"])
         cmd = ThrusterCommand(
             arbitration_id=arbitration_id,
             first_node=1 if arbitration_id == CMD_A_ID else 5,
             speeds_rps=(float(v[names[0]]), float(v[names[1]]), float(v[names[2]]),
                         float(v[names[3]])),
-            armed=bool(v["ARM"]),
+            arm=(bool(v[arms[0]]), bool(v[arms[1]]), bool(v[arms[2]]), bool(v[arms[3]])),
             counter=int(v["COUNTER"]),
             checksum=checksum,
             checksum_ok=checksum == command_checksum(arbitration_id, data),
@@ -550,12 +611,14 @@ class ThrusterBusDecoder:
             return None
         v = _decode(self._hb_msg, data)
         checksum = int(v["CHECKSUM"])
+        raw = int(v["TOP_STATE"])
         hb = TopsideHeartbeat(
-            state=TopsideState(int(v["TOP_STATE"])),
+            state=TopsideState(raw) if raw in _TOP_STATES else None,
             protocol_version=int(v["PROTOCOL_VERSION"]),
             counter=int(v["COUNTER"]),
             checksum=checksum,
             checksum_ok=checksum == command_checksum(HEARTBEAT_ID, data),
+            state_raw=raw,
         )
         self.stats.heartbeats += 1
         return hb
@@ -575,6 +638,7 @@ class CommandVerdict(enum.Enum):
     REJECT_STALE = "reject_stale"  # counter went back or jumped > MAX_COUNTER_STEP; re-synced
     REJECT_CHECKSUM = "reject_checksum"  # CRC-8 mismatch or a speed beyond ±100 rev/s;
     # the counter reference is unchanged
+    IGNORED = "ignored"  # the driver is in BOOT: the frame is not looked at (no reference)
 
 
 class CommandValidator:
@@ -614,69 +678,141 @@ class CommandValidator:
         return CommandVerdict.REJECT_STALE
 
 
+class StatusValidator:
+    """Topside check of one driver's THR_STATUS counter (docs/protocol.md §2.3).
+
+    A status frame counts only if its COUNTER advanced by 1..MAX_COUNTER_STEP (mod 16)
+    from the previous frame of that node: a repeated counter (a replayed or stuck frame) or
+    one that went back or jumped (a second sender for the node) counts as a missing
+    status. A rejected frame re-syncs the reference, so a driver that restarted its
+    counter after a reset counts again from its second frame; the first frame is taken as
+    it is (nothing to compare with).
+    """
+
+    __slots__ = ("_last", "max_counter_step", "rejected")
+
+    def __init__(self, *, max_counter_step: int = MAX_COUNTER_STEP) -> None:
+        self.max_counter_step = max_counter_step
+        self._last = -1
+        self.rejected = 0
+
+    def check(self, counter: int) -> bool:
+        """True when a status frame with ``counter`` counts as a live status."""
+        last, self._last = self._last, counter
+        if last < 0:
+            return True
+        if 1 <= (counter - last) % COUNTER_MODULUS <= self.max_counter_step:
+            return True
+        self.rejected += 1
+        return False
+
+
 class DriverCommandGate:
-    """Driver-side arming logic and 250 ms command watchdog (docs/protocol.md §2.6).
+    """Driver-side states, arming rules and watchdogs (docs/protocol.md §2.5-2.6, version 2).
 
     The simulator's driver emulation feeds it every THR_CMD frame for its node and every
     heartbeat, and reads :meth:`setpoint_rps` and :attr:`state`. Time ``now_s`` is in s.
 
-    * A *valid command* is an ACCEPTed frame with ARM = 1 while ARMED.
-    * ARMED requires an ACCEPTed ARM = 0 frame first (after boot, a trip or an ESTOP), then an
-      ACCEPTed ARM = 1 frame.
-    * No valid command for more than ``watchdog_s`` while ARMED → WATCHDOG: motor stopped,
-      FLT_WATCHDOG latched, until an ACCEPTed ARM = 0 frame (re-arm step 1).
-    * TOPSIDE_HEARTBEAT (good checksum) with STATE = ESTOP, or with a PROTOCOL_VERSION
-      other than this driver's, → the same latch at once.
+    * BOOT (after :meth:`reset`, for ``boot_s``): motor off, every frame ignored; then
+      DISARMED with no counter reference and not armable.
+    * A *valid command* is an ACCEPTed frame with this node's ARM bit = 1 while ARMED.
+    * ARMED requires an ACCEPTed frame with ARM = 0 first (after boot, a trip or an ESTOP),
+      then an ACCEPTed ARM = 1 frame while the last good heartbeat (at most
+      ``heartbeat_timeout_s`` old) says ACTIVE with this protocol's version.
+    * No valid command for more than ``watchdog_s``, or no good heartbeat for more than
+      ``heartbeat_timeout_s``, while ARMED → WATCHDOG: motor stopped, FLT_WATCHDOG latched,
+      until an ACCEPTed ARM = 0 frame.
+    * A good heartbeat that stops drivers (ESTOP, BOOT, FAULT, 5..15, another version)
+      → the same latch at once, from DISARMED too, held while such heartbeats are the
+      last good ones. STANDBY trips an ARMED driver only.
+    * The set-point is clamped to ±``rating_rps`` (the motors' rating, 60 rev/s).
     * :meth:`raise_fault` (the emulated power stage found a fault) → FAULT, motor stopped;
       FAULT is left for DISARMED by an ACCEPTed ARM = 0 frame once :meth:`clear_fault`
       removed every hardware fault bit.
     """
 
     def __init__(self, node: int, *, watchdog_s: float = COMMAND_WATCHDOG_S,
-                 max_counter_step: int = MAX_COUNTER_STEP) -> None:
+                 heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+                 max_counter_step: int = MAX_COUNTER_STEP,
+                 rating_rps: float = DRIVER_RATING_RPS) -> None:
         self.validator = CommandValidator(node, max_counter_step=max_counter_step)
         self.node = node
         self.watchdog_s = float(watchdog_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self.rating_rps = float(rating_rps)
         self.state = DriverState.DISARMED
         self.faults = DriverFault.NONE
         self._setpoint_rps = 0.0
         self._last_valid_s = -math.inf
         self._armable = False
+        self._boot_until_s = -math.inf
+        self._hb_t = -math.inf  # last good heartbeat (s)
+        self._hb_active = False  # it said ACTIVE with this version
+        self._hb_stop = False  # it was a stop heartbeat (ESTOP, another version…)
+
+    def reset(self, now_s: float, boot_s: float = BOOT_MAX_S) -> None:
+        """Power-up or reset at ``now_s`` (s): BOOT for ``boot_s`` (s), everything forgotten."""
+        self.validator.reset()
+        self.state = DriverState.BOOT if boot_s > 0.0 else DriverState.DISARMED
+        self.faults = DriverFault.NONE
+        self._setpoint_rps = 0.0
+        self._last_valid_s = -math.inf
+        self._armable = False
+        self._boot_until_s = now_s + boot_s
+        self._hb_t = -math.inf
+        self._hb_active = self._hb_stop = False
+
+    def _heartbeat_ok(self, now_s: float) -> bool:
+        return self._hb_active and now_s - self._hb_t <= self.heartbeat_timeout_s
 
     def on_command(self, cmd: ThrusterCommand, now_s: float) -> CommandVerdict:
         """Process one THR_CMD frame for this node received at ``now_s`` (s)."""
         self.update(now_s)
+        if self.state is DriverState.BOOT:
+            return CommandVerdict.IGNORED
         verdict = self.validator.check(cmd)
         if verdict is not CommandVerdict.ACCEPT:
             if verdict is not CommandVerdict.SYNC:
                 self.faults |= DriverFault.CMD_REJECTED
             return verdict
         self.faults &= ~DriverFault.CMD_REJECTED
-        if not cmd.armed:
+        if not cmd.arm_for(self.node):
             self._stop()
             if self.state is DriverState.FAULT and self.faults & _HARDWARE_FAULTS:
+                return verdict
+            if self._hb_stop:  # an ESTOP (or another version) still holds
+                self._trip()
                 return verdict
             self.state = DriverState.DISARMED
             self.faults &= ~DriverFault.WATCHDOG
             self._armable = True
         elif self.state is DriverState.ARMED or (
-            self.state is DriverState.DISARMED and self._armable
+            self.state is DriverState.DISARMED and self._armable and self._heartbeat_ok(now_s)
         ):
             self.state = DriverState.ARMED
-            self._setpoint_rps = cmd.speed_for(self.node)
+            sp = cmd.speed_for(self.node)
+            self._setpoint_rps = min(max(sp, -self.rating_rps), self.rating_rps)
             self._last_valid_s = now_s
         return verdict
 
     def on_heartbeat(self, hb: TopsideHeartbeat, now_s: float) -> None:
         """Process a TOPSIDE_HEARTBEAT received at ``now_s`` (s)."""
         self.update(now_s)
-        if hb.checksum_ok and (
-            hb.state is TopsideState.ESTOP or hb.protocol_version != PROTOCOL_VERSION
-        ):
-            self._trip()
+        if self.state is DriverState.BOOT or not hb.checksum_ok:
+            return
+        self._hb_t = now_s
+        self._hb_stop = hb.stops_drivers
+        self._hb_active = hb.lets_drivers_run
+        if self._hb_stop:
+            if self.state is not DriverState.FAULT:
+                self._trip()
+        elif not self._hb_active and self.state is DriverState.ARMED:
+            self._trip()  # STANDBY: the topside is not commanding motion
 
     def raise_fault(self, faults: DriverFault) -> None:
         """A hardware fault (not WATCHDOG/CMD_REJECTED): stop the motor, go to FAULT."""
+        if self.state is DriverState.BOOT:
+            return
         self.faults |= faults & _HARDWARE_FAULTS
         self._stop()
         self.state = DriverState.FAULT
@@ -687,8 +823,15 @@ class DriverCommandGate:
         self.faults &= ~(faults & _HARDWARE_FAULTS)
 
     def update(self, now_s: float) -> None:
-        """Advance the watchdog to ``now_s`` (s); call at least every control tick."""
-        if self.state is DriverState.ARMED and now_s - self._last_valid_s > self.watchdog_s:
+        """Advance the boot timer and the watchdogs to ``now_s`` (s); call every control tick."""
+        if self.state is DriverState.BOOT:
+            if now_s >= self._boot_until_s:
+                self.state = DriverState.DISARMED
+            return
+        if self.state is DriverState.ARMED and (
+            now_s - self._last_valid_s > self.watchdog_s
+            or now_s - self._hb_t > self.heartbeat_timeout_s
+        ):
             self._trip()
 
     def setpoint_rps(self, now_s: float) -> float:

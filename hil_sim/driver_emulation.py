@@ -1,12 +1,18 @@
 """The eight thruster drivers, emulated on a python-can bus (docs/protocol.md §2).
 
-Each emulated driver runs the firmware's acceptance and watchdog logic
-(:class:`firmware_iface.thruster_protocol.DriverCommandGate`): rolling counter,
-checksum, disarm → arm sequence, 250 ms command watchdog. Its rotor follows the
-accepted set-point with a first-order lag, thrust is T = C_T n|n| (forward and reverse
-coefficients) clipped to the thruster's force limits, and it sends THR_STATUS_n at
-20 Hz. Faults can be injected: a driver that goes silent, a hardware fault, a dead
-thruster. Time is passed in.
+Each emulated driver runs the firmware's acceptance, arming and watchdog logic
+(:class:`firmware_iface.thruster_protocol.DriverCommandGate`, protocol version 2, read as
+strictly as the text allows): BOOT after power-up (status sent, commands ignored), rolling
+counter and checksum checks, the per-node disarm → arm sequence, the 250 ms command
+watchdog, the heartbeat rules (runs only under a fresh ACTIVE heartbeat of its version),
+set-points clamped to the motors' 60 rev/s rating. Its rotor follows the accepted
+set-point with a first-order lag, thrust is T = C_T n|n| (forward and reverse
+coefficients) clipped to the thruster's force limits, and it sends THR_STATUS_n at 20 Hz
+with its own counter (restarting at 0 after a reset).
+
+Faults can be injected: a driver that goes silent, a hardware fault, a dead thruster, a
+jammed rotor it does not report, a power loss and reboot, another node replaying its
+status frames; :class:`RogueCommander` is a second topside on the bus. Time is passed in.
 """
 
 from __future__ import annotations
@@ -21,29 +27,42 @@ from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
 from firmware_iface.thruster_protocol import (
+    BOOT_MAX_S,
+    CMD_A_ID,
+    HEARTBEAT_PERIOD_S,
+    STATUS_PERIOD_S,
+    CanFrame,
     DriverCommandGate,
     DriverFault,
+    DriverState,
     DriverStatus,
     DriverStatusEncoder,
     ThrusterBusDecoder,
     ThrusterCommand,
+    ThrusterCommandEncoder,
     TopsideHeartbeat,
+    TopsideHeartbeatEncoder,
+    TopsideState,
     load_database,
 )
 
 FloatArray = NDArray[np.float64]
 
-STATUS_PERIOD_S = 0.05  # THR_STATUS_n period (docs/protocol.md §2.2)
 BUS_VOLTAGE_V = 24.0  # six 24 V sealed lead-acid batteries (paper Section II)
+
+__all__ = ["STATUS_PERIOD_S", "DriverEmulation", "DriverFaults", "RogueCommander"]
 
 
 @dataclass
 class DriverFaults:
     """Injected faults per node (1-based node ids)."""
 
-    silent: set[int] = field(default_factory=set)  # sends nothing, ignores nothing
+    silent: set[int] = field(default_factory=set)  # sends nothing, takes no command
     dead: set[int] = field(default_factory=set)  # answers, but the propeller gives no thrust
     hardware: dict[int, DriverFault] = field(default_factory=dict)  # reported, motor stopped
+    jammed: set[int] = field(default_factory=set)  # rotor blocked, not reported: speed 0
+    powered_off: set[int] = field(default_factory=set)  # no power; back: a reset (BOOT)
+    spoofed: set[int] = field(default_factory=set)  # silent; another node replays its status
 
 
 @njit(cache=True)
@@ -60,10 +79,14 @@ def _rotors_nb(speed: FloatArray, setpoint: FloatArray, alpha: FloatArray, ct_fw
 
 
 class DriverEmulation:
-    """All drivers on one bus. Call :meth:`step` every simulation step."""
+    """All drivers on one bus. Call :meth:`step` every simulation step.
+
+    The drivers power up at the first :meth:`step` and stay in BOOT for ``boot_s`` (s).
+    """
 
     def __init__(
-        self, bus: can.BusABC, thrusters: tuple[ThrusterConfig, ...], send_timeout_s: float = 0.01
+        self, bus: can.BusABC, thrusters: tuple[ThrusterConfig, ...], send_timeout_s: float = 0.01,
+        boot_s: float = BOOT_MAX_S,
     ) -> None:
         self.bus = bus
         self.thrusters = thrusters
@@ -74,6 +97,7 @@ class DriverEmulation:
         self.nodes = [t.node_id for t in thrusters]
         self.gates = {t.node_id: DriverCommandGate(t.node_id) for t in thrusters}
         self._gate_list = [(i, node, self.gates[node]) for i, node in enumerate(self.nodes)]
+        self.boot_s = boot_s
         self.tau_s = np.array([t.time_constant_s for t in thrusters])
         self.ct_fwd = np.array([t.ct_forward_N_per_rps2 for t in thrusters])
         self.ct_rev = np.array([t.ct_reverse_N_per_rps2 for t in thrusters])
@@ -85,15 +109,23 @@ class DriverEmulation:
         self.faults = DriverFaults()
         self.send_timeout_s = send_timeout_s
         self._next_status = 0.0
-        self._counter = 0
+        self._counters = dict.fromkeys(self.nodes, 0)  # THR_STATUS_n.COUNTER, per node
+        self._last_status: dict[int, CanFrame] = {}  # each node's last genuine status frame
+        self._off: set[int] = set()  # nodes without power at the last step
+        self._powered = False
         self.commands_seen = 0
         self.send_errors = 0
+        self.resets = dict.fromkeys(self.nodes, 0)  # power-ups after the first
         self.last_commands: list[ThrusterCommand] = []
         self.verdicts: dict[str, int] = {}
         self._alpha = np.zeros(self.n)  # 1 − exp(−dt/τ) for the last dt seen
         self._alpha_dt = math.nan
         _rotors_nb(np.zeros(self.n), self._alpha, self._alpha, self.ct_fwd, self.ct_rev,
                    self.f_min, self.f_max, np.zeros(self.n))  # compile or load now  # fmt: skip
+
+    def _deaf(self, node: int) -> bool:
+        f = self.faults
+        return node in f.silent or node in f.powered_off or node in f.spoofed
 
     def _receive(self, now: float) -> None:
         self.last_commands = []
@@ -103,30 +135,57 @@ class DriverEmulation:
                 return
             m = self.decoder.decode(msg.arbitration_id, bytes(msg.data))
             if isinstance(m, ThrusterCommand):
-                self.commands_seen += 1
                 self.last_commands.append(m)
-                for node in range(m.first_node, m.first_node + 4):
-                    gate = self.gates.get(node)
-                    if gate is None or node in self.faults.silent:
-                        continue
-                    v = gate.on_command(m, now)
-                    self.verdicts[v.value] = self.verdicts.get(v.value, 0) + 1
-            elif isinstance(m, TopsideHeartbeat):
-                for node, gate in self.gates.items():
-                    if node not in self.faults.silent:
-                        gate.on_heartbeat(m, now)
+            self._take(m, now)
+
+    def _take(self, m: object, now: float) -> None:
+        if isinstance(m, ThrusterCommand):
+            self.commands_seen += 1
+            for node in range(m.first_node, m.first_node + 4):
+                gate = self.gates.get(node)
+                if gate is None or self._deaf(node):
+                    continue
+                v = gate.on_command(m, now)
+                self.verdicts[v.value] = self.verdicts.get(v.value, 0) + 1
+        elif isinstance(m, TopsideHeartbeat):
+            for node, gate in self.gates.items():
+                if not self._deaf(node):
+                    gate.on_heartbeat(m, now)
+
+    def inject(self, frame: CanFrame, now: float) -> None:
+        """A frame another node put on the bus (:class:`RogueCommander`): every driver sees
+        it, as every node on a CAN bus does."""
+        self._take(self.decoder.decode(frame.arbitration_id, frame.data), now)
+
+    def _power(self, now: float) -> None:
+        """Power-up at the first step; a node whose power returns resets (BOOT, counter 0)."""
+        off = self.faults.powered_off
+        if not self._powered:
+            self._powered = True
+            for gate in self.gates.values():
+                gate.reset(now, self.boot_s)
+        if off or self._off:
+            for node in self._off - off:  # power back: a reset
+                self.gates[node].reset(now, self.boot_s)
+                self._counters[node] = 0
+                self.resets[node] += 1
+            for node in off - self._off:  # power lost: the motor stops, state is lost
+                self.gates[node].reset(now, 0.0)
+            self._off = set(off)
 
     def step(self, now: float, dt: float) -> FloatArray:
         """Advance to ``now`` (s) over ``dt`` (s); returns the thrust per thruster (N)."""
+        self._power(now)
         self._receive(now)
         hardware = self.faults.hardware
         sp = self.setpoint_rps
+        off = self.faults.powered_off
         for i, node, gate in self._gate_list:
             if hardware:
                 hw = hardware.get(node)
                 if hw is not None and not (gate.faults & hw):
                     gate.raise_fault(hw)
-            sp[i] = gate.setpoint_rps(now)
+            sp[i] = 0.0 if node in off else gate.setpoint_rps(now)
         if dt > 0.0:
             if dt != self._alpha_dt:
                 self._alpha_dt = dt
@@ -136,20 +195,38 @@ class DriverEmulation:
             alpha = np.zeros(self.n)
         _rotors_nb(self.speed_rps, sp, alpha, self.ct_fwd, self.ct_rev, self.f_min, self.f_max,
                    self.thrust_N)  # fmt: skip
-        dead = self.faults.dead
-        if dead:
+        f = self.faults
+        if f.dead or f.jammed:
             for i, node in enumerate(self.nodes):
-                if node in dead:
+                if node in f.jammed:
+                    self.speed_rps[i] = 0.0
+                    self.thrust_N[i] = 0.0
+                elif node in f.dead:
                     self.thrust_N[i] = 0.0
         if now >= self._next_status:
             self._next_status = now + STATUS_PERIOD_S
             self._send_status()
         return self.thrust_N
 
+    def _send(self, frame: CanFrame) -> None:
+        try:
+            self.bus.send(
+                can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                            is_extended_id=False),
+                timeout=self.send_timeout_s,
+            )  # fmt: skip
+        except can.CanError:
+            self.send_errors += 1
+
     def _send_status(self) -> None:
-        self._counter = (self._counter + 1) % 16
+        f = self.faults
         for i, node in enumerate(self.nodes):
-            if node in self.faults.silent:
+            if node in f.spoofed:
+                replay = self._last_status.get(node)
+                if replay is not None:
+                    self._send(replay)  # the same bytes again: a repeated COUNTER
+                continue
+            if node in f.silent or node in f.powered_off:
                 continue
             gate = self.gates[node]
             current = 0.02 * abs(self.thrust_N[i]) ** 1.5  # A, a plausible BLDC curve
@@ -161,14 +238,46 @@ class DriverEmulation:
                 temperature_C=25.0 + 0.5 * current,
                 faults=gate.faults,
                 state=gate.state,
-                counter=self._counter,
+                counter=self._counters[node],
             )
+            self._counters[node] = (self._counters[node] + 1) % 16
             frame = self.status_encoder.encode(st)
-            try:
-                self.bus.send(
-                    can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
-                                is_extended_id=False),
-                    timeout=self.send_timeout_s,
-                )  # fmt: skip
-            except can.CanError:
-                self.send_errors += 1
+            self._last_status[node] = frame
+            self._send(frame)
+
+    def states(self) -> list[DriverState]:
+        """Each driver's state (T1..T8)."""
+        return [self.gates[n].state for n in self.nodes]
+
+
+class RogueCommander:
+    """Another topside on the bus: after each THR_CMD_A of the service it sends its own
+    THR_CMD_A and THR_CMD_B with the next counter (good checksums, every node armed at
+    ``speed_rps``), and ACTIVE heartbeats at 10 Hz. The service's next frames then carry a
+    counter the drivers have just seen: they are rejected as repeats."""
+
+    def __init__(self, bus: can.BusABC, drivers: DriverEmulation, speed_rps: float) -> None:
+        db = load_database()
+        self.bus = bus
+        self.drivers = drivers
+        self.speeds = np.full(8, speed_rps)
+        self.encoder = ThrusterCommandEncoder(db)
+        self.heartbeat = TopsideHeartbeatEncoder(db)
+        self._next_hb = -math.inf
+        self.frames_sent = 0
+
+    def step(self, now: float) -> None:
+        """Answer the service's commands seen in the drivers' last step; time ``now`` (s)."""
+        for cmd in self.drivers.last_commands:
+            if cmd.arbitration_id == CMD_A_ID:
+                self.encoder.counter = cmd.counter + 1
+                for frame in self.encoder.encode(self.speeds, True):
+                    self._put(frame, now)
+        if now >= self._next_hb:
+            self._next_hb = now + HEARTBEAT_PERIOD_S
+            self._put(self.heartbeat.encode(TopsideState.ACTIVE), now)
+
+    def _put(self, frame: CanFrame, now: float) -> None:
+        self.drivers._send(frame)  # the service hears it …
+        self.drivers.inject(frame, now)  # … and so does every driver
+        self.frames_sent += 1

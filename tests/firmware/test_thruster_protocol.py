@@ -1,4 +1,5 @@
-"""Thruster CAN protocol: the DBC, golden frames (computed by hand), encoder, validator, gate."""
+"""Thruster CAN protocol (version 2): the DBC, golden frames (computed by hand), encoder,
+validators, gate."""
 
 from __future__ import annotations
 
@@ -50,10 +51,10 @@ def test_dbc_loads_with_plain_cantools_and_has_every_signal() -> None:
     assert isinstance(db, cantools.database.can.Database)
     expected = {
         0x010: {"TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM"},
-        0x100: {"T1_SPEED_CMD", "T2_SPEED_CMD", "T3_SPEED_CMD", "T4_SPEED_CMD", "ARM",
-                "COUNTER", "CHECKSUM"},
-        0x101: {"T5_SPEED_CMD", "T6_SPEED_CMD", "T7_SPEED_CMD", "T8_SPEED_CMD", "ARM",
-                "COUNTER", "CHECKSUM"},
+        0x100: {"T1_SPEED_CMD", "T2_SPEED_CMD", "T3_SPEED_CMD", "T4_SPEED_CMD", "T1_ARM",
+                "T2_ARM", "T3_ARM", "T4_ARM", "COUNTER", "CHECKSUM"},
+        0x101: {"T5_SPEED_CMD", "T6_SPEED_CMD", "T7_SPEED_CMD", "T8_SPEED_CMD", "T5_ARM",
+                "T6_ARM", "T7_ARM", "T8_ARM", "COUNTER", "CHECKSUM"},
     }
     status = {"SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE", "DRV_STATE", "COUNTER",
               "FLT_OVERCURRENT", "FLT_OVERVOLTAGE", "FLT_UNDERVOLTAGE", "FLT_OVERTEMPERATURE",
@@ -63,7 +64,7 @@ def test_dbc_loads_with_plain_cantools_and_has_every_signal() -> None:
     for m in db.messages:
         assert m.length == 8 and not m.is_extended_frame, m.name
         assert m.frame_id < 0x800
-        assert m.cycle_time in (10, 50, 100), m.name
+        assert m.cycle_time in (5, 50, 100), m.name
         used = sum(s.length for s in m.signals)
         assert used <= 64
     for n in range(1, 9):
@@ -74,6 +75,12 @@ def test_dbc_loads_with_plain_cantools_and_has_every_signal() -> None:
         assert sig.minimum is not None and sig.minimum <= -60
         assert sig.maximum is not None and sig.maximum >= 60
         assert sig.is_signed and sig.length == 12
+        arm = db.get_message_by_frame_id(0x100 if n <= 4 else 0x101).get_signal_by_name(
+            f"T{n}_ARM")
+        assert (arm.start, arm.length) == (48 + (n - 1) % 4, 1)
+    assert db.version == f"ariana-i-can-{tp.PROTOCOL_VERSION}" == "ariana-i-can-2"
+    status = db.get_message_by_frame_id(0x181)
+    assert all(59 not in range(s.start, s.start + s.length) for s in status.signals)  # reserved
 
 
 def test_no_signal_overlaps(db: cantools.database.can.Database) -> None:
@@ -104,13 +111,30 @@ def test_crc8_check_value() -> None:
 
 def test_command_golden_frames(db: cantools.database.can.Database) -> None:
     # T1..T4 = 1, -1, 2, -2 rev/s -> raw 20, -20, 40, -40 (12-bit two's complement
-    # 0x014, 0xFEC, 0x028, 0xFD8) packed LSB first; ARM bit 48 = 1, COUNTER bits 52..55 = 0;
-    # CHECKSUM = CRC-8/SAE-J1850(00 01 | 14 c0 fe 28 80 fd 01) = 0x54.
-    # T5..T8 = 60, -60, 0.05, 0 rev/s -> raw 1200, -1200, 1, 0; CRC-8(01 01 | ...) = 0x67.
+    # 0x014, 0xFEC, 0x028, 0xFD8) packed LSB first; T1..T4_ARM bits 48..51 = 1,
+    # COUNTER bits 52..55 = 0 -> byte 6 = 0x0F;
+    # CHECKSUM = CRC-8/SAE-J1850(00 01 | 14 c0 fe 28 80 fd 0f) = 0xF2.
+    # T5..T8 = 60, -60, 0.05, 0 rev/s -> raw 1200, -1200, 1, 0; CRC-8(01 01 | ...) = 0xC1.
     enc = ThrusterCommandEncoder(db)
     a, b = enc.encode(np.array([1.0, -1.0, 2.0, -2.0, 60.0, -60.0, 0.05, 0.0]), armed=True)
-    assert a == (0x100, H("14 c0 fe 28 80 fd 01 54"))
-    assert b == (0x101, H("b0 04 b5 01 00 00 01 67"))
+    assert a == (0x100, H("14 c0 fe 28 80 fd 0f f2"))
+    assert b == (0x101, H("b0 04 b5 01 00 00 0f c1"))
+
+
+def test_per_node_arm_golden_frames(db: cantools.database.can.Database) -> None:
+    # T2 and T5 disarmed: their speeds are sent as 0 and their ARM bits (49, 48) clear:
+    # A byte 6 = 0b1101 = 0x0D, B byte 6 = 0b1110 = 0x0E; CRC-8 0xBD and 0xAE.
+    enc = ThrusterCommandEncoder(db)
+    arm = [True, False, True, True, False, True, True, True]
+    a, b = enc.encode(np.array([1.0, -1.0, 2.0, -2.0, 60.0, -60.0, 0.05, 0.0]), armed=arm)
+    assert a == (0x100, H("14 00 00 28 80 fd 0d bd"))
+    assert b == (0x101, H("00 00 b5 01 00 00 0e ae"))
+    got = ThrusterBusDecoder(db).decode(*a)
+    assert isinstance(got, ThrusterCommand)
+    assert got.arm == (True, False, True, True) and got.armed
+    assert got.arm_for(2) is False and got.speed_for(2) == 0.0
+    with pytest.raises(CommandRangeError):
+        enc.encode(np.zeros(8), armed=[True] * 7)
 
 
 def test_disarmed_command_golden(db: cantools.database.can.Database) -> None:
@@ -121,13 +145,23 @@ def test_disarmed_command_golden(db: cantools.database.can.Database) -> None:
 
 
 def test_heartbeat_golden(db: cantools.database.can.Database) -> None:
-    # TOP_STATE ACTIVE = 2 (bits 0..3), PROTOCOL_VERSION 1 (byte 1), COUNTER 0; CRC-8 = 0x9E.
+    # TOP_STATE ACTIVE = 2 (bits 0..3), PROTOCOL_VERSION 2 (byte 1), COUNTER 0; CRC-8 = 0x54.
     hb = tp.TopsideHeartbeatEncoder(db)
-    assert hb.encode(TopsideState.ACTIVE) == (0x010, H("02 01 00 00 00 00 00 9e"))
+    assert hb.encode(TopsideState.ACTIVE) == (0x010, H("02 02 00 00 00 00 00 54"))
     for _ in range(8):
         hb.encode(TopsideState.ACTIVE)
-    # COUNTER 9 -> byte 6 = 0x90; ESTOP = 4; CRC-8 = 0xA6.
-    assert hb.encode(TopsideState.ESTOP) == (0x010, H("04 01 00 00 00 00 90 a6"))
+    # COUNTER 9 -> byte 6 = 0x90; ESTOP = 4; CRC-8 = 0x6C.
+    assert hb.encode(TopsideState.ESTOP) == (0x010, H("04 02 00 00 00 00 90 6c"))
+
+
+def test_heartbeat_with_an_undefined_state_decodes_as_a_stop(
+        db: cantools.database.can.Database) -> None:  # fmt: skip
+    data = bytearray(H("07 02 00 00 00 00 00 00"))  # TOP_STATE 7: not defined
+    data[7] = tp.command_checksum(0x010, bytes(data))
+    hb = ThrusterBusDecoder(db).decode(0x010, bytes(data))
+    assert isinstance(hb, tp.TopsideHeartbeat)
+    assert hb.state is None and hb.state_raw == 7 and hb.checksum_ok
+    assert hb.stops_drivers and not hb.lets_drivers_run
 
 
 def test_status_golden(db: cantools.database.can.Database) -> None:
@@ -227,7 +261,7 @@ def test_command_round_trip(speeds: list[float], armed: bool, counter: int) -> N
     for k, cmd in enumerate(got):
         assert isinstance(cmd, ThrusterCommand)
         assert cmd.checksum_ok
-        assert cmd.armed is armed
+        assert cmd.armed is armed and cmd.arm == (armed,) * 4
         assert cmd.counter == counter
         assert cmd.first_node == 1 + 4 * k
         for j in range(4):
@@ -281,7 +315,23 @@ def test_decoder_never_raises(arbitration_id: int, data: bytes) -> None:
 def _cmd(counter: int, *, armed: bool = True, ok: bool = True, node1: bool = True,
          speed: float = 10.0) -> ThrusterCommand:
     return ThrusterCommand(0x100 if node1 else 0x101, 1 if node1 else 5, (speed, 0.0, 0.0, 0.0),
-                           armed, counter, 0, ok)
+                           (armed,) * 4, counter, 0, ok)
+
+
+def _hb(state: TopsideState | None = TopsideState.ACTIVE, version: int = tp.PROTOCOL_VERSION,
+        ok: bool = True) -> tp.TopsideHeartbeat:
+    raw = 9 if state is None else int(state)
+    return tp.TopsideHeartbeat(state, version, 0, 0, ok, raw)
+
+
+def _armed_gate(node: int = 1) -> DriverCommandGate:
+    """A driver armed as the topside does it: ACTIVE heartbeat, sync, ARM = 0, ARM = 1."""
+    g = DriverCommandGate(node)
+    g.on_heartbeat(_hb(), 0.0)
+    for k, armed in enumerate([False, False, True]):
+        g.on_command(_cmd(k, armed=armed, node1=node <= 4), 0.01 * k)
+    assert g.state is DriverState.ARMED
+    return g
 
 
 def test_validator_verdicts() -> None:
@@ -324,6 +374,7 @@ def test_validator_on_real_frames(db: cantools.database.can.Database) -> None:
 def test_gate_arms_only_after_disarmed_frame_and_trips_after_250_ms() -> None:
     g = DriverCommandGate(1)
     t = 0.0
+    g.on_heartbeat(_hb(), t)
     assert g.on_command(_cmd(0), t) is CommandVerdict.SYNC
     g.on_command(_cmd(1), t := t + 0.01)
     assert g.state is DriverState.DISARMED  # armed frames before any disarmed frame: ignored
@@ -331,6 +382,7 @@ def test_gate_arms_only_after_disarmed_frame_and_trips_after_250_ms() -> None:
     g.on_command(_cmd(3, speed=12.5), t := t + 0.01)
     assert g.state is DriverState.ARMED
     assert g.setpoint_rps(t) == 12.5
+    g.on_heartbeat(_hb(), t + 0.1)
     assert g.setpoint_rps(t + 0.249) == 12.5
     g.on_command(_cmd(3, speed=20.0), t + 0.1)  # a repeat does not feed the watchdog
     assert g.setpoint_rps(t + 0.251) == 0.0
@@ -338,6 +390,7 @@ def test_gate_arms_only_after_disarmed_frame_and_trips_after_250_ms() -> None:
     assert DriverFault.WATCHDOG in g.faults
     # Re-arm: armed frames alone do nothing; a disarmed frame clears the latch, then arm.
     t += 0.3
+    g.on_heartbeat(_hb(), t)
     g.on_command(_cmd(4, speed=5.0), t)
     assert g.state is DriverState.WATCHDOG and g.setpoint_rps(t) == 0.0
     g.on_command(_cmd(5, armed=False), t := t + 0.01)
@@ -346,42 +399,122 @@ def test_gate_arms_only_after_disarmed_frame_and_trips_after_250_ms() -> None:
     assert g.state is DriverState.ARMED and g.setpoint_rps(t) == 5.0
 
 
-def test_gate_rejected_frames_do_not_feed_watchdog() -> None:
+def test_gate_the_first_frame_after_power_up_is_a_sync_so_two_disarmed_cycles_are_needed() -> None:
+    """The arming race of issue #12: one ARM = 0 frame, then ARM = 1, never arms a driver
+    that has just powered up; ARM_SEQUENCE_CYCLES = 2 disarmed cycles always do."""
     g = DriverCommandGate(1)
-    for k, armed in enumerate([False, False, True]):
-        g.on_command(_cmd(k, armed=armed), 0.01 * k)
+    g.on_heartbeat(_hb(), 0.0)
+    g.on_command(_cmd(0, armed=False), 0.0)  # the sync: not acted upon
+    for k in range(1, 20):
+        g.on_command(_cmd(k), 0.005 * k)
+    assert g.state is DriverState.DISARMED
+    g = DriverCommandGate(1)
+    g.on_heartbeat(_hb(), 0.0)
+    for k in range(tp.ARM_SEQUENCE_CYCLES):
+        g.on_command(_cmd(k, armed=False), 0.005 * k)
+    g.on_command(_cmd(tp.ARM_SEQUENCE_CYCLES), 0.02)
     assert g.state is DriverState.ARMED
+
+
+def test_gate_boot_ignores_everything_then_disarmed_without_reference() -> None:
+    g = DriverCommandGate(3)
+    g.reset(0.0, boot_s=0.2)
+    assert g.state is DriverState.BOOT
+    g.on_heartbeat(_hb(), 0.05)
+    for k in range(3):
+        assert g.on_command(_cmd(k, armed=k == 2), 0.1 + 0.01 * k) is CommandVerdict.IGNORED
+    g.update(0.2)
+    assert g.state is DriverState.DISARMED
+    g.on_heartbeat(_hb(), 0.21)
+    assert g.on_command(_cmd(7, armed=False), 0.22) is CommandVerdict.SYNC
+    assert g.on_command(_cmd(8, armed=False), 0.23) is CommandVerdict.ACCEPT
+    g.on_command(_cmd(9), 0.24)
+    assert g.state is DriverState.ARMED
+
+
+def test_gate_needs_a_fresh_active_heartbeat_to_arm_and_to_stay_armed() -> None:
+    g = DriverCommandGate(1)
+    g.on_command(_cmd(0, armed=False), 0.0)
+    g.on_command(_cmd(1, armed=False), 0.01)
+    g.on_command(_cmd(2), 0.02)
+    assert g.state is DriverState.DISARMED  # no heartbeat yet: ARM = 1 ignored, still armable
+    g.on_heartbeat(_hb(TopsideState.STANDBY), 0.03)
+    g.on_command(_cmd(3), 0.04)
+    assert g.state is DriverState.DISARMED  # STANDBY: the topside is not commanding motion
+    g.on_heartbeat(_hb(), 0.05)
+    g.on_command(_cmd(4), 0.06)
+    assert g.state is DriverState.ARMED
+    for k in range(5, 45):  # commands keep coming, the heartbeat stops at 0.05 s
+        g.on_command(_cmd(k % 16), 0.01 * k)
+    assert g.state is DriverState.WATCHDOG  # more than 0.35 s without a heartbeat
+    assert g.setpoint_rps(0.45) == 0.0
+    g = _armed_gate()
+    g.on_heartbeat(_hb(TopsideState.STANDBY), 0.05)
+    assert g.state is DriverState.WATCHDOG  # STANDBY stops an armed driver
+
+
+@pytest.mark.parametrize("stop", [TopsideState.ESTOP, TopsideState.BOOT, TopsideState.FAULT,
+                                  None], ids=["estop", "boot", "fault", "undefined"])
+def test_gate_stop_heartbeat_latches_armed_or_disarmed_while_it_lasts(
+        stop: TopsideState | None) -> None:  # fmt: skip
+    g = _armed_gate(2)
+    g.on_heartbeat(_hb(stop), 0.05)
+    assert g.state is DriverState.WATCHDOG
+    g.on_command(_cmd(3), 0.06)
+    assert g.setpoint_rps(0.06) == 0.0
+    g.on_command(_cmd(4, armed=False), 0.07)
+    assert g.state is DriverState.WATCHDOG  # the stop heartbeat is still the last one
+    g.on_heartbeat(_hb(), 0.1)
+    g.on_command(_cmd(5, armed=False), 0.11)
+    g.on_command(_cmd(6), 0.12)
+    assert g.state is DriverState.ARMED
+    d = DriverCommandGate(2)  # disarmed: the same latch
+    d.on_command(_cmd(0, armed=False), 0.0)
+    d.on_command(_cmd(1, armed=False), 0.01)
+    d.on_heartbeat(_hb(stop), 0.02)
+    assert d.state is DriverState.WATCHDOG and DriverFault.WATCHDOG in d.faults
+
+
+def test_gate_protocol_version_mismatch_latches() -> None:
+    g = _armed_gate(2)
+    g.on_heartbeat(_hb(version=1), 0.04)  # a version-1 topside
+    assert g.state is DriverState.WATCHDOG
+    d = DriverCommandGate(2)
+    d.on_heartbeat(_hb(version=1), 0.0)
+    for k, armed in enumerate([False, False, True]):
+        d.on_command(_cmd(k, armed=armed), 0.01 * (k + 1))
+    assert d.state is DriverState.WATCHDOG  # never armed by a topside of another version
+
+
+def test_gate_rejected_frames_do_not_feed_watchdog() -> None:
+    g = _armed_gate()
     for k in range(30):  # 300 ms of corrupted frames
         g.on_command(_cmd(3 + k % 16, ok=False), 0.03 + 0.01 * k)
+        if k % 10 == 0:
+            g.on_heartbeat(_hb(), 0.03 + 0.01 * k)
     assert g.state is DriverState.WATCHDOG
     assert DriverFault.CMD_REJECTED in g.faults
 
 
-def test_gate_estop_heartbeat_latches() -> None:
-    g = DriverCommandGate(2)
-    for k, armed in enumerate([False, False, True]):
-        g.on_command(_cmd(k, armed=armed), 0.01 * k)
-    assert g.state is DriverState.ARMED
-    g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ESTOP, 1, 0, 0, True), 0.05)
-    assert g.state is DriverState.WATCHDOG
-    g.on_command(_cmd(3), 0.06)
-    assert g.setpoint_rps(0.06) == 0.0
+def test_gate_clamps_to_the_motor_rating() -> None:
+    g = _armed_gate()
+    g.on_command(_cmd(3, speed=75.0), 0.04)
+    assert g.setpoint_rps(0.04) == tp.DRIVER_RATING_RPS == 60.0
 
 
-def test_gate_protocol_version_mismatch_latches() -> None:
-    g = DriverCommandGate(2)
-    for k, armed in enumerate([False, False, True]):
-        g.on_command(_cmd(k, armed=armed), 0.01 * k)
-    g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ACTIVE, 1, 0, 0, True), 0.03)
-    assert g.state is DriverState.ARMED
-    g.on_heartbeat(tp.TopsideHeartbeat(TopsideState.ACTIVE, 2, 1, 0, True), 0.04)
-    assert g.state is DriverState.WATCHDOG
+def test_gate_per_node_arm_bit() -> None:
+    g = _armed_gate(2)
+    other_off = ThrusterCommand(0x100, 1, (0.0, 7.0, 0.0, 0.0), (False, True, False, False), 3, 0,
+                                True)  # fmt: skip
+    g.on_command(other_off, 0.04)
+    assert g.state is DriverState.ARMED and g.setpoint_rps(0.04) == 7.0
+    me_off = ThrusterCommand(0x100, 1, (7.0, 0.0, 7.0, 7.0), (True, False, True, True), 4, 0, True)
+    g.on_command(me_off, 0.05)
+    assert g.state is DriverState.DISARMED
 
 
 def test_gate_fault_needs_cause_gone_and_disarm() -> None:
-    g = DriverCommandGate(1)
-    for k, armed in enumerate([False, False, True]):
-        g.on_command(_cmd(k, armed=armed), 0.01 * k)
+    g = _armed_gate()
     g.raise_fault(DriverFault.OVERCURRENT)
     assert g.state is DriverState.FAULT and g.setpoint_rps(0.03) == 0.0
     g.on_command(_cmd(3, armed=False), 0.04)
@@ -395,6 +528,17 @@ def test_gate_fault_needs_cause_gone_and_disarm() -> None:
     assert g.state is DriverState.ARMED and g.setpoint_rps(0.07) == -4.0
 
 
+def test_status_validator_counts_repeats_and_jumps_as_silence() -> None:
+    v = tp.StatusValidator()
+    assert v.check(5)  # the first frame: nothing to compare with
+    assert v.check(6) and v.check(8)  # one lost
+    assert not v.check(8)  # repeated: a replay or a stuck frame
+    assert not v.check(2)  # went back: re-synced on 2
+    assert v.check(3)
+    assert not v.check(3) and not v.check(3)  # a replayer never counts
+    assert v.rejected == 4
+
+
 def test_validator_rejects_out_of_range_speed_with_good_checksum() -> None:
     v = CommandValidator(1)
     v.check(_cmd(0))
@@ -404,6 +548,7 @@ def test_validator_rejects_out_of_range_speed_with_good_checksum() -> None:
 
 def test_protocol_doc_can_example_matches_code(db: cantools.database.can.Database) -> None:
     doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
-    assert "frame `0x100 [14 c0 fe 28 80 fd 01 54]`" in doc
+    assert "frame `0x100 [14 c0 fe 28 80 fd 0f f2]`" in doc
+    assert f"**{tp.PROTOCOL_VERSION}** and the DBC's\n`VERSION \"ariana-i-can-2\"`" in doc
     a, _ = ThrusterCommandEncoder(db).encode(np.array([1.0, -1.0, 2.0, -2.0, 0, 0, 0, 0]), True)
-    assert a.data.hex(" ") == "14 c0 fe 28 80 fd 01 54"
+    assert a.data.hex(" ") == "14 c0 fe 28 80 fd 0f f2"
