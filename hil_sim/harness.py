@@ -37,7 +37,7 @@ from firmware_iface.board_protocol import (
 from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
-from hil_sim.driver_emulation import DriverEmulation
+from hil_sim.driver_emulation import DriverEmulation, RogueCommander
 
 _ids = itertools.count()
 RHO_G = 1025.0 * 9.80665
@@ -134,6 +134,8 @@ class Harness:
         self.driver_bus = can.Bus(interface="virtual", channel=channel)
         self.sniffer = can.Bus(interface="virtual", channel=channel) if sniff else None
         self.drivers = DriverEmulation(self.driver_bus, self.cfg.vehicle.thrusters)
+        #: a second topside on the bus while set (the foreign-commander rows)
+        self.rogue: RogueCommander | None = None
         self.service = ControlService(self.cfg, self.serial, self.can, self.clock)
         self.truth = Truth()
         self.decoder = ThrusterBusDecoder()
@@ -178,6 +180,8 @@ class Harness:
                 self._wait_delivered()
             self.service.cycle()
             self.drivers.step(t, dt)
+            if self.rogue is not None:
+                self.rogue.step(t)
             self._sniff(t)
             self.clock.t = t + dt
 
@@ -202,10 +206,21 @@ class Harness:
                     self.commands.append((t, c))
 
     def last_speeds(self) -> tuple[np.ndarray, bool]:
-        """The speeds (rev/s, T1..T8) and arm flag of the last cycle's two frames."""
+        """The speeds (rev/s, T1..T8) of the last cycle's two frames, and whether the
+        service armed any driver in each (protocol version 2: one ARM bit per node)."""
+        a, b = self.last_frames()
+        return np.array(a.speeds_rps + b.speeds_rps), a.armed and b.armed
+
+    def last_frames(self) -> tuple[ThrusterCommand, ThrusterCommand]:
+        """The last THR_CMD_A and THR_CMD_B on the bus."""
         a = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_A_ID)
         b = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_B_ID)
-        return np.array(a.speeds_rps + b.speeds_rps), a.armed and b.armed
+        return a, b
+
+    def last_arm(self) -> np.ndarray:
+        """The ARM bits (T1..T8) of the last cycle's two frames."""
+        a, b = self.last_frames()
+        return np.array(a.arm + b.arm)
 
     def settle(self, seconds: float = 1.0) -> None:
         self.step(round(seconds * self.service.rate_hz))

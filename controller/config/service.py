@@ -72,6 +72,8 @@ FAILSAFE_ACTIONS_ALLOWED: dict[str, frozenset[FailsafeAction]] = {
     "can_send": frozenset({_W, _D}),
     "max_depth": frozenset({_W, _A, _S, _D}),
     "gcs_link": frozenset({_W, _N, _H, _S, _D}),
+    # another node commands the thrusters: nothing that needs them to obey this service
+    "foreign_commander": frozenset({_W, _N, _D}),
 }
 
 
@@ -89,6 +91,10 @@ class FailsafeActionsConfig:
     can_send: FailsafeAction = FailsafeAction.WARN  # command frames not sent
     max_depth: FailsafeAction = FailsafeAction.ASCEND  # deeper than max_depth_m
     gcs_link: FailsafeAction = FailsafeAction.HOLD  # no ground-station heartbeat
+    # another node sends thruster commands: the drivers take its frames and reject ours as
+    # repeats, so no closed loop or mode change of ours can be trusted; disarm (ARM = 0 on
+    # every frame: each driver that accepts one stops) and refuse arming while it lasts
+    foreign_commander: FailsafeAction = FailsafeAction.DISARM
 
     def __post_init__(self) -> None:
         for name, allowed in FAILSAFE_ACTIONS_ALLOWED.items():
@@ -107,7 +113,13 @@ class FailsafeActionsConfig:
 class FailsafeConfig:
     """Triggers and actions of the failsafes (docs/service.md has the table)."""
 
-    driver_timeout_s: float = bounded(0.25, gt=0.0)  # no status from a driver for this long
+    driver_timeout_s: float = bounded(0.25, gt=0.0)  # no counted status from a driver this long
+    # a driver's reported speed against the commanded one through the rotor's lag
+    # (time_constant_s): a departure beyond tolerance_rps + tolerance_frac × |expected| for
+    # fault_after_s is a speed fault (docs/protocol.md §2.8)
+    driver_speed_tolerance_rps: float = bounded(3.0, gt=0.0)  # rev/s
+    driver_speed_tolerance_frac: float = bounded(0.25, ge=0.0, le=1.0)
+    driver_speed_fault_after_s: float = bounded(0.2, gt=0.0)  # s
     max_depth_m: float = bounded(100.0, gt=0.0)  # deeper than this: ascend override
     max_depth_hysteresis_m: float = bounded(0.5, ge=0.0)  # clears this far above max_depth_m
     ascend_force_N: float = bounded(60.0, gt=0.0)  # upward body heave force while too deep

@@ -51,7 +51,7 @@ from controller.service.realtime import (
     set_timer_slack_ns,
 )
 from controller.service.systemd import SdNotifier
-from controller.supervision.drivers import DriverMonitor
+from controller.supervision.drivers import DriverMonitor, Foreign
 from controller.supervision.failsafes import (
     FAILSAFES,
     Failsafe,
@@ -71,7 +71,7 @@ from controller.supervision.modes import (
 )
 from firmware_iface.can_link import CanLink, SendResult
 from firmware_iface.serial_link import SerialLink
-from firmware_iface.thruster_protocol import TopsideState
+from firmware_iface.thruster_protocol import DriverStatus, TopsideState
 
 log = logging.getLogger("rov.service")
 
@@ -87,8 +87,6 @@ HEARTBEAT_PERIOD_S = 0.1
 CAN_FAIL_LIMIT = 3
 #: Commands waiting for the loop at most (a stalled loop must not grow a queue).
 MAX_QUEUED_COMMANDS = 64
-#: A driver WATCHDOG is answered with one disarmed cycle at most this often.
-RESYNC_PERIOD_S = 0.5
 
 
 #: Run-record columns, in order (units in docs/service.md).
@@ -192,7 +190,16 @@ class ControlService:
         self.modes = ModeManager(degrade_on_sensor_loss=False, disarm_on_failsafe=False)
         self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
         node_ids = tuple(t.node_id for t in cfg.vehicle.thrusters)
-        self.drivers = DriverMonitor(node_ids, cfg.failsafe.driver_timeout_s)
+        fcfg = cfg.failsafe
+        self.drivers = DriverMonitor(
+            node_ids, fcfg.driver_timeout_s,
+            tuple(t.time_constant_s for t in cfg.vehicle.thrusters),
+            fcfg.driver_speed_tolerance_rps, fcfg.driver_speed_tolerance_frac,
+            fcfg.driver_speed_fault_after_s,
+        )  # fmt: skip
+        self._arm_sent = np.zeros(len(node_ids), dtype=bool)  # the ARM bits put on the bus
+        self._speeds_sent = np.zeros(len(node_ids))  # rev/s, 0 where ARM = 0
+        self._driver_code = 0  # what the DRIVER failsafe's text says (DriverMonitor.problem_code)
         self.board_input = BoardInput(self.estimator)
         self.last_board_frame_t = -math.inf
         self._reopen_t = -math.inf
@@ -208,8 +215,8 @@ class ControlService:
         self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
         self.commands_refused = 0
         self._last_heartbeat = -math.inf
-        self._last_resync = -math.inf
         self._send_failures = 0
+        self._cycle_dt = 0.0
         self._last_cycle_t = -math.inf
         self._surface_captured = not cfg.service.capture_surface_pressure
         self._start_t = math.nan
@@ -395,10 +402,13 @@ class ControlService:
             self.last_board_frame_t = self.board_input.last_frame_t
 
     def _poll_can(self, now: float) -> None:
+        drivers = self.drivers
         for host_t, msg in self.can.poll(now):
-            if hasattr(msg, "node") and hasattr(msg, "state"):
-                self.drivers.on_status(host_t, msg)  # type: ignore[arg-type]
-        self.drivers.update(now)
+            if isinstance(msg, DriverStatus):
+                drivers.on_status(host_t, msg)
+            else:  # a command or heartbeat on the bus: CanLink drops its own, so not ours
+                drivers.on_foreign_frame(host_t, msg)
+        drivers.update(now, self.modes.armed)
         avail = self.drivers.available
         if not np.array_equal(avail, self._available):
             self._available[:] = avail
@@ -428,14 +438,15 @@ class ControlService:
         fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, accel_text)
         pos_text = partial(_status_text, "position", st[5], "")
         fs.observe(now, Failsafe.POSITION, st[5] in _LOST, pos_text)
-        silent = self.drivers.silent
-        faulted = self.drivers.faulted
-        fs.observe(
-            now,
-            Failsafe.DRIVER,
-            bool(silent.any() or faulted.any()),
-            lambda: self._driver_text(silent, faulted),
-        )
+        drivers = self.drivers
+        code = drivers.problem_code
+        fs.observe(now, Failsafe.DRIVER, code != 0, drivers.problem_text)
+        if code != self._driver_code:
+            if code and self._driver_code:  # another driver or another problem
+                fs.restate(now, Failsafe.DRIVER, drivers.problem_text())
+            self._driver_code = code
+        fs.observe(now, Failsafe.FOREIGN_COMMANDER, drivers.foreign is not Foreign.NONE,
+                   drivers.foreign_text)
         fails = self._send_failures
         fs.observe(
             now,
@@ -460,15 +471,6 @@ class ControlService:
         fs.observe(now, Failsafe.MAX_DEPTH, too_deep,
                    lambda: f"depth {z:.2f} m > {limit:.2f} m")  # fmt: skip
 
-    def _driver_text(self, silent: np.ndarray, faulted: np.ndarray) -> str:
-        parts = []
-        for i, n in enumerate(self.drivers.node_ids):
-            if silent[i]:
-                parts.append(f"T{n} silent")
-            elif faulted[i]:
-                parts.append(f"T{n} fault {self.drivers.faults[i]!s}")
-        return ", ".join(parts)
-
     # ------------------------------------------------------------------ the cycle
 
     def cycle(self, lateness_us: float = 0.0) -> CycleStatus:
@@ -477,10 +479,11 @@ class ControlService:
         self.last_lateness_us = lateness_us
         if math.isnan(self._start_t):
             self._start_t = now
-            self.drivers.last_seen[:] = now  # a start-up grace of one driver timeout
+            self.drivers.start(now)  # a start-up grace of one driver timeout
             self.last_board_frame_t = now  # and of one board-link timeout
         dt = self.dt if math.isfinite(self._last_cycle_t) else 0.0
         dt = min(max(now - self._last_cycle_t, 0.0), 5.0 * self.dt) if dt else 0.0
+        self._cycle_dt = dt
         self._last_cycle_t = now
         self._run_commands(now)
         self._poll_board(now)
@@ -533,12 +536,7 @@ class ControlService:
                 "speeds forced to zero",
             )
         self.cycle_status = status
-        armed = self.modes.armed
-        if armed and self.drivers.tripped() and now - self._last_resync >= RESYNC_PERIOD_S:
-            self._last_resync = now
-            armed = False  # one disarmed cycle: the drivers' re-arm sequence
-            log.warning("driver watchdog tripped: sending a disarmed cycle to re-arm")
-        self._send(now, armed)
+        self._send(now, self.modes.armed)
         self._record(now, status, lateness_us)
         self._drain_events()
         for cycle_hook in self.cycle_hooks:
@@ -600,17 +598,27 @@ class ControlService:
         log.info("surface pressure captured: %.0f Pa", p)
 
     def _send(self, now: float, armed: bool) -> None:
-        speeds = self.pipeline.speeds
+        """This cycle's two command frames, back to back: each driver's ARM bit from its
+        arming sequence (all 0 while disarmed), a disarmed driver's speed 0."""
+        arm = self._arm_sent
+        if armed:
+            np.copyto(arm, self.drivers.arm_cmd)
+        else:
+            arm[:] = False
+        sent = self._speeds_sent
+        np.multiply(self.pipeline.speeds, arm, out=sent)
         with self._send_lock:
             if self._stop.is_set():
                 return
-            res = self.can.send_command(speeds if armed else np.zeros_like(speeds), armed)
-            self.armed_on_bus = armed and res is SendResult.OK
+            res = self.can.send_command(sent, arm)
+            self.armed_on_bus = bool(arm.any()) and res is SendResult.OK
             if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
                 self._last_heartbeat = now
                 state = TopsideState.ACTIVE if armed else TopsideState.STANDBY
                 self.can.send_heartbeat(state)
-        self._send_failures = 0 if res is SendResult.OK else self._send_failures + 1
+        ok = res is SendResult.OK
+        self.drivers.after_send(now, self._cycle_dt, sent, arm, ok)
+        self._send_failures = 0 if ok else self._send_failures + 1
 
     def _record(self, now: float, status: CycleStatus, lateness_us: float) -> None:
         if self.recorder is None:
@@ -680,6 +688,7 @@ class ControlService:
                 self.can.send_command(np.zeros(len(self._available)), False)
             self.can.send_heartbeat(TopsideState.STANDBY)
         self.armed_on_bus = False
+        self.drivers.on_neutral_sent()
 
     def _stall_watchdog(self) -> None:
         timeout = self.cfg.service.stall_timeout_s

@@ -43,6 +43,7 @@ class Failsafe(enum.Enum):
     SINGULAR = "singular"  # pitch at ±90°: J(η) singular
     LOOP_STALL = "loop_stall"  # the loop missed its stall deadline (stall watchdog acted)
     GCS_LINK = "gcs_link"  # no ground-station heartbeat for the configured timeout
+    FOREIGN_COMMANDER = "foreign_commander"  # another node commands the thrusters
 
 
 class Severity(enum.IntEnum):
@@ -88,6 +89,7 @@ FAILSAFES: dict[Failsafe, FailsafeSpec] = {
         FailsafeSpec(Failsafe.SINGULAR, None, True, _C, False, False, False),
         FailsafeSpec(Failsafe.LOOP_STALL, None, True, _C, False, False, False),
         FailsafeSpec(Failsafe.GCS_LINK, None, True, _C, True, True, True),
+        FailsafeSpec(Failsafe.FOREIGN_COMMANDER, None, True, _C, True, True, True),
     )
 }  # fmt: skip
 
@@ -164,6 +166,14 @@ class FailsafeMonitor:
             self._clear_since.pop(fs, None)
             self.detail.pop(fs, None)
             self._emit(t, fs, False, f"failsafe {fs.value} cleared after {t - raised:.2f} s")
+
+    def restate(self, t: float, fs: Failsafe, detail: str) -> None:
+        """An active failsafe whose cause changed (another driver joined): a new event with
+        the new text, so the pilot hears of it; nothing else changes."""
+        if fs not in self.active:
+            return
+        self.detail[fs] = detail
+        self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}")
 
     def take_raised(self) -> list[Failsafe]:
         """The lasting failsafes raised since the last call (their actions are due)."""

@@ -1,5 +1,5 @@
 """The fault matrix (docs/reliability.md §2): one test per row, against a real
-ControlService on a stepped clock (tests/service/harness.py). Each row asserts the
+ControlService on a stepped clock (hil_sim/harness.py). Each row asserts the
 reaction and its deadline, the event reported, the recovery when the fault clears, and
 that every command on the bus was finite, within the thrusters' speed limits and carried a
 good checksum. Rows covered elsewhere are referenced at the end of this file."""
@@ -17,7 +17,9 @@ import pytest
 
 from controller.estimation import Source, SourceStatus
 from controller.supervision.failsafes import Failsafe
-from firmware_iface.thruster_protocol import DriverFault
+from controller.supervision.modes import VehicleMode
+from firmware_iface.thruster_protocol import DriverFault, DriverState
+from hil_sim.driver_emulation import RogueCommander
 from hil_sim.harness import Harness
 from hil_sim.simulator import FaultyBus
 
@@ -39,8 +41,9 @@ def assert_bus_clean(h: Harness) -> None:
     for _, c in h.commands:
         assert c.checksum_ok
         assert all(math.isfinite(v) and abs(v) <= vmax + 0.05 for v in c.speeds_rps), c
-        if not c.armed:
-            assert all(v == 0.0 for v in c.speeds_rps)
+        for k in range(4):  # a disarmed node's speed is 0 (one ARM bit per node)
+            if not c.arm[k]:
+                assert c.speeds_rps[k] == 0.0, c
 
 
 def until(h: Harness, pred: Callable[[], object], limit_s: float) -> float:
@@ -428,3 +431,146 @@ def test_loop_stalled_for_one_second() -> None:
 #   deadline timeout + 0.35 s) — and test_gcs_heartbeat_lost below as this matrix's row;
 # * vehicle-level HIL runs with scripted faults: tests/hil/test_hil.py (sensor_loss,
 #   thruster_failure scenarios) and tests/reliability/test_freeze.py (sensor freeze).
+
+
+# --------------------------------------------------------- actuator supervision (issue #12)
+
+def _states(h: Harness) -> list[DriverState]:
+    return h.drivers.states()
+
+
+def _all_armed(h: Harness) -> bool:
+    return all(s is DriverState.ARMED for s in _states(h))
+
+
+def test_arm_request_in_the_first_cycles() -> None:
+    """The arming race: the arm is taken in the first cycle, while every driver is still in
+    BOOT; each gets its own sequence (two disarmed cycles after its DISARMED status) and is
+    ARMED within 1 s of the service saying armed, with no failsafe on the way."""
+    h = Harness()
+    try:
+        h.truth.depth_m = 2.0
+        fut = h.service.request_arm(VehicleMode.MANUAL)
+        h.step()
+        assert fut.result(timeout=1.0).accepted
+        assert h.drivers.states() == [DriverState.BOOT] * 8
+        took = until(h, lambda: _all_armed(h), 1.0)
+        assert took <= 1.0
+        # the service knows from their next status (50 ms) and allocates them
+        until(h, lambda: h.service.drivers.all_armed(), 0.05 + 2 * CYCLE)
+        h.step()
+        assert h.service.drivers.available.all()
+        assert not h.service.failsafes.counts[Failsafe.DRIVER]
+        h.service.set_pilot((0.0, 0.0, 0.5, 0.0, 0.0, 0.0))
+        h.step(2)
+        assert (h.last_speeds()[0][4:] > 1.0).all()  # and they are driven
+        assert_bus_clean(h)
+    finally:
+        h.close()
+
+
+def test_driver_reboot_while_armed(h: Harness) -> None:
+    """A 300 ms brown-out of T6: silent → reallocated, failsafe named; back in BOOT, then
+    its own disarm → arm sequence (the other drivers stay armed), ARMED and commanded
+    again within 1 s of its power returning."""
+    hold_depth_with_error(h)
+    h.drivers.faults.powered_off.add(6)
+    took = until(h, lambda: active(h, Failsafe.DRIVER), 1.0)
+    assert took <= 0.25 + 0.05 + CYCLE
+    assert any("FAILSAFE driver: T6 silent" in t for t in texts(h))
+    h.step()
+    speeds, _ = h.last_speeds()
+    assert speeds[5] == 0.0 and (np.abs(speeds[[4, 6, 7]]) > 0).all()  # reallocated
+    h.settle(0.3 - took)
+    h.drivers.faults.powered_off.clear()  # power back: BOOT for up to 200 ms
+    assert h.drivers.gates[6].state is DriverState.DISARMED  # (reset when power returns)
+    h.step()
+    assert h.drivers.gates[6].state is DriverState.BOOT
+    others = [i for i in range(8) if i != 5]
+
+    def back() -> bool:
+        a = h.last_arm()
+        return (h.drivers.gates[6].state is DriverState.ARMED and bool(a[5])
+                and h.last_speeds()[0][5] != 0.0)  # fmt: skip
+
+    took = until(h, lambda: (back() or assert_others_armed(h, others)) and back(), 1.0)
+    assert took <= 1.0, took
+    assert any("T6 BOOT while armed (reset)" in t for t in texts(h))  # the restated failsafe
+    until(h, lambda: not active(h, Failsafe.DRIVER), 1.0)
+    assert h.drivers.resets[6] == 1
+
+
+def assert_others_armed(h: Harness, others: list[int]) -> bool:
+    """Meanwhile every other driver stays ARMED under its own ARM bit (returns False)."""
+    arm = h.last_arm()
+    assert all(arm[i] for i in others), arm
+    assert all(_states(h)[i] is DriverState.ARMED for i in others)
+    return False
+
+
+def test_foreign_commander_while_disarmed(h: Harness) -> None:
+    """Another node arms every driver at 20 rev/s with good checksums and the next counter:
+    detected within 0.2 s, STATUSTEXT (the failsafe event), arming refused while it lasts."""
+    events: list[object] = []
+    h.service.event_hooks.append(events.append)
+    h.rogue = RogueCommander(h.driver_bus, h.drivers, 20.0)
+    took = until(h, lambda: active(h, Failsafe.FOREIGN_COMMANDER), 1.0)
+    assert took <= 0.2, took
+    text = next(t for t in texts(h) if t.startswith("FAILSAFE foreign_commander"))
+    assert "another commander on the bus" in text and "arming refused" in text
+    assert any(getattr(e, "text", "") == text for e in events)  # → STATUSTEXT (bridge hook)
+    h.settle(0.3)
+    fut = h.service.request_arm(VehicleMode.MANUAL)
+    h.step()
+    res = fut.result(timeout=1.0)
+    assert not res.accepted and "foreign_commander" in res.reason
+    h.rogue = None
+    # its frames gone, our STANDBY heartbeat and ARM = 0 frames stop the drivers
+    until(h, lambda: not any(s is DriverState.ARMED for s in _states(h)), 0.5)
+    until(h, lambda: not active(h, Failsafe.FOREIGN_COMMANDER), 2.0)
+    h.arm("manual")
+
+
+def test_foreign_commander_while_armed_disarms(h: Harness) -> None:
+    hold_depth_with_error(h)
+    h.rogue = RogueCommander(h.driver_bus, h.drivers, 20.0)
+    took = until(h, lambda: not h.service.modes.armed, 1.0)
+    assert took <= 0.2
+    assert active(h, Failsafe.FOREIGN_COMMANDER)
+    h.rogue = None
+    until(h, lambda: not active(h, Failsafe.FOREIGN_COMMANDER), 2.0)
+
+
+def test_impersonated_status(h: Harness) -> None:
+    """T6 is silent and another node replays its last status frame every 50 ms: the repeated
+    COUNTER does not count, T6 is silent within 0.5 s and out of the allocation."""
+    hold_depth_with_error(h)
+    h.drivers.faults.spoofed.add(6)
+    took = until(h, lambda: bool(h.service.drivers.silent[5]), 1.0)
+    assert took <= 0.5, took
+    assert active(h, Failsafe.DRIVER) and any("T6 silent" in t for t in texts(h))
+    assert h.service.drivers.statuses_rejected > 0
+    h.step()
+    assert h.last_speeds()[0][5] == 0.0
+    h.drivers.faults.spoofed.clear()
+    until(h, lambda: not active(h, Failsafe.DRIVER), 2.0)
+    h.settle(0.2)
+    assert abs(h.last_speeds()[0][5]) > 0
+
+
+def test_rotor_jammed_without_a_fault_bit_is_a_speed_fault(h: Harness) -> None:
+    """The rotor does not follow its command and the driver reports no fault: beyond the
+    model's band for driver_speed_fault_after_s (0.2 s) it is a speed fault, stopped and
+    reallocated."""
+    h.arm("depth_hold")
+    h.truth.depth_m = 1.5  # 50 cm above the held depth: the vertical thrusters push hard
+    h.settle(0.5)
+    assert (np.abs(h.last_speeds()[0][4:]) > 8.0).all()
+    h.drivers.faults.jammed.add(6)
+    took = until(h, lambda: active(h, Failsafe.DRIVER), 1.0)
+    assert took <= 0.05 + 0.2 + 2 * CYCLE, took  # the next status, then 0.2 s of them
+    assert any("FAILSAFE driver: T6 speed 0.0 rev/s" in t for t in texts(h))
+    h.step()
+    assert h.last_speeds()[0][5] == 0.0 and not h.last_arm()[5]
+    h.drivers.faults.jammed.clear()
+    until(h, lambda: bool(h.last_arm()[5]) and h.last_speeds()[0][5] != 0.0, 3.0)
