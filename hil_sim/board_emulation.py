@@ -104,7 +104,9 @@ class BoardEmulation:
         self.sent: dict[str, int] = dict.fromkeys((*STREAMS, "status"), 0)
         self.bytes_sent = 0
         self.garbage_sent = 0
-        self._queue: list[tuple[float, int, bytes]] = []  # (send time, order, frame)
+        # (send time, order, message, board time µs): built into a frame, with the next seq,
+        # when it is sent (the board numbers frames in the order it sends them)
+        self._queue: list[tuple[float, int, BoardMessage, int]] = []
         self._order = 0
         self._rho_g = cfg.water_density_kg_m3 * cfg.gravity_m_s2
         self._start = math.nan
@@ -145,9 +147,8 @@ class BoardEmulation:
                            max(m.noise_std, 0.01), PositionSource.USBL, 90)  # fmt: skip
 
     def _enqueue(self, t_send: float, msg: BoardMessage, t_sample: float) -> None:
-        frame = encode(msg, self.seq, round(t_sample * 1e6) & 0xFFFFFFFF)
-        self.seq = (self.seq + 1) & 0xFFFF
-        heapq.heappush(self._queue, (t_send, self._order, frame))
+        us = round(t_sample * 1e6) & 0xFFFFFFFF
+        heapq.heappush(self._queue, (t_send, self._order, msg, us))
         self._order += 1
 
     def step(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> int:
@@ -184,7 +185,9 @@ class BoardEmulation:
             self.sent["status"] += 1
         out = bytearray()
         while self._queue and self._queue[0][0] <= t + 1e-12:
-            out += heapq.heappop(self._queue)[2]
+            _, _, msg, us = heapq.heappop(self._queue)
+            out += encode(msg, self.seq, us)
+            self.seq = (self.seq + 1) & 0xFFFF
         if out:
             self.sink(bytes(out))
             self.bytes_sent += len(out)

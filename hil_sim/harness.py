@@ -58,7 +58,10 @@ class StepClock:
 
 
 class PtyBoard:
-    """The board's end of a pseudo-terminal: frames written here reach the service's port."""
+    """The board's end of a pseudo-terminal: frames written here reach the service's port.
+
+    Its clock reads ``t − clock_origin_s + clock_jump_s`` (s) at harness time ``t``:
+    :meth:`reset` restarts it (and ``seq``) at 0, ``clock_jump_s`` shifts it."""
 
     def __init__(self) -> None:
         self.master, self.slave = os.openpty()
@@ -66,9 +69,28 @@ class PtyBoard:
         self.path = os.ttyname(self.slave)
         self.seq = 0
         self.written = 0
+        self.clock_origin_s = 0.0
+        self.clock_jump_s = 0.0
+        #: board stamp (µs) → harness time it was measured at, for the last frames sent
+        self.measured: dict[int, float] = {}
+
+    def board_us(self, t: float) -> int:
+        """The board's clock (µs, u32) at harness time ``t`` (s)."""
+        return round((t - self.clock_origin_s + self.clock_jump_s) * 1e6) & 0xFFFFFFFF
+
+    def reset(self, t: float) -> None:
+        """A board reset at ``t`` (s): seq and clock restart at 0, a 0x00 delimiter first."""
+        self.seq = 0
+        self.clock_origin_s = t
+        self.clock_jump_s = 0.0
+        os.write(self.master, b"\x00")
 
     def send(self, msg: BoardMessage, t: float) -> None:
-        data = encode(msg, self.seq, int(t * 1e6) & 0xFFFFFFFF)
+        us = self.board_us(t)
+        if len(self.measured) > 4096:
+            self.measured.clear()
+        self.measured[us] = t
+        data = encode(msg, self.seq, us)
         self.seq = (self.seq + 1) & 0xFFFF
         os.write(self.master, data)
         self.written += len(data)

@@ -26,6 +26,10 @@ class EstimatorConfig:
     water_density_kg_m3: float = bounded(SEAWATER_DENSITY_KG_M3, ge=900.0, le=1100.0)
     gravity_m_s2: float = bounded(STANDARD_GRAVITY_M_S2, ge=9.7, le=9.9)
     surface_pressure_Pa: float = bounded(STANDARD_ATMOSPHERE_PA, ge=70_000.0, le=110_000.0)
+    # the compass reads magnetic north (docs/protocol.md §1.8); NED x is true north: the
+    # local declination (east positive, rad; the site's, from a magnetic model) is added to
+    # every heading
+    magnetic_declination_rad: float = bounded(0.0, ge=-math.pi, le=math.pi)
     # surface capture (capture_surface_pressure)
     surface_capture_window_s: float = bounded(2.0, gt=0.0, le=10.0)
     surface_capture_min_samples: int = bounded(10, ge=1, le=SURFACE_RING)

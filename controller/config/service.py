@@ -28,7 +28,10 @@ class SerialConfig:
     """The sensor board's link (docs/protocol.md §1)."""
 
     url: str = "/dev/ttyUSB0"  # pyserial URL: a device, a pty path, loop://, socket://h:p
-    baudrate: int = bounded(921_600, gt=0)  # Bd, 8N1
+    baudrate: int = bounded(921_600, gt=0)  # Bd, 8N1 (< 921 600: the reduced rate profile)
+    # a board clock step beyond this between frames, against the host's clock (a reset, a
+    # jump), re-syncs the clock mapping; one frame is dropped (docs/protocol.md §1.11), s
+    board_clock_jump_s: float = bounded(0.5, ge=0.05, le=60.0)
 
 
 @dataclass(frozen=True)

@@ -200,7 +200,8 @@ class ControlService:
         self._arm_sent = np.zeros(len(node_ids), dtype=bool)  # the ARM bits put on the bus
         self._speeds_sent = np.zeros(len(node_ids))  # rev/s, 0 where ARM = 0
         self._driver_code = 0  # what the DRIVER failsafe's text says (DriverMonitor.problem_code)
-        self.board_input = BoardInput(self.estimator)
+        self.board_input = BoardInput(self.estimator, cfg.serial.board_clock_jump_s,
+                                      cfg.estimator.magnetic_declination_rad)
         self.last_board_frame_t = -math.inf
         self._reopen_t = -math.inf
         self.reference: Reference = Hold(np.zeros(6))

@@ -574,3 +574,84 @@ def test_rotor_jammed_without_a_fault_bit_is_a_speed_fault(h: Harness) -> None:
     assert h.last_speeds()[0][5] == 0.0 and not h.last_arm()[5]
     h.drivers.faults.jammed.clear()
     until(h, lambda: bool(h.last_arm()[5]) and h.last_speeds()[0][5] != 0.0, 3.0)
+
+
+# ------------------------------------------------------------ board resets, clock jumps
+
+def _record_sample_times(h: Harness, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, float]]:
+    """(time the estimator was given, harness time the board measured it) of every attitude
+    and pressure sample."""
+    got: list[tuple[float, float]] = []
+    measured = [math.nan]
+    bi = h.service.board_input
+    real_frame = bi.on_frame
+
+    def on_frame(host_t: float, frame: object) -> None:
+        measured[0] = h.board.measured[frame.board_time_us]  # type: ignore[attr-defined]
+        real_frame(host_t, frame)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(bi, "on_frame", on_frame)
+    est = h.service.estimator
+    for name in ("on_attitude", "on_pressure"):
+        real = getattr(est, name)
+
+        def wrapped(t: float, *a: float, _real: Callable[..., bool] = real) -> bool:
+            got.append((t, measured[0]))
+            return _real(t, *a)
+
+        monkeypatch.setattr(est, name, wrapped)
+    return got
+
+
+def _all_valid(h: Harness) -> bool:
+    return h.service.status().valid == (True,) * 6
+
+
+def test_board_reset(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 300 ms board brown-out: the board comes back with seq 0 and its clock near 0. The
+    clock mapping re-syncs (one frame dropped, none mis-timed), every stream is valid
+    again within 1 s of good frames returning and control resumes."""
+    hold_depth_with_error(h)
+    got = _record_sample_times(h, monkeypatch)
+    for k in h.truth.send:
+        h.truth.send[k] = False
+    h.settle(0.3)
+    assert active(h, Failsafe.DEPTH)  # neutral meanwhile
+    h.board.reset(h.clock.t)
+    for k in h.truth.send:
+        h.truth.send[k] = True
+    clock = h.service.board_input.clock
+    d0, r0 = clock.dropped, clock.resyncs
+    took = until(h, lambda: _all_valid(h), 1.5)
+    assert took <= 1.0, took
+    assert clock.resyncs == r0 + 1 and clock.dropped == d0 + 1
+    took = until(h, lambda: not h.service.failsafes.any_active and pushing(h), 1.5)
+    assert took <= 1.0, took  # control resumed (clear_after_s 0.5 s)
+    assert got and max(abs(t - true) for t, true in got) <= 2e-6  # none mis-timed
+
+
+def test_board_clock_jumps(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One frame stamped 600 s in the future: dropped, the mapping stays. The clock then
+    jumps 600 s forward for good, and back: each re-syncs after one dropped frame. No
+    stream goes stale, no sample is mis-timed."""
+    from firmware_iface.board_protocol import Attitude
+
+    hold_depth_with_error(h)
+    got = _record_sample_times(h, monkeypatch)
+    clock = h.service.board_input.clock
+    d0, r0 = clock.dropped, clock.resyncs
+    h.board.clock_jump_s = 600.0
+    h.board.send(Attitude(0.0, 0.0), h.clock.t)  # one frame, 600 s ahead
+    h.board.clock_jump_s = 0.0
+    h.settle(0.5)
+    assert (clock.dropped, clock.resyncs) == (d0 + 1, r0)
+    h.board.clock_jump_s = 600.0  # for good
+    h.settle(0.5)
+    assert (clock.dropped, clock.resyncs) == (d0 + 2, r0 + 1)
+    h.board.clock_jump_s = -1000.0  # and back past where it was
+    h.settle(0.5)
+    assert (clock.dropped, clock.resyncs) == (d0 + 3, r0 + 2)
+    assert not h.service.failsafes.counts[Failsafe.DEPTH]
+    assert not h.service.failsafes.counts[Failsafe.ATTITUDE]
+    assert _all_valid(h) and pushing(h)
+    assert got and max(abs(t - true) for t, true in got) <= 2e-6
