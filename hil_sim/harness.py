@@ -142,7 +142,7 @@ class Harness:
         base = cfg or load_system_config()
         channel = f"svc-{os.getpid()}-{next(_ids)}"
         svc_cfg = dataclasses.replace(
-            base.service, capture_surface_pressure=False, **service_overrides
+            base.service, **{"capture_surface_pressure": False, **service_overrides}
         )
         self.cfg = dataclasses.replace(
             base,

@@ -219,7 +219,12 @@ class ControlService:
         self._send_failures = 0
         self._cycle_dt = 0.0
         self._last_cycle_t = -math.inf
-        self._surface_captured = not cfg.service.capture_surface_pressure
+        #: the surface pressure is known: set in the config, or captured at the surface
+        self.surface_known = not cfg.service.capture_surface_pressure
+        self.surface_reason = "being captured (the vehicle must float still at the surface)"
+        self._surface_try_t = -math.inf
+        self._surface_log_t = -math.inf
+        self._ever_armed = False
         self._start_t = math.nan
         self._row = np.zeros(len(RECORD_COLUMNS))
         self._send_lock = threading.Lock()
@@ -266,6 +271,8 @@ class ControlService:
             answering,
             failsafe_active=bool(blocking),
             failsafe_reason=self.failsafes.reason() if for_arming and blocking else "",
+            surface_known=self.surface_known,
+            surface_reason=self.surface_reason if for_arming else "",
         )
 
     def request_arm(self, mode: VehicleMode = VehicleMode.MANUAL) -> Future[CommandResult]:
@@ -580,22 +587,37 @@ class ControlService:
         ref.set_target(now, target, _Z_ONLY)
 
     def _maybe_capture_surface(self, now: float) -> None:
-        if self._surface_captured or self.modes.armed:
+        """Capture the surface pressure while disarmed before the first arming (the vehicle
+        floats at the surface then), one try per capture window; never a fallback: until it
+        succeeds, depth-controlling modes are refused with the reason."""
+        if self.surface_known:
             return
-        if now - self._start_t < self.cfg.estimator.surface_capture_window_s:
+        if self.modes.armed:
+            if not self._ever_armed:
+                self._ever_armed = True
+                self.surface_reason = (
+                    "not captured before the first arming, the vehicle may have left the "
+                    "surface: restart the service at the surface, or set [estimator] "
+                    "surface_pressure_Pa with [service] capture_surface_pressure = false"
+                )
+                log.warning("surface pressure %s", self.surface_reason)
             return
+        if self._ever_armed:
+            return
+        w = self.cfg.estimator.surface_capture_window_s
+        if now - self._start_t < w or now - self._surface_try_t < w:
+            return
+        self._surface_try_t = now
         try:
             p = self.estimator.capture_surface_pressure(now)
         except SurfaceCaptureError as exc:
-            if now - self._start_t > 4 * self.cfg.estimator.surface_capture_window_s:
-                log.warning(
-                    "surface pressure not captured (%s); using %.0f Pa",
-                    exc,
-                    self.estimator.surface_pressure_Pa,
-                )
-                self._surface_captured = True
+            self.surface_reason = str(exc)
+            if now - self._surface_log_t >= 10.0:
+                self._surface_log_t = now
+                log.warning("surface pressure not captured yet: %s", exc)
             return
-        self._surface_captured = True
+        self.surface_known = True
+        self.surface_reason = ""
         log.info("surface pressure captured: %.0f Pa", p)
 
     def _send(self, now: float, armed: bool) -> None:

@@ -112,6 +112,11 @@ class ModeSpec:
     def closes_loops(self) -> bool:
         return any(self.closed_loop)
 
+    @property
+    def controls_depth(self) -> bool:
+        """z is held closed-loop: the depth's zero, the surface pressure, must be known."""
+        return self.closed_loop[2]
+
 
 _SENSORS = frozenset(Input)
 
@@ -185,12 +190,17 @@ class PreArmChecks:
         drivers_answering: every thruster driver answers on the bus.
         failsafe_active: a failsafe (pilot link lost, leak, low battery…) is active.
         failsafe_reason: what the failsafe is, for the messages.
+        surface_known: the surface pressure is known (captured at the surface, or set in
+            the config): depth-controlling modes need it (``ModeSpec.controls_depth``).
+        surface_reason: why it is not, for the messages.
     """
 
     valid: tuple[bool, ...]
     drivers_answering: bool
     failsafe_active: bool = False
     failsafe_reason: str = ""
+    surface_known: bool = True
+    surface_reason: str = ""
 
     def __post_init__(self) -> None:
         if len(self.valid) != 6:
@@ -204,10 +214,13 @@ class PreArmChecks:
         drivers_answering: bool,
         failsafe_active: bool = False,
         failsafe_reason: str = "",
+        surface_known: bool = True,
+        surface_reason: str = "",
     ) -> PreArmChecks:
         """Build from a (6,) bool array (e.g. ``EstimatorOutput.valid``)."""
         v = np.asarray(valid, dtype=bool).reshape(-1)
-        return cls(tuple(bool(x) for x in v), drivers_answering, failsafe_active, failsafe_reason)
+        return cls(tuple(bool(x) for x in v), drivers_answering, failsafe_active, failsafe_reason,
+                   surface_known, surface_reason)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -354,6 +367,11 @@ class ModeManager:
             return ResultCode.DENIED_ESTIMATE, f"{mode.name}: no valid {_names(mask)}"
         if spec.needs_any_dof and not any(v):
             return ResultCode.DENIED_ESTIMATE, f"{mode.name}: no DOF has a valid state"
+        if spec.controls_depth and not checks.surface_known and not failsafe_ok:
+            # a failsafe's DEPTH_HOLD holds where it is (the zero does not matter) and its
+            # surfacing is better than none: only the pilot's requests are refused
+            why = f" ({checks.surface_reason})" if checks.surface_reason else ""
+            return ResultCode.DENIED_ESTIMATE, f"{mode.name}: surface pressure not known{why}"
         return None
 
     def _enter(self, t: float, mode: VehicleMode, checks: PreArmChecks, kind: EventKind) -> str:

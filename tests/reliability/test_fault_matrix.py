@@ -655,3 +655,49 @@ def test_board_clock_jumps(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
     assert not h.service.failsafes.counts[Failsafe.ATTITUDE]
     assert _all_valid(h) and pushing(h)
     assert got and max(abs(t - true) for t, true in got) <= 2e-6
+
+
+# ------------------------------------------------------------------ surface pressure
+
+def _arm(h: Harness, mode: VehicleMode) -> object:
+    fut = h.service.request_arm(mode)
+    h.step()
+    return fut.result(timeout=1.0)
+
+
+def test_arming_without_surface_pressure_is_refused_with_the_reason() -> None:
+    """No depth-controlling mode before the surface pressure is known: refused with the
+    reason until the capture at the surface succeeded (2 s), MANUAL meanwhile allowed."""
+    h = Harness(capture_surface_pressure=True)
+    try:
+        h.settle(0.5)
+        res = _arm(h, VehicleMode.DEPTH_HOLD)
+        assert not res.accepted  # type: ignore[attr-defined]
+        assert "surface pressure not known (being captured" in res.reason  # type: ignore[attr-defined]
+        assert any("arming refused: DEPTH_HOLD: surface pressure not known" in t
+                   for t in texts(h))  # an event: the STATUSTEXT  # fmt: skip
+        assert not _arm(h, VehicleMode.TRACK).accepted  # type: ignore[attr-defined]
+        until(h, lambda: h.service.surface_known, 2.0)
+        assert _arm(h, VehicleMode.DEPTH_HOLD).accepted  # type: ignore[attr-defined]
+    finally:
+        h.close()
+
+
+def test_no_capture_at_depth_and_no_silent_fallback() -> None:
+    h = Harness(capture_surface_pressure=True)
+    try:
+        h.truth.depth_m = 1.0  # started at 1 m: 111 kPa is no surface pressure
+        h.settle(4.5)
+        assert not h.service.surface_known
+        res = _arm(h, VehicleMode.DEPTH_HOLD)
+        assert not res.accepted and "not plausible" in res.reason  # type: ignore[attr-defined]
+        assert _arm(h, VehicleMode.MANUAL).accepted  # type: ignore[attr-defined]
+        h.service.request_disarm()
+        h.truth.depth_m = 0.0
+        h.settle(3.0)  # back at the surface, but it has been armed: no capture now
+        assert not h.service.surface_known
+        res = _arm(h, VehicleMode.DEPTH_HOLD)
+        assert not res.accepted  # type: ignore[attr-defined]
+        assert "not captured before the first arming" in res.reason  # type: ignore[attr-defined]
+    finally:
+        h.close()
