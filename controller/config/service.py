@@ -11,6 +11,9 @@ from controller.config.loader import ConfigValueError, bounded
 
 Vec6 = tuple[float, ...]
 
+#: The stall timeout is at least this many control periods (a late cycle is no stall).
+STALL_PERIODS = 3
+
 @dataclass(frozen=True)
 class ServiceConfig:
     """The fixed-rate loop (docs/service.md)."""
@@ -21,6 +24,19 @@ class ServiceConfig:
     stall_timeout_s: float = bounded(0.1, gt=0.0, le=5.0)
     status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s
     capture_surface_pressure: bool = True  # average pressure over the first cycles as P_surface
+
+    def __post_init__(self) -> None:
+        # the watchdog looks every stall_timeout/4 for a completed cycle: a timeout of a few
+        # periods fires on one late cycle (--rate 10 with 0.1 s sent disarmed frames among
+        # armed ones)
+        need = STALL_PERIODS / self.rate_hz
+        if self.stall_timeout_s < need:
+            raise ConfigValueError(
+                "stall_timeout_s",
+                f"{self.stall_timeout_s:g} s is shorter than {STALL_PERIODS} control periods at "
+                f"service.rate_hz = {self.rate_hz:g} Hz ({need:g} s): one late cycle would "
+                "count as a stalled loop",
+            )
 
 
 @dataclass(frozen=True)

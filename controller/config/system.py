@@ -19,7 +19,7 @@ from controller.config.control import AllocationConfig, ControllerConfig
 from controller.config.estimation import EstimatorConfig
 from controller.config.gcs import MavlinkConfig
 from controller.config.guidance import SetpointConfig
-from controller.config.loader import ConfigError, load_toml, parse_config
+from controller.config.loader import ConfigError, ConfigValueError, load_toml, parse_config
 from controller.config.service import (
     CanConfig,
     FailsafeConfig,
@@ -29,6 +29,7 @@ from controller.config.service import (
     ServiceConfig,
 )
 from controller.config.vehicle import VehicleConfig
+from firmware_iface.thruster_protocol import DRIVER_RATING_RPS, STATUS_PERIOD_S
 
 #: The shipped configuration folder (``config/`` of the repository, ``rov_config`` installed).
 CONFIG_DIR = shipped()
@@ -50,6 +51,64 @@ class SystemConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     setpoint: SetpointConfig = field(default_factory=SetpointConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+
+    def __post_init__(self) -> None:
+        _cross_check(self)
+
+
+#: Nominal stream rates (Hz) of the board's two profiles (docs/protocol.md §1.7): 921 600 Bd,
+#: and the reduced one below it. Position fixes come at most at 10 Hz in both.
+STREAM_RATES_HZ: dict[str, dict[str, float]] = {
+    "nominal": {"pressure": 50.0, "attitude": 100.0, "heading": 50.0, "accel": 100.0,
+                "rates": 100.0, "position": 10.0},
+    "reduced": {"pressure": 50.0, "attitude": 50.0, "heading": 50.0, "accel": 50.0,
+                "rates": 50.0, "position": 10.0},
+}  # fmt: skip
+NOMINAL_BAUD = 921_600
+#: A stream is stale after at least this many nominal periods (docs/protocol.md §1.7).
+STALE_PERIODS = 5
+#: A driver is lost after at least this many status periods, plus one control period.
+DRIVER_LOST_PERIODS = 3
+
+
+def _cross_check(c: SystemConfig) -> None:
+    """Values of different tables that contradict each other: rejected, both keys named."""
+    profile = "nominal" if c.serial.baudrate >= NOMINAL_BAUD else "reduced"
+    for stream, rate in STREAM_RATES_HZ[profile].items():
+        key = f"{stream}_timeout_s"
+        timeout = getattr(c.estimator, key)
+        need = STALE_PERIODS / rate
+        if timeout < need - 1e-12:
+            raise ConfigValueError(
+                f"estimator.{key}",
+                f"{timeout:g} s is shorter than {STALE_PERIODS} periods of the {stream} stream "
+                f"at {rate:g} Hz ({need:g} s), its rate at serial.baudrate = "
+                f"{c.serial.baudrate} Bd (docs/protocol.md §1.7): one late frame would make "
+                "it stale",
+            )
+    need = DRIVER_LOST_PERIODS * STATUS_PERIOD_S + 1.0 / c.service.rate_hz
+    if c.failsafe.driver_timeout_s < need - 1e-12:
+        raise ConfigValueError(
+            "failsafe.driver_timeout_s",
+            f"{c.failsafe.driver_timeout_s:g} s is shorter than {DRIVER_LOST_PERIODS} driver "
+            f"status periods ({STATUS_PERIOD_S:g} s) plus one control period at "
+            f"service.rate_hz = {c.service.rate_hz:g} Hz ({need:g} s)",
+        )
+    if c.failsafe.driver_speed_fault_after_s < STATUS_PERIOD_S:
+        raise ConfigValueError(
+            "failsafe.driver_speed_fault_after_s",
+            f"must be at least one driver status period ({STATUS_PERIOD_S:g} s): a speed "
+            "fault needs two status frames",
+        )
+    for i, t in enumerate(c.vehicle.thrusters):
+        for n, key in ((t.max_speed_rps, "force_max_N"), (-t.min_speed_rps, "force_min_N")):
+            if n > DRIVER_RATING_RPS + 1e-9:
+                raise ConfigValueError(
+                    f"vehicle.thrusters[{i}].{key}",
+                    f"needs {n:.1f} rev/s with its C_T, beyond the drivers' rating of "
+                    f"{DRIVER_RATING_RPS:g} rev/s (docs/protocol.md §2.3): the driver would "
+                    "clamp it and the allocation would count on thrust that never comes",
+                )
 
 
 def load_system_config(

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -71,6 +72,7 @@ from controller.supervision.modes import (
 )
 from firmware_iface.can_link import CanLink, SendResult
 from firmware_iface.serial_link import SerialLink
+from firmware_iface.thruster_protocol import HEARTBEAT_PERIOD_S as HEARTBEAT_PERIOD
 from firmware_iface.thruster_protocol import DriverStatus, TopsideState
 
 log = logging.getLogger("rov.service")
@@ -81,8 +83,15 @@ T = TypeVar("T")
 BOARD_LINK_TIMEOUT_S = 0.5
 #: A closed port is reopened at most this often.
 REOPEN_PERIOD_S = 1.0
-#: TOPSIDE_HEARTBEAT period (docs/protocol.md §2.2).
-HEARTBEAT_PERIOD_S = 0.1
+#: TOPSIDE_HEARTBEAT period (docs/protocol.md §2.2), on its own deadlines t0 + k·period.
+HEARTBEAT_PERIOD_S = HEARTBEAT_PERIOD
+#: The loop sleeps until this long before a heartbeat deadline and spins the rest (s).
+HEARTBEAT_SPIN_S = 0.0015
+#: A heartbeat deadline this close ahead counts as reached (float sums of cycle periods), s.
+_HB_EPS_S = 1e-6
+#: The interpreter's thread switch interval while the loop runs (s; CPython's default 5 ms
+#: let another thread hold the loop off between THR_CMD_A and THR_CMD_B for that long).
+GIL_SWITCH_INTERVAL_S = 0.0005
 #: Consecutive failed command sends before the CAN_SEND failsafe is raised.
 CAN_FAIL_LIMIT = 3
 #: Commands waiting for the loop at most (a stalled loop must not grow a queue).
@@ -215,7 +224,8 @@ class ControlService:
         self._available = np.ones(len(node_ids), dtype=bool)
         self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
         self.commands_refused = 0
-        self._last_heartbeat = -math.inf
+        self._next_heartbeat = -math.inf  # the heartbeat's next deadline (s)
+        self.heartbeats_late = 0  # heartbeat deadlines passed by more than 1 ms
         self._send_failures = 0
         self._cycle_dt = 0.0
         self._last_cycle_t = -math.inf
@@ -635,13 +645,42 @@ class ControlService:
                 return
             res = self.can.send_command(sent, arm)
             self.armed_on_bus = bool(arm.any()) and res is SendResult.OK
-            if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
-                self._last_heartbeat = now
-                state = TopsideState.ACTIVE if armed else TopsideState.STANDBY
-                self.can.send_heartbeat(state)
+        if now >= self._next_heartbeat - _HB_EPS_S:  # (run() sends it on time when it can)
+            self._heartbeat(now)
         ok = res is SendResult.OK
         self.drivers.after_send(now, self._cycle_dt, sent, arm, ok)
         self._send_failures = 0 if ok else self._send_failures + 1
+
+    def _wait_heartbeat_deadline(self) -> None:
+        """Sleep until :data:`HEARTBEAT_SPIN_S` before the heartbeat's deadline, then spin to
+        it: a wake-up on a loaded machine is often a millisecond or more late, the ± 1 ms of
+        the deadline is not (10 spins of at most 1.5 ms a second: < 1.5 % of a core)."""
+        t = self._next_heartbeat
+        clock = self.clock
+        if not isinstance(clock, MonotonicClock):  # a simulated clock: no spinning on it
+            clock.sleep_until(t)
+            return
+        clock.sleep_until(t - HEARTBEAT_SPIN_S)
+        while clock.now() < t:
+            pass
+
+    def _heartbeat(self, now: float) -> None:
+        """TOPSIDE_HEARTBEAT (ACTIVE while armed: the drivers run only under it), and its next
+        deadline on its own grid t0 + k·100 ms, skipping any already passed."""
+        nxt = self._next_heartbeat
+        if math.isinf(nxt):
+            nxt = now
+        elif now - nxt > 0.001:
+            self.heartbeats_late += 1
+        state = TopsideState.ACTIVE if self.modes.armed else TopsideState.STANDBY
+        with self._send_lock:
+            if self._stop.is_set():
+                return
+            self.can.send_heartbeat(state)
+        nxt += HEARTBEAT_PERIOD_S
+        while nxt <= now + _HB_EPS_S:
+            nxt += HEARTBEAT_PERIOD_S
+        self._next_heartbeat = nxt
 
     def _record(self, now: float, status: CycleStatus, lateness_us: float) -> None:
         if self.recorder is None:
@@ -764,6 +803,8 @@ class ControlService:
         """Run cycles at ``rate_hz`` until ``stop`` is set or ``duration_s`` elapsed."""
         stop = stop or threading.Event()
         set_timer_slack_ns(1)  # per thread: the loop's own, whichever thread runs it
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.warm_up()
         self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
@@ -772,6 +813,10 @@ class ControlService:
         self.notifier.ready(f"running at {self.rate_hz:g} Hz")
         try:
             while not stop.is_set():
+                # the heartbeat on its own deadlines, those due up to this cycle's first
+                while self._next_heartbeat <= sched.deadline + _HB_EPS_S and not stop.is_set():
+                    self._wait_heartbeat_deadline()
+                    self._heartbeat(self.clock.now())
                 deadline, woke = sched.wait()
                 if woke >= t_end:
                     break
@@ -782,6 +827,7 @@ class ControlService:
                     self._log_status()
         finally:
             self.shutdown()
+            sys.setswitchinterval(switch)
 
     def _log_status(self) -> None:
         f = self.stats.snapshot()

@@ -79,3 +79,11 @@ def test_bad_command_line_values_exit_cleanly(module: str, args: list[str], code
     assert "Traceback" not in r.stderr + r.stdout, r.stderr
     assert r.returncode == code, (r.returncode, r.stderr)
     assert r.stderr.strip(), "no message for the user"
+
+
+def test_a_rate_that_contradicts_the_stall_timeout_is_refused_naming_both_keys() -> None:
+    """issue #12: ``--rate 10`` with the default 0.1 s stall timeout gave false loop_stall
+    events (disarmed frames among armed ones); now it is a configuration error."""
+    r = run("controller.cli", "check-config", "--rate", "10")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "service.stall_timeout_s" in r.stderr and "service.rate_hz = 10 Hz" in r.stderr
