@@ -19,6 +19,7 @@ after sending neutral commands.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import sys
@@ -143,6 +144,15 @@ _LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
 _REPORTED = (Failsafe.GCS_LINK,)
 _Z_ONLY = (False, False, True, False, False, False)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
+#: What each action does, appended to the event of a failsafe raised while armed.
+_ACTION_TEXT = {
+    FailsafeAction.WARN: "",
+    FailsafeAction.NEUTRAL: "every thruster at zero, still armed",
+    FailsafeAction.ASCEND: "heave pushes up, no diving",
+    FailsafeAction.HOLD: "depth hold",
+    FailsafeAction.SURFACE: "surfacing",
+    FailsafeAction.DISARM: "disarming",
+}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
 
 
@@ -198,6 +208,7 @@ class ControlService:
         self.pipeline = ControlPipeline(cfg)
         self.modes = ModeManager(degrade_on_sensor_loss=False, disarm_on_failsafe=False)
         self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
+        self.failsafes.action_text = self._action_text
         node_ids = tuple(t.node_id for t in cfg.vehicle.thrusters)
         fcfg = cfg.failsafe
         self.drivers = DriverMonitor(
@@ -510,7 +521,10 @@ class ControlService:
         self._maybe_capture_surface(now)
         self._evaluate_failsafes(now)
         if self.modes.armed:
-            self.modes.update(now, self._checks(now, False))
+            checks = self._checks(now, False)
+            if self._neutral_now(self.modes.mode):  # every thruster at zero: nothing controlled
+                checks = dataclasses.replace(checks, neutral=True)
+            self.modes.update(now, checks)
         raised = self.failsafes.take_raised()
         if raised and self.modes.armed:
             self._failsafe_actions(now, raised)
@@ -521,13 +535,11 @@ class ControlService:
             self.eta_d[:] = est.eta
             self.eta_d_dot[:] = 0.0
             self.eta_d_ddot[:] = 0.0
-        neutral_all = ascend = False
+        neutral_all = self._neutral_now(mode)
+        ascend = False
         if self.failsafes.active:
             for f in self.failsafes.active:
-                action = action_in(f, mode, self._actions)
-                if action is FailsafeAction.NEUTRAL:
-                    neutral_all = True
-                elif action is FailsafeAction.ASCEND:
+                if action_in(f, mode, self._actions) is FailsafeAction.ASCEND:
                     ascend = True
         neutral_dof = ~est.valid
         pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
@@ -562,6 +574,19 @@ class ControlService:
         self.notifier.watchdog(now)
         self._last_done_mono = time.monotonic()
         return status
+
+    def _neutral_now(self, mode: VehicleMode) -> bool:
+        """An active failsafe holds every thruster at zero in ``mode``."""
+        for f in self.failsafes.active:
+            if action_in(f, mode, self._actions) is FailsafeAction.NEUTRAL:
+                return True
+        return False
+
+    def _action_text(self, fs: Failsafe) -> str:
+        """What ``fs`` does now, for its event (built only when it is raised)."""
+        if not self.modes.armed:
+            return ""
+        return _ACTION_TEXT[action_in(fs, self.modes.mode, self._actions)]
 
     def _failsafe_actions(self, now: float, raised: list[Failsafe]) -> None:
         """The mode changes the newly raised failsafes ask for (armed only): HOLD enters

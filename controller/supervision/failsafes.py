@@ -136,6 +136,8 @@ class FailsafeMonitor:
         self.counts: dict[Failsafe, int] = dict.fromkeys(Failsafe, 0)
         #: lasting failsafes raised since the service last took them (:meth:`take_raised`)
         self._raised: list[Failsafe] = []
+        #: what a failsafe does now ("" for nothing), appended to the text it is raised with
+        self.action_text: Callable[[Failsafe], str] | None = None
 
     def observe(
         self, t: float, fs: Failsafe, triggered: bool, detail: str | Callable[[], str] = ""
@@ -155,8 +157,7 @@ class FailsafeMonitor:
                 self.detail[fs] = detail
                 self.counts[fs] += 1
                 self._raised.append(fs)
-                self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}" if detail else
-                           f"FAILSAFE {fs.value}")  # fmt: skip
+                self._emit(t, fs, True, self._text(fs, detail))
             return
         if fs not in self.active:
             return
@@ -173,7 +174,13 @@ class FailsafeMonitor:
         if fs not in self.active:
             return
         self.detail[fs] = detail
-        self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}")
+        self._emit(t, fs, True, self._text(fs, detail))
+
+    def _text(self, fs: Failsafe, detail: str) -> str:
+        what = self.action_text(fs) if self.action_text is not None else ""
+        if what:
+            detail = f"{detail} → {what}" if detail else what
+        return f"FAILSAFE {fs.value}: {detail}" if detail else f"FAILSAFE {fs.value}"
 
     def take_raised(self) -> list[Failsafe]:
         """The lasting failsafes raised since the last call (their actions are due)."""

@@ -193,6 +193,8 @@ class PreArmChecks:
         surface_known: the surface pressure is known (captured at the surface, or set in
             the config): depth-controlling modes need it (``ModeSpec.controls_depth``).
         surface_reason: why it is not, for the messages.
+        neutral: a failsafe holds every thruster at zero: no DOF is controlled, whatever
+            its estimate (the texts say so).
     """
 
     valid: tuple[bool, ...]
@@ -201,6 +203,7 @@ class PreArmChecks:
     failsafe_reason: str = ""
     surface_known: bool = True
     surface_reason: str = ""
+    neutral: bool = False
 
     def __post_init__(self) -> None:
         if len(self.valid) != 6:
@@ -309,6 +312,7 @@ class ModeManager:
         self._mode = VehicleMode.DISARMED
         self._events: deque[ModeEvent] = deque(maxlen=max_events)
         self._uncontrolled: tuple[bool, ...] = (False,) * 6
+        self._neutral = False
 
     @property
     def mode(self) -> VehicleMode:
@@ -470,11 +474,18 @@ class ModeManager:
             if not any(v) and self.degrade_on_sensor_loss:
                 text = f"{self._mode.name} lost (no valid DOF): MANUAL"
                 return [self._degrade(t, Severity.WARNING, VehicleMode.MANUAL, text)]
-            unc = tuple(not x for x in v)
-            if unc != self._uncontrolled:
+            unc = _ALL if checks.neutral else tuple(not x for x in v)
+            if unc != self._uncontrolled or checks.neutral != self._neutral:
                 self._uncontrolled = unc
+                self._neutral = checks.neutral
                 name = self._mode.name
-                text = f"{name} uncontrolled: {_names(unc)}" if any(unc) else f"{name}: all DOF"
+                if checks.neutral:
+                    text = (f"{name} uncontrolled: every DOF (a failsafe holds every thruster "
+                            "at zero)")  # fmt: skip
+                elif any(unc):
+                    text = f"{name} uncontrolled: {_names(unc)}"
+                else:
+                    text = f"{name}: all DOF"
                 kind, sev = EventKind.UNCONTROLLED, Severity.NOTICE
                 return [self._event(t, kind, sev, self._mode, text)]
         return []

@@ -138,3 +138,25 @@ def test_a_refused_failsafe_mode_change_disarms(made: list[Harness]) -> None:
     assert h.service.failsafes.is_active(Failsafe.POSITION)
     assert not h.service.modes.armed
     assert any("failsafe mode refused" in e.text for e in h.service.event_log)
+
+
+def test_failsafe_and_mode_texts_say_what_is_true(made: list[Harness]) -> None:
+    """issue #12: "x, y, z uncontrolled" was reported while every thruster was at zero."""
+    h = _harness()
+    made.append(h)
+    h.truth.send["position"] = False  # no position source: x, y never valid
+    h.settle(1.2)
+    h.arm("track")
+    h.settle(0.2)
+    h.truth.send["pressure"] = False
+    h.settle(0.5)
+    speeds, armed = h.last_speeds()
+    assert armed and (speeds == 0.0).all()
+    texts = [e.text for e in h.service.event_log]
+    assert any(t.startswith("FAILSAFE depth: pressure stale → every thruster at zero, still armed")
+               for t in texts), texts  # fmt: skip
+    assert "TRACK uncontrolled: every DOF (a failsafe holds every thruster at zero)" in texts
+    assert not any(t == "TRACK uncontrolled: x, y, z" for t in texts)
+    h.truth.send["pressure"] = True
+    h.settle(1.0)
+    assert [e.text for e in h.service.event_log][-1].startswith("TRACK uncontrolled: x, y")
