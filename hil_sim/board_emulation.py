@@ -15,8 +15,11 @@ white noise, a constant bias, the wire's quantisation (the encoder's LSB) and a 
 * position fix (optional, a DVL/USBL): x, y (m) in NED.
 
 Faults are injected per stream: ``stopped`` (nothing sent), ``frozen`` (the last value
-sent again); garbage bytes can be written between frames. Randomness comes from the
-seed only. Time is passed in.
+sent again); garbage bytes can be written between frames; the whole board can lose power
+(``powered``: when it returns, it resets as docs/protocol.md §1.3 says: seq 0, its clock
+from 0, a ``0x00`` first) and its clock can jump (``clock_jump_s``). The heading is sent as
+the compass measures it, from magnetic north (``magnetic_declination_rad``). Randomness
+comes from the seed only. Time is passed in.
 """
 
 from __future__ import annotations
@@ -86,6 +89,8 @@ class BoardConfig:
                                                                   latency_s=0.1))
     status_rate_hz: float = bounded(1.0, gt=0.0, le=10.0)
     supply_V: float = bounded(24.0, gt=0.0)  # fmt: skip
+    # the site's declination (east positive, rad): the compass reads ψ − declination
+    magnetic_declination_rad: float = bounded(0.0, ge=-math.pi, le=math.pi)
 
 
 class BoardEmulation:
@@ -112,6 +117,11 @@ class BoardEmulation:
         self._start = math.nan
         self._enabled = tuple(s for s in STREAMS if self.models[s].enabled)
         self._next_due = -math.inf  # nothing is due before this time (s): step returns at once
+        self.powered = True  # False: a brown-out (nothing sent; a reset when it returns)
+        self._was_off = False
+        self.clock_origin_s = 0.0  # simulated time at which the board's clock read 0 (s)
+        self.clock_jump_s = 0.0  # the board's clock reads this much ahead (s)
+        self.resets = 0
 
     def _noise(self, model: StreamModel, n: int) -> FloatArray:
         if model.noise_std <= 0.0:
@@ -132,7 +142,8 @@ class BoardEmulation:
             pitch = min(max(float(eta[4]) + n[1], -math.pi / 2), math.pi / 2)
             return Attitude(roll, pitch)
         if stream == "heading":
-            return Heading((float(eta[5]) + self._noise(m, 1)[0]) % (2.0 * math.pi))
+            psi_m = float(eta[5]) - self.cfg.magnetic_declination_rad + self._noise(m, 1)[0]
+            return Heading(psi_m % (2.0 * math.pi))
         if stream == "accel":
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
             v, w = nu[:3], nu[3:]
@@ -147,12 +158,25 @@ class BoardEmulation:
                            max(m.noise_std, 0.01), PositionSource.USBL, 90)  # fmt: skip
 
     def _enqueue(self, t_send: float, msg: BoardMessage, t_sample: float) -> None:
-        us = round(t_sample * 1e6) & 0xFFFFFFFF
+        us = round((t_sample - self.clock_origin_s + self.clock_jump_s) * 1e6) & 0xFFFFFFFF
         heapq.heappush(self._queue, (t_send, self._order, msg, us))
         self._order += 1
 
     def step(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> int:
         """Take the samples due at ``t`` (s) and write every frame due; returns bytes written."""
+        if not self.powered:
+            if not self._was_off:
+                self._was_off = True
+                self._queue.clear()  # the TX queue and the samples in flight are lost
+            return 0
+        if self._was_off:  # power back: a reset
+            self._was_off = False
+            self.resets += 1
+            self.seq = 0
+            self.clock_origin_s = t
+            self._start = math.nan
+            self._next_due = -math.inf
+            self.sink(b"\x00")  # the first frame cleanly delimited
         if t < self._next_due:
             return 0
         if math.isnan(self._start):
@@ -179,8 +203,9 @@ class BoardEmulation:
             self.sent[s] += 1
         if t >= self.next_status:
             self.next_status += 1.0 / self.cfg.status_rate_hz
-            st = BoardStatus(1, 0, 0, 1, self.cfg.supply_V, BoardFlag.NONE, 0, 0, 0, 0, 0, 0,
-                             int(t - self._start))  # fmt: skip
+            flags = BoardFlag.BROWNOUT if self.resets else BoardFlag.NONE
+            st = BoardStatus(1, 0, 0, 1, self.cfg.supply_V, flags, 0, 0, 0, 0, 0,
+                             min(self.resets, 0xFFFF), int(t - self._start))  # fmt: skip
             self._enqueue(t, st, t)
             self.sent["status"] += 1
         out = bytearray()

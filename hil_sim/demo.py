@@ -26,6 +26,7 @@ import termios
 import threading
 import time
 import tty
+from concurrent.futures import Future
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -43,9 +44,10 @@ from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import FixedRateScheduler, MonotonicClock
 from controller.service.records import CanTrafficLog, RunRecorder
 from controller.supervision.failsafes import FailsafeEvent
-from controller.supervision.modes import ModeEvent, VehicleMode
+from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
+from firmware_iface.thruster_protocol import DriverState
 from hil_sim.scenario import (
     HilConfig,
     ScenarioConfig,
@@ -57,6 +59,8 @@ from hil_sim.simulator import FaultyBus, HilSimulator
 log = logging.getLogger("rov.hil.demo")
 FloatArray = NDArray[np.float64]
 _ids = itertools.count()
+#: A refused arm request is asked again this much later (s), as a pilot would.
+ARM_RETRY_S = 1.0
 
 
 class SimClock:
@@ -175,7 +179,7 @@ class HilRun:
         self.svc_trace = Trace.empty(cap, {"eta_d": 6, "eta": 6, "valid": 6, "closed": 6,
                                            "s": 6, "g_hat": 6, "sigma": 6, "speed": 8,
                                            "lateness": 1, "armed": 1})  # fmt: skip
-        self.truth = Trace.empty(cap, {"eta": 6, "thrust": 8, "rotor": 8})
+        self.truth = Trace.empty(cap, {"eta": 6, "thrust": 8, "rotor": 8, "drv_armed": 1})
         self.events: list[FailsafeEvent | ModeEvent] = []
         # telemetry to a ground station on this machine (real time only: a GCS cannot make
         # sense of a lockstep clock running many times faster than the wall)
@@ -187,7 +191,11 @@ class HilRun:
             self.bridge.start()
         self.service.cycle_hooks.append(self._on_cycle)
         self.service.event_hooks.append(self.events.append)
-        self.armed_at = math.nan
+        self.armed_at = math.nan  # when the service accepted the arm (s, simulated)
+        self._arm_future: Future[CommandResult] | None = None
+        self._arm_t = math.nan
+        self._next_arm_t = scenario.mission.arm_at_s
+        self.arm_refusals: list[str] = []
 
     # ------------------------------------------------------------------ wiring
 
@@ -220,15 +228,33 @@ class HilRun:
 
     def _record_truth(self) -> None:
         s = self.sim
-        self.truth.add(s.t, eta=s.x[:6], thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps)
+        armed = sum(1 for g in s.drivers.gates.values() if g.state is DriverState.ARMED)
+        self.truth.add(s.t, eta=s.x[:6], thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps,
+                       drv_armed=armed)  # fmt: skip
+
+    def _arm_step(self, t_sim: float) -> None:
+        """Arm at the mission's time; a refused request is asked again after ARM_RETRY_S."""
+        fut = self._arm_future
+        if fut is not None:
+            if not fut.done():
+                return
+            self._arm_future = None
+            res = fut.result()
+            if res.accepted:
+                self.armed_at = self._arm_t
+                return
+            self.arm_refusals.append(res.reason)
+            self._next_arm_t = t_sim + ARM_RETRY_S
+        if math.isnan(self.armed_at) and t_sim >= self._next_arm_t:
+            self._arm(t_sim)
 
     def _arm(self, t_sim: float) -> None:
         mode = VehicleMode(self.sc.mission.mode.value)
-        self.service.request_arm(mode)
+        self._arm_future = self.service.request_arm(mode)
+        self._arm_t = t_sim
         ref = make_reference(self.sc.mission, self._svc_time(t_sim))
         if ref is not None and mode is VehicleMode.TRACK:
             self.service.set_reference(ref)
-        self.armed_at = t_sim
 
     def _svc_time(self, t_sim: float) -> float:
         return t_sim if self.lockstep else t_sim + self._t0_wall
@@ -275,8 +301,7 @@ class HilRun:
                 while self._pending() < written and time.monotonic() - t0 < 0.2:
                     time.sleep(0.00005)
             self.clock.t = self.sim.t
-            if math.isnan(self.armed_at) and self.sim.t >= self.sc.mission.arm_at_s:
-                self._arm(self.sim.t)
+            self._arm_step(self.sim.t)
             deadline, woke = sched.wait()
             svc.cycle(0.0)
             sched.done(deadline, woke)
@@ -324,8 +349,7 @@ class HilRun:
         try:
             while th_svc.is_alive():
                 t = time.monotonic() - self._t0_wall
-                if math.isnan(self.armed_at) and t >= self.sc.mission.arm_at_s:
-                    self._arm(t)
+                self._arm_step(t)
                 if self.progress and t - t_report >= max(1.0, self.duration / 10):
                     t_report = t
                     self._report(t)

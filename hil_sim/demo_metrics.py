@@ -42,6 +42,35 @@ def tracking_errors(run: HilRun) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t[sel], err[sel], st.view("closed")[sel] > 0.5
 
 
+def _first_at_or_after(t: np.ndarray, ok: np.ndarray, t0: float) -> float:
+    """The first time ≥ ``t0`` at which ``ok`` holds, or NaN."""
+    sel = (t >= t0) & ok
+    return float(t[sel][0]) if sel.any() else math.nan
+
+
+def supervision_figures(run: HilRun) -> dict[str, Any]:
+    """issue #12's figures: when every driver was ARMED after the service armed, and how
+    long after each fault's end every DOF was valid and every driver ARMED again (s)."""
+    tr, st = run.truth, run.svc_trace
+    n = len(run.sim.drivers.nodes)
+    all_armed = tr.view("drv_armed")[:, 0] >= n
+    out: dict[str, Any] = {"drivers_all_armed_after_arm_s": math.nan, "recovery": []}
+    if math.isfinite(run.armed_at) and tr.n:
+        t = _first_at_or_after(tr.times, all_armed, run.armed_at)
+        out["drivers_all_armed_after_arm_s"] = round(t - run.armed_at, 4)
+    if st.n == 0 or tr.n == 0:
+        return out
+    valid = st.view("valid").min(axis=1) > 0.5
+    armed_at_svc = np.interp(st.times, tr.times, all_armed.astype(float)) > 0.5
+    for f in run.sc.faults:
+        if f.end_s >= run.duration:
+            continue
+        t = _first_at_or_after(st.times, valid & armed_at_svc, f.end_s)
+        out["recovery"].append({"fault": f.kind.value, "end_s": f.end_s,
+                                "recovered_after_s": round(t - f.end_s, 4)})  # fmt: skip
+    return out
+
+
 def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
     _t, err, closed = tracking_errors(run)
     dof: dict[str, dict[str, Any]] = {}
@@ -91,6 +120,10 @@ def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
         "driver_commands_seen": run.sim.drivers.commands_seen,
         "run_record_rows": run.recorder.rows_written,
         "run_record_dropped": run.recorder.dropped_rows,
+        "arm_refusals": list(run.arm_refusals),
+        "board_clock": {"resyncs": run.service.board_input.clock.resyncs,
+                        "dropped": run.service.board_input.clock.dropped},
+        **supervision_figures(run),
     }
 
 

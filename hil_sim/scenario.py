@@ -31,6 +31,11 @@ class FaultKind(enum.Enum):
     CAN_SEND_ERRORS = "can_send_errors"  # the service's CAN sends fail
     CURRENT_STEP = "current_step"  # the current changes by ``current_ned_mps``
     BUOYANCY_CHANGE = "buoyancy_change"  # net buoyancy changes by ``buoyancy_N`` (+ = floats up)
+    DRIVER_REBOOT = "driver_reboot"  # the driver loses power; at end_s it resets (BOOT)
+    BOARD_RESET = "board_reset"  # the board loses power; at end_s: seq 0, its clock from 0
+    BOARD_TIME_JUMP = "board_time_jump"  # the board's clock reads ``jump_s`` ahead meanwhile
+    FOREIGN_COMMANDER = "foreign_commander"  # a second topside arms every driver at speed_rps
+    STATUS_SPOOF = "status_spoof"  # the driver is silent, another node replays its status
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,8 @@ class FaultSpec:
     bytes_per_s: float = bounded(0.0, ge=0.0)  # for SERIAL_GARBAGE
     current_ned_mps: tuple[float, ...] = bounded((0.0, 0.0, 0.0), length=3)  # CURRENT_STEP
     buoyancy_N: float = 0.0  # BUOYANCY_CHANGE
+    jump_s: float = 600.0  # BOARD_TIME_JUMP, s (negative: back)
+    speed_rps: float = bounded(20.0, ge=-50.0, le=50.0)  # FOREIGN_COMMANDER, rev/s
 
     def __post_init__(self) -> None:
         if self.end_s <= self.start_s:
@@ -50,7 +57,8 @@ class FaultSpec:
         sensor = self.kind in (FaultKind.SENSOR_STOP, FaultKind.SENSOR_FREEZE)
         if sensor and self.stream not in STREAMS:
             raise ConfigValueError("stream", f"must be one of {list(STREAMS)}")
-        per_node = (FaultKind.THRUSTER_FAIL, FaultKind.DRIVER_SILENT, FaultKind.DRIVER_FAULT)
+        per_node = (FaultKind.THRUSTER_FAIL, FaultKind.DRIVER_SILENT, FaultKind.DRIVER_FAULT,
+                    FaultKind.DRIVER_REBOOT, FaultKind.STATUS_SPOOF)  # fmt: skip
         if self.kind in per_node and not 1 <= self.node <= 8:
             raise ConfigValueError("node", "must be a thruster node id 1..8")
         if self.kind is FaultKind.SERIAL_GARBAGE and self.bytes_per_s <= 0.0:
@@ -70,6 +78,12 @@ class ExpectConfig:
     settle_s: float = bounded(5.0, ge=0.0)  # s after arming before errors count
     failsafes: tuple[str, ...] = ()  # failsafe names that must fire
     failsafe_deadline_s: float = bounded(1.0, gt=0.0)  # after the fault's start_s
+    forbid_failsafes: tuple[str, ...] = ()  # failsafe names that must not fire
+    events: tuple[str, ...] = ()  # texts some event (failsafe, mode, refusal) must contain
+    # every driver ARMED within this long after the service armed (s; inf: unchecked)
+    drivers_armed_within_s: float = bounded(math.inf, gt=0.0)
+    # after each fault's end_s: every DOF valid and every driver ARMED within (s)
+    recover_within_s: float = bounded(math.inf, gt=0.0)
 
 
 @dataclass(frozen=True)

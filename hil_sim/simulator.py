@@ -21,7 +21,7 @@ from controller.kinematics import rzyx, thruster_matrix
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
-from hil_sim.driver_emulation import DriverEmulation
+from hil_sim.driver_emulation import DriverEmulation, RogueCommander
 from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
 from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig
 
@@ -85,6 +85,8 @@ class HilSimulator:
         )
         self.board = BoardEmulation(hil.board, board_sink, scenario.seed + 1)
         self.drivers = DriverEmulation(driver_bus, system.vehicle.thrusters)
+        self.driver_bus = driver_bus
+        self.rogue: RogueCommander | None = None  # a second topside, while FOREIGN_COMMANDER
         th = system.vehicle.thrusters
         self.B = thruster_matrix(np.array([t.position_m for t in th]),
                                  np.array([t.direction for t in th]))  # fmt: skip
@@ -118,6 +120,11 @@ class HilSimulator:
         frozen_now: set[str] = set()
         d.silent.clear()
         d.dead.clear()
+        d.powered_off.clear()
+        d.spoofed.clear()
+        board_on = True
+        b.clock_jump_s = 0.0
+        rogue_rps: float | None = None
         hw: dict[int, DriverFault] = {}
         self.buoyancy_extra_N = 0.0
         self.current_extra[:] = 0.0
@@ -145,6 +152,21 @@ class HilSimulator:
                 self.current_extra += np.array(f.current_ned_mps)
             elif k is FaultKind.BUOYANCY_CHANGE:
                 self.buoyancy_extra_N += f.buoyancy_N
+            elif k is FaultKind.DRIVER_REBOOT:
+                d.powered_off.add(f.node)
+            elif k is FaultKind.STATUS_SPOOF:
+                d.spoofed.add(f.node)
+            elif k is FaultKind.BOARD_RESET:
+                board_on = False
+            elif k is FaultKind.BOARD_TIME_JUMP:
+                b.clock_jump_s += f.jump_s
+            elif k is FaultKind.FOREIGN_COMMANDER:
+                rogue_rps = f.speed_rps
+        b.powered = board_on
+        if rogue_rps is None:
+            self.rogue = None
+        elif self.rogue is None:
+            self.rogue = RogueCommander(self.driver_bus, self.drivers, rogue_rps)
         for s in list(b.frozen):
             if s not in frozen_now:
                 del b.frozen[s]
@@ -169,6 +191,8 @@ class HilSimulator:
         t = self.t
         self._apply_faults(t, dt)
         thrust = self.drivers.step(t, dt)
+        if self.rogue is not None:
+            self.rogue.step(t)
         np.dot(self.B, thrust, out=self.tau)
         eta = self.x[:6]
         p = self.dist.sample(t, dt, eta[3:])

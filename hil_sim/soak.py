@@ -117,8 +117,7 @@ def soak(duration_s: float, out: Path, progress: Progress | None = None) -> dict
                 while run._pending() < written and time.monotonic() - t0 < 0.2:
                     time.sleep(0.00005)
             run.clock.t = sim.t
-            if math.isnan(run.armed_at) and sim.t >= sc.mission.arm_at_s:
-                run._arm(sim.t)
+            run._arm_step(sim.t)
             deadline, woke = sched.wait()
             svc.cycle(0.0)
             sched.done(deadline, woke)

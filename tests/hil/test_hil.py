@@ -124,3 +124,25 @@ def test_plots_are_written(runs: dict) -> None:
     for name in ("tracking.png", "thrusters.png", "controller.png", "lateness.png"):
         p = out / name
         assert p.read_bytes()[:4] == b"\x89PNG" and p.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_scenario_supervision_expectations(runs: dict, name: str) -> None:
+    """issue #12's targets as each scenario states them: events that must be reported (a
+    refusal with its reason …), failsafes that must not fire, every driver ARMED soon after
+    arming, every DOF valid and every driver ARMED soon after each fault ends."""
+    s, _ = runs[name]
+    ex = load_scenario(name).expect
+    texts = ([e["text"] for e in s["failsafe_events"]] + [e["text"] for e in s["mode_events"]]
+             + s["arm_refusals"])  # fmt: skip
+    for want in ex.events:
+        assert any(want in t for t in texts), (name, want, texts)
+    for fs in ex.forbid_failsafes:
+        assert not any(e["failsafe"] == fs and e["active"] for e in s["failsafe_events"]), (
+            name, fs)
+    if math.isfinite(ex.drivers_armed_within_s):
+        assert s["drivers_all_armed_after_arm_s"] <= ex.drivers_armed_within_s, s
+    if math.isfinite(ex.recover_within_s):
+        assert s["recovery"], name
+        for r in s["recovery"]:
+            assert r["recovered_after_s"] <= ex.recover_within_s, (name, r)
