@@ -13,7 +13,14 @@ from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import VehicleMode
 from hil_sim.harness import Harness
 from tests.reliability.doc_drivers import ARMED, BOOT, DocDrivers
-from tests.reliability.test_fault_matrix import CYCLE, active, assert_bus_clean, texts, until
+from tests.reliability.test_fault_matrix import (
+    CYCLE,
+    active,
+    assert_bus_clean,
+    figure,
+    texts,
+    until,
+)
 
 
 @pytest.fixture
@@ -38,6 +45,7 @@ def test_arm_request_in_the_first_cycles_against_the_document(h: Harness) -> Non
     assert _doc(h).states() == [BOOT] * 8
     took = until(h, lambda: _doc(h).states() == [ARMED] * 8, 1.0)
     assert took <= 1.0
+    figure("document drivers, arm in the first cycles: every driver ARMED", took, "after armed")
     until(h, lambda: h.service.drivers.all_armed(), 0.05 + 2 * CYCLE)
     assert not h.service.failsafes.counts[Failsafe.DRIVER]
     h.service.set_pilot((0.0, 0.0, 0.5, 0.0, 0.0, 0.0))
@@ -69,6 +77,8 @@ def test_driver_reboot_while_armed_against_the_document(h: Harness) -> None:
         return doc.states()[5] == ARMED and bool(h.last_arm()[5]) and h.last_speeds()[0][5] != 0
     took = until(h, back, 1.0)
     assert took <= 1.0, took
+    figure("document drivers, reboot: T6 ARMED and commanded again", took,
+           "after its power returned")  # fmt: skip
     assert any("T6 BOOT while armed (reset)" in t for t in texts(h))
     until(h, lambda: not active(h, Failsafe.DRIVER), 1.0)
 

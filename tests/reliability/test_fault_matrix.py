@@ -46,6 +46,11 @@ def assert_bus_clean(h: Harness) -> None:
                 assert c.speeds_rps[k] == 0.0, c
 
 
+def figure(what: str, took_s: float, when: str) -> None:
+    """A measured deadline, for docs/reliability.md (shown with ``pytest -s``)."""
+    print(f"\n[figure] {what}: {took_s:.3f} s {when}")
+
+
 def until(h: Harness, pred: Callable[[], object], limit_s: float) -> float:
     """Step until ``pred()``; the simulated time it took (s). Fails after ``limit_s``."""
     t0 = h.clock.t
@@ -456,6 +461,7 @@ def test_arm_request_in_the_first_cycles() -> None:
         assert h.drivers.states() == [DriverState.BOOT] * 8
         took = until(h, lambda: _all_armed(h), 1.0)
         assert took <= 1.0
+        figure("arm request in the first cycles: every driver ARMED", took, "after armed")
         # the service knows from their next status (50 ms) and allocates them
         until(h, lambda: h.service.drivers.all_armed(), 0.05 + 2 * CYCLE)
         h.step()
@@ -477,6 +483,7 @@ def test_driver_reboot_while_armed(h: Harness) -> None:
     h.drivers.faults.powered_off.add(6)
     took = until(h, lambda: active(h, Failsafe.DRIVER), 1.0)
     assert took <= 0.25 + 0.05 + CYCLE
+    figure("driver reboot: T6 named in the driver failsafe", took, "after its power went")
     assert any("FAILSAFE driver: T6 silent" in t for t in texts(h))
     h.step()
     speeds, _ = h.last_speeds()
@@ -495,6 +502,7 @@ def test_driver_reboot_while_armed(h: Harness) -> None:
 
     took = until(h, lambda: (back() or assert_others_armed(h, others)) and back(), 1.0)
     assert took <= 1.0, took
+    figure("driver reboot: T6 ARMED and commanded again", took, "after its power returned")
     assert any("T6 BOOT while armed (reset)" in t for t in texts(h))  # the restated failsafe
     until(h, lambda: not active(h, Failsafe.DRIVER), 1.0)
     assert h.drivers.resets[6] == 1
@@ -516,6 +524,7 @@ def test_foreign_commander_while_disarmed(h: Harness) -> None:
     h.rogue = RogueCommander(h.driver_bus, h.drivers, 20.0)
     took = until(h, lambda: active(h, Failsafe.FOREIGN_COMMANDER), 1.0)
     assert took <= 0.2, took
+    figure("foreign commander (disarmed): detected", took, "after its first frame")
     text = next(t for t in texts(h) if t.startswith("FAILSAFE foreign_commander"))
     assert "another commander on the bus" in text and "arming refused" in text
     assert any(getattr(e, "text", "") == text for e in events)  # → STATUSTEXT (bridge hook)
@@ -536,6 +545,7 @@ def test_foreign_commander_while_armed_disarms(h: Harness) -> None:
     h.rogue = RogueCommander(h.driver_bus, h.drivers, 20.0)
     took = until(h, lambda: not h.service.modes.armed, 1.0)
     assert took <= 0.2
+    figure("foreign commander (armed): disarmed", took, "after its first frame")
     assert active(h, Failsafe.FOREIGN_COMMANDER)
     h.rogue = None
     until(h, lambda: not active(h, Failsafe.FOREIGN_COMMANDER), 2.0)
@@ -548,6 +558,7 @@ def test_impersonated_status(h: Harness) -> None:
     h.drivers.faults.spoofed.add(6)
     took = until(h, lambda: bool(h.service.drivers.silent[5]), 1.0)
     assert took <= 0.5, took
+    figure("impersonated status: T6 counted silent", took, "after its real status stopped")
     assert active(h, Failsafe.DRIVER) and any("T6 silent" in t for t in texts(h))
     assert h.service.drivers.statuses_rejected > 0
     h.step()
@@ -569,6 +580,7 @@ def test_rotor_jammed_without_a_fault_bit_is_a_speed_fault(h: Harness) -> None:
     h.drivers.faults.jammed.add(6)
     took = until(h, lambda: active(h, Failsafe.DRIVER), 1.0)
     assert took <= 0.05 + 0.2 + 2 * CYCLE, took  # the next status, then 0.2 s of them
+    figure("jammed rotor: speed fault", took, "after the rotor stopped")
     assert any("FAILSAFE driver: T6 speed 0.0 rev/s" in t for t in texts(h))
     h.step()
     assert h.last_speeds()[0][5] == 0.0 and not h.last_arm()[5]
@@ -624,9 +636,11 @@ def test_board_reset(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
     d0, r0 = clock.dropped, clock.resyncs
     took = until(h, lambda: _all_valid(h), 1.5)
     assert took <= 1.0, took
+    figure("board reset: every stream valid", took, "after good frames returned")
     assert clock.resyncs == r0 + 1 and clock.dropped == d0 + 1
     took = until(h, lambda: not h.service.failsafes.any_active and pushing(h), 1.5)
     assert took <= 1.0, took  # control resumed (clear_after_s 0.5 s)
+    figure("board reset: control resumed, failsafes cleared", took, "later")
     assert got and max(abs(t - true) for t, true in got) <= 2e-6  # none mis-timed
 
 
