@@ -167,6 +167,14 @@ class DriverMonitor:
         self._foreign_node = 0
         self._spin_since = [math.inf] * n
         self._armed = False  # the service's state at the last update
+        # update()'s fast path: nothing changed since the last full pass, nobody in transit
+        self._dirty = True
+        self._transient = True  # some driver in SEQUENCE, ARMING or HOLD_OFF
+        self._silent_prev = np.ones(n, dtype=bool)
+        self._scratch = np.zeros(n, dtype=bool)
+        self._state_armed = np.zeros(n, dtype=bool)  # it reports ARMED
+        self._all_arm = False  # arm_cmd is all True (ARM = 0 sent to nobody)
+        self._off_set = False  # every _off_since is set (all ARM = 0 since then)
 
     # ------------------------------------------------------------------ inputs
 
@@ -185,6 +193,8 @@ class DriverMonitor:
             self.statuses_rejected += 1
             return  # a repeated or out-of-order counter: as if nothing came
         was_silent = self._silent[i]
+        prev = (self.state[i], self._faulted[i], self.phase[i], self.problem[i],
+                self._ready[i], self._spin_since[i])  # fmt: skip
         self.last_seen[i] = t
         self._silent[i] = False
         state = st.state
@@ -213,6 +223,10 @@ class DriverMonitor:
         if self.phase[i] is Phase.SEQUENCE and not self._ready[i]:
             self._ready[i] = state in _REARMABLE and not hw
         self._check_speed(i, t)
+        self._state_armed[i] = state is DriverState.ARMED
+        if was_silent or prev != (state, hw, self.phase[i], self.problem[i], self._ready[i],
+                                  self._spin_since[i]):  # fmt: skip
+            self._dirty = True  # update() has work: a state, phase or problem changed
 
     def on_foreign_frame(self, t: float, msg: BusMessage) -> None:
         """A topside frame (THR_CMD, heartbeat) this service did not send, seen at ``t``."""
@@ -265,9 +279,20 @@ class DriverMonitor:
         np.greater(self._age, self.timeout_s, out=self._silent)
         neutral, self._neutral_sent = self._neutral_sent, False
         was_armed, self._armed = self._armed, service_armed
-        mask = 0
         foreign = Foreign.FRAME if self._foreign_frame else Foreign.NONE
         self._foreign_frame = False
+        np.not_equal(self._silent, self._silent_prev, out=self._scratch)
+        if not (self._dirty or self._transient or neutral or was_armed != service_armed
+                or self._scratch.any()):  # fmt: skip
+            # the fast path: ARM bits, allocation and problems as they were
+            if foreign is Foreign.NONE and not self._all_arm:
+                foreign = self._foreign_state(t, service_armed)
+            self.foreign = foreign
+            return
+        self._dirty = False
+        self._silent_prev[:] = self._silent
+        mask = 0
+        transient = False
         for i in range(self.n):
             silent = bool(self._silent[i])
             hw = bool(self._faulted[i])
@@ -316,22 +341,33 @@ class DriverMonitor:
                     ph = Phase.SEQUENCE
             arm = ph is Phase.ARMING or ph is Phase.RUNNING
             self.arm_cmd[i] = arm
+            if ph is Phase.SEQUENCE or ph is Phase.ARMING or ph is Phase.HOLD_OFF:
+                transient = True
             if service_armed:
                 self._available[i] = ph is Phase.RUNNING and not silent and not hw
             else:
                 self._available[i] = not silent and not hw
             mask |= int(self.problem[i]) << (3 * i)
-            # another commander: ARMED (or spinning) after we sent ARM = 0 for long enough
-            if not arm and not silent and foreign is Foreign.NONE:
-                if (self.state[i] is DriverState.ARMED
-                        and t - self._off_since[i] > ARMED_GRACE_S):  # fmt: skip
-                    foreign = Foreign.ARMED
-                    self._foreign_node = i
-                elif not service_armed and self._spin_since[i] != math.inf:
-                    foreign = Foreign.SPINNING
-                    self._foreign_node = i
         self.problem_code = mask
+        self._transient = transient
+        self._all_arm = bool(self.arm_cmd.all())
+        if foreign is Foreign.NONE and not self._all_arm:
+            foreign = self._foreign_state(t, service_armed)
         self.foreign = foreign
+
+    def _foreign_state(self, t: float, service_armed: bool) -> Foreign:
+        """Another commander seen in what the drivers do: ARMED (or spinning while the
+        service is disarmed) after the service sent them ARM = 0 for long enough."""
+        for i in range(self.n):
+            if self.arm_cmd[i] or self._silent[i]:
+                continue
+            if self._state_armed[i] and t - self._off_since[i] > ARMED_GRACE_S:
+                self._foreign_node = i
+                return Foreign.ARMED
+            if not service_armed and self._spin_since[i] != math.inf:
+                self._foreign_node = i
+                return Foreign.SPINNING
+        return Foreign.NONE
 
     def after_send(self, t: float, dt: float, speeds_rps: FloatArray, arm: BoolArray,
                    sent: bool) -> None:  # fmt: skip
@@ -339,14 +375,21 @@ class DriverMonitor:
         and ARM bits; ``sent``: the frames went out. Advances the speed model by ``dt`` (s)."""
         if sent:
             self._cmd_rps[:] = speeds_rps
-            for i in range(self.n):
-                if arm[i]:
-                    self._off_since[i] = math.inf
-                else:
-                    if self._off_since[i] == math.inf:
-                        self._off_since[i] = t
-                    if self.phase[i] is Phase.SEQUENCE and self._ready[i]:
-                        self._seq_frames[i] += 1
+            if not self._transient and arm.all():
+                self._off_since.fill(math.inf)  # everybody armed: nothing to count
+                self._off_set = False
+            elif self._transient or not self._off_set or arm.any():
+                off_set = True
+                for i in range(self.n):
+                    if arm[i]:
+                        self._off_since[i] = math.inf
+                        off_set = False
+                    else:
+                        if self._off_since[i] == math.inf:
+                            self._off_since[i] = t
+                        if self.phase[i] is Phase.SEQUENCE and self._ready[i]:
+                            self._seq_frames[i] += 1
+                self._off_set = off_set
         if dt > 0.0:
             if dt != self._alpha_dt:
                 self._alpha_dt = dt
