@@ -37,7 +37,7 @@ from firmware_iface.board_protocol import (
 from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
-from hil_sim.driver_emulation import DriverEmulation
+from hil_sim.driver_emulation import DriverEmulation, RogueCommander
 
 _ids = itertools.count()
 RHO_G = 1025.0 * 9.80665
@@ -58,7 +58,10 @@ class StepClock:
 
 
 class PtyBoard:
-    """The board's end of a pseudo-terminal: frames written here reach the service's port."""
+    """The board's end of a pseudo-terminal: frames written here reach the service's port.
+
+    Its clock reads ``t − clock_origin_s + clock_jump_s`` (s) at harness time ``t``:
+    :meth:`reset` restarts it (and ``seq``) at 0, ``clock_jump_s`` shifts it."""
 
     def __init__(self) -> None:
         self.master, self.slave = os.openpty()
@@ -66,9 +69,28 @@ class PtyBoard:
         self.path = os.ttyname(self.slave)
         self.seq = 0
         self.written = 0
+        self.clock_origin_s = 0.0
+        self.clock_jump_s = 0.0
+        #: board stamp (µs) → harness time it was measured at, for the last frames sent
+        self.measured: dict[int, float] = {}
+
+    def board_us(self, t: float) -> int:
+        """The board's clock (µs, u32) at harness time ``t`` (s)."""
+        return round((t - self.clock_origin_s + self.clock_jump_s) * 1e6) & 0xFFFFFFFF
+
+    def reset(self, t: float) -> None:
+        """A board reset at ``t`` (s): seq and clock restart at 0, a 0x00 delimiter first."""
+        self.seq = 0
+        self.clock_origin_s = t
+        self.clock_jump_s = 0.0
+        os.write(self.master, b"\x00")
 
     def send(self, msg: BoardMessage, t: float) -> None:
-        data = encode(msg, self.seq, int(t * 1e6) & 0xFFFFFFFF)
+        us = self.board_us(t)
+        if len(self.measured) > 4096:
+            self.measured.clear()
+        self.measured[us] = t
+        data = encode(msg, self.seq, us)
         self.seq = (self.seq + 1) & 0xFFFF
         os.write(self.master, data)
         self.written += len(data)
@@ -120,7 +142,7 @@ class Harness:
         base = cfg or load_system_config()
         channel = f"svc-{os.getpid()}-{next(_ids)}"
         svc_cfg = dataclasses.replace(
-            base.service, capture_surface_pressure=False, **service_overrides
+            base.service, **{"capture_surface_pressure": False, **service_overrides}
         )
         self.cfg = dataclasses.replace(
             base,
@@ -134,6 +156,8 @@ class Harness:
         self.driver_bus = can.Bus(interface="virtual", channel=channel)
         self.sniffer = can.Bus(interface="virtual", channel=channel) if sniff else None
         self.drivers = DriverEmulation(self.driver_bus, self.cfg.vehicle.thrusters)
+        #: a second topside on the bus while set (the foreign-commander rows)
+        self.rogue: RogueCommander | None = None
         self.service = ControlService(self.cfg, self.serial, self.can, self.clock)
         self.truth = Truth()
         self.decoder = ThrusterBusDecoder()
@@ -178,6 +202,8 @@ class Harness:
                 self._wait_delivered()
             self.service.cycle()
             self.drivers.step(t, dt)
+            if self.rogue is not None:
+                self.rogue.step(t)
             self._sniff(t)
             self.clock.t = t + dt
 
@@ -202,10 +228,21 @@ class Harness:
                     self.commands.append((t, c))
 
     def last_speeds(self) -> tuple[np.ndarray, bool]:
-        """The speeds (rev/s, T1..T8) and arm flag of the last cycle's two frames."""
+        """The speeds (rev/s, T1..T8) of the last cycle's two frames, and whether the
+        service armed any driver in each (protocol version 2: one ARM bit per node)."""
+        a, b = self.last_frames()
+        return np.array(a.speeds_rps + b.speeds_rps), a.armed and b.armed
+
+    def last_frames(self) -> tuple[ThrusterCommand, ThrusterCommand]:
+        """The last THR_CMD_A and THR_CMD_B on the bus."""
         a = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_A_ID)
         b = next(c for _, c in reversed(self.commands) if c.arbitration_id == CMD_B_ID)
-        return np.array(a.speeds_rps + b.speeds_rps), a.armed and b.armed
+        return a, b
+
+    def last_arm(self) -> np.ndarray:
+        """The ARM bits (T1..T8) of the last cycle's two frames."""
+        a, b = self.last_frames()
+        return np.array(a.arm + b.arm)
 
     def settle(self, seconds: float = 1.0) -> None:
         self.step(round(seconds * self.service.rate_hz))

@@ -11,6 +11,9 @@ from controller.config.loader import ConfigValueError, bounded
 
 Vec6 = tuple[float, ...]
 
+#: The stall timeout is at least this many control periods (a late cycle is no stall).
+STALL_PERIODS = 3
+
 @dataclass(frozen=True)
 class ServiceConfig:
     """The fixed-rate loop (docs/service.md)."""
@@ -26,13 +29,29 @@ class ServiceConfig:
     status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s
     capture_surface_pressure: bool = True  # average pressure over the first cycles as P_surface
 
+    def __post_init__(self) -> None:
+        # the watchdog looks every stall_timeout/4 for a completed cycle: a timeout of a few
+        # periods fires on one late cycle (--rate 10 with 0.1 s sent disarmed frames among
+        # armed ones)
+        need = STALL_PERIODS / self.rate_hz
+        if self.stall_timeout_s < need:
+            raise ConfigValueError(
+                "stall_timeout_s",
+                f"{self.stall_timeout_s:g} s is shorter than {STALL_PERIODS} control periods at "
+                f"service.rate_hz = {self.rate_hz:g} Hz ({need:g} s): one late cycle would "
+                "count as a stalled loop",
+            )
+
 
 @dataclass(frozen=True)
 class SerialConfig:
     """The sensor board's link (docs/protocol.md §1)."""
 
     url: str = "/dev/ttyUSB0"  # pyserial URL: a device, a pty path, loop://, socket://h:p
-    baudrate: int = bounded(921_600, gt=0)  # Bd, 8N1
+    baudrate: int = bounded(921_600, gt=0)  # Bd, 8N1 (< 921 600: the reduced rate profile)
+    # a board clock step beyond this between frames, against the host's clock (a reset, a
+    # jump), re-syncs the clock mapping; one frame is dropped (docs/protocol.md §1.11), s
+    board_clock_jump_s: float = bounded(0.5, ge=0.05, le=60.0)
 
 
 @dataclass(frozen=True)
@@ -76,6 +95,8 @@ FAILSAFE_ACTIONS_ALLOWED: dict[str, frozenset[FailsafeAction]] = {
     "can_send": frozenset({_W, _D}),
     "max_depth": frozenset({_W, _A, _S, _D}),
     "gcs_link": frozenset({_W, _N, _H, _S, _D}),
+    # another node commands the thrusters: nothing that needs them to obey this service
+    "foreign_commander": frozenset({_W, _N, _D}),
 }
 
 
@@ -93,6 +114,10 @@ class FailsafeActionsConfig:
     can_send: FailsafeAction = FailsafeAction.WARN  # command frames not sent
     max_depth: FailsafeAction = FailsafeAction.ASCEND  # deeper than max_depth_m
     gcs_link: FailsafeAction = FailsafeAction.HOLD  # no ground-station heartbeat
+    # another node sends thruster commands: the drivers take its frames and reject ours as
+    # repeats, so no closed loop or mode change of ours can be trusted; disarm (ARM = 0 on
+    # every frame: each driver that accepts one stops) and refuse arming while it lasts
+    foreign_commander: FailsafeAction = FailsafeAction.DISARM
 
     def __post_init__(self) -> None:
         for name, allowed in FAILSAFE_ACTIONS_ALLOWED.items():
@@ -111,7 +136,13 @@ class FailsafeActionsConfig:
 class FailsafeConfig:
     """Triggers and actions of the failsafes (docs/service.md has the table)."""
 
-    driver_timeout_s: float = bounded(0.25, gt=0.0)  # no status from a driver for this long
+    driver_timeout_s: float = bounded(0.25, gt=0.0)  # no counted status from a driver this long
+    # a driver's reported speed against the commanded one through the rotor's lag
+    # (time_constant_s): a departure beyond tolerance_rps + tolerance_frac × |expected| for
+    # fault_after_s is a speed fault (docs/protocol.md §2.8)
+    driver_speed_tolerance_rps: float = bounded(3.0, gt=0.0)  # rev/s
+    driver_speed_tolerance_frac: float = bounded(0.25, ge=0.0, le=1.0)
+    driver_speed_fault_after_s: float = bounded(0.2, gt=0.0)  # s
     max_depth_m: float = bounded(100.0, gt=0.0)  # deeper than this: ascend override
     max_depth_hysteresis_m: float = bounded(0.5, ge=0.0)  # clears this far above max_depth_m
     ascend_force_N: float = bounded(60.0, gt=0.0)  # upward body heave force while too deep

@@ -19,8 +19,10 @@ after sending neutral commands.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -52,7 +54,7 @@ from controller.service.realtime import (
     tune_thread,
 )
 from controller.service.systemd import SdNotifier
-from controller.supervision.drivers import DriverMonitor
+from controller.supervision.drivers import DriverMonitor, Foreign
 from controller.supervision.failsafes import (
     FAILSAFES,
     Failsafe,
@@ -72,7 +74,8 @@ from controller.supervision.modes import (
 )
 from firmware_iface.can_link import CanLink, SendResult
 from firmware_iface.serial_link import SerialLink
-from firmware_iface.thruster_protocol import TopsideState
+from firmware_iface.thruster_protocol import HEARTBEAT_PERIOD_S as HEARTBEAT_PERIOD
+from firmware_iface.thruster_protocol import DriverStatus, TopsideState
 
 log = logging.getLogger("rov.service")
 
@@ -82,14 +85,19 @@ T = TypeVar("T")
 BOARD_LINK_TIMEOUT_S = 0.5
 #: A closed port is reopened at most this often.
 REOPEN_PERIOD_S = 1.0
-#: TOPSIDE_HEARTBEAT period (docs/protocol.md §2.2).
-HEARTBEAT_PERIOD_S = 0.1
+#: TOPSIDE_HEARTBEAT period (docs/protocol.md §2.2), on its own deadlines t0 + k·period.
+HEARTBEAT_PERIOD_S = HEARTBEAT_PERIOD
+#: The loop sleeps until this long before a heartbeat deadline and spins the rest (s).
+HEARTBEAT_SPIN_S = 0.0015
+#: A heartbeat deadline this close ahead counts as reached (float sums of cycle periods), s.
+_HB_EPS_S = 1e-6
+#: The interpreter's thread switch interval while the loop runs (s; CPython's default 5 ms
+#: let another thread hold the loop off between THR_CMD_A and THR_CMD_B for that long).
+GIL_SWITCH_INTERVAL_S = 0.0005
 #: Consecutive failed command sends before the CAN_SEND failsafe is raised.
 CAN_FAIL_LIMIT = 3
 #: Commands waiting for the loop at most (a stalled loop must not grow a queue).
 MAX_QUEUED_COMMANDS = 64
-#: A driver WATCHDOG is answered with one disarmed cycle at most this often.
-RESYNC_PERIOD_S = 0.5
 
 
 #: Run-record columns, in order (units in docs/service.md).
@@ -137,6 +145,15 @@ _LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
 _REPORTED = (Failsafe.GCS_LINK,)
 _Z_ONLY = (False, False, True, False, False, False)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
+#: What each action does, appended to the event of a failsafe raised while armed.
+_ACTION_TEXT = {
+    FailsafeAction.WARN: "",
+    FailsafeAction.NEUTRAL: "every thruster at zero, still armed",
+    FailsafeAction.ASCEND: "heave pushes up, no diving",
+    FailsafeAction.HOLD: "depth hold",
+    FailsafeAction.SURFACE: "surfacing",
+    FailsafeAction.DISARM: "disarming",
+}
 _FS_BIT = {fs: 1 << i for i, fs in enumerate(Failsafe)}
 
 
@@ -192,9 +209,20 @@ class ControlService:
         self.pipeline = ControlPipeline(cfg)
         self.modes = ModeManager(degrade_on_sensor_loss=False, disarm_on_failsafe=False)
         self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
+        self.failsafes.action_text = self._action_text
         node_ids = tuple(t.node_id for t in cfg.vehicle.thrusters)
-        self.drivers = DriverMonitor(node_ids, cfg.failsafe.driver_timeout_s)
-        self.board_input = BoardInput(self.estimator)
+        fcfg = cfg.failsafe
+        self.drivers = DriverMonitor(
+            node_ids, fcfg.driver_timeout_s,
+            tuple(t.time_constant_s for t in cfg.vehicle.thrusters),
+            fcfg.driver_speed_tolerance_rps, fcfg.driver_speed_tolerance_frac,
+            fcfg.driver_speed_fault_after_s,
+        )  # fmt: skip
+        self._arm_sent = np.zeros(len(node_ids), dtype=bool)  # the ARM bits put on the bus
+        self._speeds_sent = np.zeros(len(node_ids))  # rev/s, 0 where ARM = 0
+        self._driver_code = 0  # what the DRIVER failsafe's text says (DriverMonitor.problem_code)
+        self.board_input = BoardInput(self.estimator, cfg.serial.board_clock_jump_s,
+                                      cfg.estimator.magnetic_declination_rad)
         self.last_board_frame_t = -math.inf
         self._reopen_t = -math.inf
         self.reference: Reference = Hold(np.zeros(6))
@@ -208,11 +236,17 @@ class ControlService:
         self._available = np.ones(len(node_ids), dtype=bool)
         self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
         self.commands_refused = 0
-        self._last_heartbeat = -math.inf
-        self._last_resync = -math.inf
+        self._next_heartbeat = -math.inf  # the heartbeat's next deadline (s)
+        self.heartbeats_late = 0  # heartbeat deadlines passed by more than 1 ms
         self._send_failures = 0
+        self._cycle_dt = 0.0
         self._last_cycle_t = -math.inf
-        self._surface_captured = not cfg.service.capture_surface_pressure
+        #: the surface pressure is known: set in the config, or captured at the surface
+        self.surface_known = not cfg.service.capture_surface_pressure
+        self.surface_reason = "being captured (the vehicle must float still at the surface)"
+        self._surface_try_t = -math.inf
+        self._surface_log_t = -math.inf
+        self._ever_armed = False
         self._start_t = math.nan
         self._row = np.zeros(len(RECORD_COLUMNS))
         self._send_lock = threading.Lock()
@@ -260,6 +294,8 @@ class ControlService:
             answering,
             failsafe_active=bool(blocking),
             failsafe_reason=self.failsafes.reason() if for_arming and blocking else "",
+            surface_known=self.surface_known,
+            surface_reason=self.surface_reason if for_arming else "",
         )
 
     def request_arm(self, mode: VehicleMode = VehicleMode.MANUAL) -> Future[CommandResult]:
@@ -397,10 +433,13 @@ class ControlService:
             self.last_board_frame_t = self.board_input.last_frame_t
 
     def _poll_can(self, now: float) -> None:
+        drivers = self.drivers
         for host_t, msg in self.can.poll(now):
-            if hasattr(msg, "node") and hasattr(msg, "state"):
-                self.drivers.on_status(host_t, msg)  # type: ignore[arg-type]
-        self.drivers.update(now)
+            if isinstance(msg, DriverStatus):
+                drivers.on_status(host_t, msg)
+            else:  # a command or heartbeat on the bus: CanLink drops its own, so not ours
+                drivers.on_foreign_frame(host_t, msg)
+        drivers.update(now, self.modes.armed)
         avail = self.drivers.available
         if not np.array_equal(avail, self._available):
             self._available[:] = avail
@@ -430,14 +469,15 @@ class ControlService:
         fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, accel_text)
         pos_text = partial(_status_text, "position", st[5], "")
         fs.observe(now, Failsafe.POSITION, st[5] in _LOST, pos_text)
-        silent = self.drivers.silent
-        faulted = self.drivers.faulted
-        fs.observe(
-            now,
-            Failsafe.DRIVER,
-            bool(silent.any() or faulted.any()),
-            lambda: self._driver_text(silent, faulted),
-        )
+        drivers = self.drivers
+        code = drivers.problem_code
+        fs.observe(now, Failsafe.DRIVER, code != 0, drivers.problem_text)
+        if code != self._driver_code:
+            if code and self._driver_code:  # another driver or another problem
+                fs.restate(now, Failsafe.DRIVER, drivers.problem_text())
+            self._driver_code = code
+        fs.observe(now, Failsafe.FOREIGN_COMMANDER, drivers.foreign is not Foreign.NONE,
+                   drivers.foreign_text)
         fails = self._send_failures
         fs.observe(
             now,
@@ -462,15 +502,6 @@ class ControlService:
         fs.observe(now, Failsafe.MAX_DEPTH, too_deep,
                    lambda: f"depth {z:.2f} m > {limit:.2f} m")  # fmt: skip
 
-    def _driver_text(self, silent: np.ndarray, faulted: np.ndarray) -> str:
-        parts = []
-        for i, n in enumerate(self.drivers.node_ids):
-            if silent[i]:
-                parts.append(f"T{n} silent")
-            elif faulted[i]:
-                parts.append(f"T{n} fault {self.drivers.faults[i]!s}")
-        return ", ".join(parts)
-
     # ------------------------------------------------------------------ the cycle
 
     def cycle(self, lateness_us: float = 0.0) -> CycleStatus:
@@ -479,10 +510,11 @@ class ControlService:
         self.last_lateness_us = lateness_us
         if math.isnan(self._start_t):
             self._start_t = now
-            self.drivers.last_seen[:] = now  # a start-up grace of one driver timeout
+            self.drivers.start(now)  # a start-up grace of one driver timeout
             self.last_board_frame_t = now  # and of one board-link timeout
         dt = self.dt if math.isfinite(self._last_cycle_t) else 0.0
         dt = min(max(now - self._last_cycle_t, 0.0), 5.0 * self.dt) if dt else 0.0
+        self._cycle_dt = dt
         self._last_cycle_t = now
         self._run_commands(now)
         self._poll_board(now)
@@ -491,7 +523,10 @@ class ControlService:
         self._maybe_capture_surface(now)
         self._evaluate_failsafes(now)
         if self.modes.armed:
-            self.modes.update(now, self._checks(now, False))
+            checks = self._checks(now, False)
+            if self._neutral_now(self.modes.mode):  # every thruster at zero: nothing controlled
+                checks = dataclasses.replace(checks, neutral=True)
+            self.modes.update(now, checks)
         raised = self.failsafes.take_raised()
         if raised and self.modes.armed:
             self._failsafe_actions(now, raised)
@@ -502,13 +537,11 @@ class ControlService:
             self.eta_d[:] = est.eta
             self.eta_d_dot[:] = 0.0
             self.eta_d_ddot[:] = 0.0
-        neutral_all = ascend = False
+        neutral_all = self._neutral_now(mode)
+        ascend = False
         if self.failsafes.active:
             for f in self.failsafes.active:
-                action = action_in(f, mode, self._actions)
-                if action is FailsafeAction.NEUTRAL:
-                    neutral_all = True
-                elif action is FailsafeAction.ASCEND:
+                if action_in(f, mode, self._actions) is FailsafeAction.ASCEND:
                     ascend = True
         neutral_dof = ~est.valid
         pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
@@ -535,12 +568,7 @@ class ControlService:
                 "speeds forced to zero",
             )
         self.cycle_status = status
-        armed = self.modes.armed
-        if armed and self.drivers.tripped() and now - self._last_resync >= RESYNC_PERIOD_S:
-            self._last_resync = now
-            armed = False  # one disarmed cycle: the drivers' re-arm sequence
-            log.warning("driver watchdog tripped: sending a disarmed cycle to re-arm")
-        self._send(now, armed)
+        self._send(now, self.modes.armed)
         self._record(now, status, lateness_us)
         self._drain_events()
         for cycle_hook in self.cycle_hooks:
@@ -548,6 +576,19 @@ class ControlService:
         self.notifier.watchdog(now)
         self._last_done_mono = time.monotonic()
         return status
+
+    def _neutral_now(self, mode: VehicleMode) -> bool:
+        """An active failsafe holds every thruster at zero in ``mode``."""
+        for f in self.failsafes.active:
+            if action_in(f, mode, self._actions) is FailsafeAction.NEUTRAL:
+                return True
+        return False
+
+    def _action_text(self, fs: Failsafe) -> str:
+        """What ``fs`` does now, for its event (built only when it is raised)."""
+        if not self.modes.armed:
+            return ""
+        return _ACTION_TEXT[action_in(fs, self.modes.mode, self._actions)]
 
     def _failsafe_actions(self, now: float, raised: list[Failsafe]) -> None:
         """The mode changes the newly raised failsafes ask for (armed only): HOLD enters
@@ -583,36 +624,90 @@ class ControlService:
         ref.set_target(now, target, _Z_ONLY)
 
     def _maybe_capture_surface(self, now: float) -> None:
-        if self._surface_captured or self.modes.armed:
+        """Capture the surface pressure while disarmed before the first arming (the vehicle
+        floats at the surface then), one try per capture window; never a fallback: until it
+        succeeds, depth-controlling modes are refused with the reason."""
+        if self.surface_known:
             return
-        if now - self._start_t < self.cfg.estimator.surface_capture_window_s:
+        if self.modes.armed:
+            if not self._ever_armed:
+                self._ever_armed = True
+                self.surface_reason = (
+                    "not captured before the first arming, the vehicle may have left the "
+                    "surface: restart the service at the surface, or set [estimator] "
+                    "surface_pressure_Pa with [service] capture_surface_pressure = false"
+                )
+                log.warning("surface pressure %s", self.surface_reason)
             return
+        if self._ever_armed:
+            return
+        w = self.cfg.estimator.surface_capture_window_s
+        if now - self._start_t < w or now - self._surface_try_t < w:
+            return
+        self._surface_try_t = now
         try:
             p = self.estimator.capture_surface_pressure(now)
         except SurfaceCaptureError as exc:
-            if now - self._start_t > 4 * self.cfg.estimator.surface_capture_window_s:
-                log.warning(
-                    "surface pressure not captured (%s); using %.0f Pa",
-                    exc,
-                    self.estimator.surface_pressure_Pa,
-                )
-                self._surface_captured = True
+            self.surface_reason = str(exc)
+            if now - self._surface_log_t >= 10.0:
+                self._surface_log_t = now
+                log.warning("surface pressure not captured yet: %s", exc)
             return
-        self._surface_captured = True
+        self.surface_known = True
+        self.surface_reason = ""
         log.info("surface pressure captured: %.0f Pa", p)
 
     def _send(self, now: float, armed: bool) -> None:
-        speeds = self.pipeline.speeds
+        """This cycle's two command frames, back to back: each driver's ARM bit from its
+        arming sequence (all 0 while disarmed), a disarmed driver's speed 0."""
+        arm = self._arm_sent
+        if armed:
+            np.copyto(arm, self.drivers.arm_cmd)
+        else:
+            arm[:] = False
+        sent = self._speeds_sent
+        np.multiply(self.pipeline.speeds, arm, out=sent)
         with self._send_lock:
             if self._stop.is_set():
                 return
-            res = self.can.send_command(speeds if armed else np.zeros_like(speeds), armed)
-            self.armed_on_bus = armed and res is SendResult.OK
-            if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
-                self._last_heartbeat = now
-                state = TopsideState.ACTIVE if armed else TopsideState.STANDBY
-                self.can.send_heartbeat(state)
-        self._send_failures = 0 if res is SendResult.OK else self._send_failures + 1
+            res = self.can.send_command(sent, arm)
+            self.armed_on_bus = bool(arm.any()) and res is SendResult.OK
+        if now >= self._next_heartbeat - _HB_EPS_S:  # (run() sends it on time when it can)
+            self._heartbeat(now)
+        ok = res is SendResult.OK
+        self.drivers.after_send(now, self._cycle_dt, sent, arm, ok)
+        self._send_failures = 0 if ok else self._send_failures + 1
+
+    def _wait_heartbeat_deadline(self) -> None:
+        """Sleep until :data:`HEARTBEAT_SPIN_S` before the heartbeat's deadline, then spin to
+        it: a wake-up on a loaded machine is often a millisecond or more late, the ± 1 ms of
+        the deadline is not (10 spins of at most 1.5 ms a second: < 1.5 % of a core)."""
+        t = self._next_heartbeat
+        clock = self.clock
+        if not isinstance(clock, MonotonicClock):  # a simulated clock: no spinning on it
+            clock.sleep_until(t)
+            return
+        clock.sleep_until(t - HEARTBEAT_SPIN_S)
+        while clock.now() < t:
+            pass
+
+    def _heartbeat(self, now: float) -> None:
+        """TOPSIDE_HEARTBEAT (ACTIVE while armed: the drivers run only under it), and its next
+        deadline on its own grid t0 + k·100 ms, skipping any already passed."""
+        nxt = self._next_heartbeat
+        if math.isinf(nxt):
+            nxt = now
+        elif now - nxt > 0.001:
+            self.heartbeats_late += 1
+        state = TopsideState.ACTIVE if self.modes.armed else TopsideState.STANDBY
+        with self._send_lock:
+            if self._stop.is_set():
+                return
+            self.can.send_heartbeat(state)
+        nxt += HEARTBEAT_PERIOD_S
+        while nxt <= now + _HB_EPS_S:
+            nxt += HEARTBEAT_PERIOD_S
+        self._next_heartbeat = nxt
 
     def _record(self, now: float, status: CycleStatus, lateness_us: float) -> None:
         if self.recorder is None:
@@ -682,6 +777,7 @@ class ControlService:
                 self.can.send_command(np.zeros(len(self._available)), False)
             self.can.send_heartbeat(TopsideState.STANDBY)
         self.armed_on_bus = False
+        self.drivers.on_neutral_sent()
 
     def _stall_watchdog(self) -> None:
         timeout = self.cfg.service.stall_timeout_s
@@ -748,6 +844,8 @@ class ControlService:
         if self.tuning.refused:
             log.warning("real-time: %s; the loop runs on without (docs/service.md)",
                         self.tuning.detail)  # fmt: skip
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.warm_up()
         if on_start is not None:
             on_start(self.tuning)
@@ -758,6 +856,10 @@ class ControlService:
         self.notifier.ready(f"running at {self.rate_hz:g} Hz")
         try:
             while not stop.is_set():
+                # the heartbeat on its own deadlines, those due up to this cycle's first
+                while self._next_heartbeat <= sched.deadline + _HB_EPS_S and not stop.is_set():
+                    self._wait_heartbeat_deadline()
+                    self._heartbeat(self.clock.now())
                 deadline, woke = sched.wait()
                 if woke >= t_end:
                     break
@@ -768,6 +870,7 @@ class ControlService:
                     self._log_status()
         finally:
             self.shutdown()
+            sys.setswitchinterval(switch)
 
     def _log_status(self) -> None:
         f = self.stats.snapshot()

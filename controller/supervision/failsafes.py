@@ -43,6 +43,7 @@ class Failsafe(enum.Enum):
     SINGULAR = "singular"  # pitch at ±90°: J(η) singular
     LOOP_STALL = "loop_stall"  # the loop missed its stall deadline (stall watchdog acted)
     GCS_LINK = "gcs_link"  # no ground-station heartbeat for the configured timeout
+    FOREIGN_COMMANDER = "foreign_commander"  # another node commands the thrusters
 
 
 class Severity(enum.IntEnum):
@@ -88,6 +89,7 @@ FAILSAFES: dict[Failsafe, FailsafeSpec] = {
         FailsafeSpec(Failsafe.SINGULAR, None, True, _C, False, False, False),
         FailsafeSpec(Failsafe.LOOP_STALL, None, True, _C, False, False, False),
         FailsafeSpec(Failsafe.GCS_LINK, None, True, _C, True, True, True),
+        FailsafeSpec(Failsafe.FOREIGN_COMMANDER, None, True, _C, True, True, True),
     )
 }  # fmt: skip
 
@@ -134,6 +136,8 @@ class FailsafeMonitor:
         self.counts: dict[Failsafe, int] = dict.fromkeys(Failsafe, 0)
         #: lasting failsafes raised since the service last took them (:meth:`take_raised`)
         self._raised: list[Failsafe] = []
+        #: what a failsafe does now ("" for nothing), appended to the text it is raised with
+        self.action_text: Callable[[Failsafe], str] | None = None
 
     def observe(
         self, t: float, fs: Failsafe, triggered: bool, detail: str | Callable[[], str] = ""
@@ -153,8 +157,7 @@ class FailsafeMonitor:
                 self.detail[fs] = detail
                 self.counts[fs] += 1
                 self._raised.append(fs)
-                self._emit(t, fs, True, f"FAILSAFE {fs.value}: {detail}" if detail else
-                           f"FAILSAFE {fs.value}")  # fmt: skip
+                self._emit(t, fs, True, self._text(fs, detail))
             return
         if fs not in self.active:
             return
@@ -164,6 +167,20 @@ class FailsafeMonitor:
             self._clear_since.pop(fs, None)
             self.detail.pop(fs, None)
             self._emit(t, fs, False, f"failsafe {fs.value} cleared after {t - raised:.2f} s")
+
+    def restate(self, t: float, fs: Failsafe, detail: str) -> None:
+        """An active failsafe whose cause changed (another driver joined): a new event with
+        the new text, so the pilot hears of it; nothing else changes."""
+        if fs not in self.active:
+            return
+        self.detail[fs] = detail
+        self._emit(t, fs, True, self._text(fs, detail))
+
+    def _text(self, fs: Failsafe, detail: str) -> str:
+        what = self.action_text(fs) if self.action_text is not None else ""
+        if what:
+            detail = f"{detail} → {what}" if detail else what
+        return f"FAILSAFE {fs.value}: {detail}" if detail else f"FAILSAFE {fs.value}"
 
     def take_raised(self) -> list[Failsafe]:
         """The lasting failsafes raised since the last call (their actions are due)."""
