@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from controller.config import SystemConfig, load_system_config
 from controller.dof import DOF_NAMES
 from controller.guidance.mission import make_reference
+from controller.kinematics import jacobian_into
 from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import FixedRateScheduler, MonotonicClock
@@ -57,6 +58,44 @@ from hil_sim.simulator import FaultyBus, HilSimulator
 log = logging.getLogger("rov.hil.demo")
 FloatArray = NDArray[np.float64]
 _ids = itertools.count()
+
+
+class AdaptiveBounds:
+    """The range each adaptive state of the law took over a run, against its projection set
+    (RAFSMC: Θ̂_f in [−Θ_f,max, Θ_f,max], the ĝ rules in [g_min, g_max], σ in [σ_min, σ(0)];
+    AFSMC2: Θ̂_f). Sampled every cycle (min/max in place)."""
+
+    def __init__(self) -> None:
+        self.ranges: dict[str, FloatArray] = {}  # name -> (2, 6): per-DOF min, max
+        self.bounds: dict[str, tuple[FloatArray, FloatArray]] = {}
+        self._tmp = np.zeros(6)
+
+    def observe(self, law: Any) -> None:
+        states = []
+        if hasattr(law, "theta_f"):
+            lim = np.full(6, float(law.cfg.theta_f_max))
+            states.append(("theta_f", law.theta_f, -lim, lim))
+        if hasattr(law, "theta_m") and hasattr(law, "sigma"):
+            c = law.cfg
+            states.append(("theta_m", law.theta_m, np.array(c.g_min), np.array(c.g_max)))
+            states.append(("sigma", law.sigma[:, None], np.array(c.sigma_min), np.array(c.sigma0)))
+        for name, x, lo, hi in states:
+            r = self.ranges.get(name)
+            if r is None:
+                r = self.ranges[name] = np.array([np.full(6, np.inf), np.full(6, -np.inf)])
+                self.bounds[name] = (lo, hi)
+            np.min(x, axis=1, out=self._tmp)
+            np.minimum(r[0], self._tmp, out=r[0])
+            np.max(x, axis=1, out=self._tmp)
+            np.maximum(r[1], self._tmp, out=r[1])
+
+    def inside(self, tol: float = 1e-12) -> bool:
+        """Every state stayed within its projection set."""
+        for name, r in self.ranges.items():
+            lo, hi = self.bounds[name]
+            if (r[0] < lo - tol).any() or (r[1] > hi + tol).any():
+                return False
+        return True
 
 
 class SimClock:
@@ -172,10 +211,14 @@ class HilRun:
                                       recorder=self.recorder)  # fmt: skip
         rate = self.system.service.rate_hz
         cap = int(self.duration * rate * 1.2) + 1000
-        self.svc_trace = Trace.empty(cap, {"eta_d": 6, "eta": 6, "valid": 6, "closed": 6,
-                                           "s": 6, "g_hat": 6, "sigma": 6, "speed": 8,
+        self.svc_trace = Trace.empty(cap, {"eta_d": 6, "eta_d_dot": 6, "eta_d_ddot": 6,
+                                           "eta": 6, "eta_dot": 6, "valid": 6, "closed": 6,
+                                           "s": 6, "f_hat": 6, "g_hat": 6, "sigma": 6,
+                                           "tau_bar": 6, "force": 8, "speed": 8,
                                            "lateness": 1, "armed": 1})  # fmt: skip
-        self.truth = Trace.empty(cap, {"eta": 6, "thrust": 8, "rotor": 8})
+        self.truth = Trace.empty(cap, {"eta": 6, "eta_dot": 6, "dist_accel": 6, "thrust": 8,
+                                       "rotor": 8})  # fmt: skip
+        self.adaptive = AdaptiveBounds()
         self.events: list[FailsafeEvent | ModeEvent] = []
         # telemetry to a ground station on this machine (real time only: a GCS cannot make
         # sense of a lockstep clock running many times faster than the wall)
@@ -188,6 +231,8 @@ class HilRun:
         self.service.cycle_hooks.append(self._on_cycle)
         self.service.event_hooks.append(self.events.append)
         self.armed_at = math.nan
+        self._J = np.zeros((6, 6))
+        self._eta_dot = np.zeros(6)
 
     # ------------------------------------------------------------------ wiring
 
@@ -207,11 +252,15 @@ class HilRun:
         est = svc.estimator.output
         sig = svc.pipeline.law.signals
         self.svc_trace.add(
-            self._sim_time_of(t), eta_d=svc.eta_d, eta=est.eta, valid=est.valid,
-            closed=svc.pipeline.closed, s=sig["s"], g_hat=sig.get("g_hat", 0.0),
-            sigma=sig.get("sigma", 0.0), speed=svc.pipeline.speeds, lateness=svc.last_lateness_us,
+            self._sim_time_of(t), eta_d=svc.eta_d, eta_d_dot=svc.eta_d_dot,
+            eta_d_ddot=svc.eta_d_ddot, eta=est.eta, eta_dot=est.eta_dot, valid=est.valid,
+            closed=svc.pipeline.closed, s=sig["s"], f_hat=sig.get("f_hat", 0.0),
+            g_hat=sig.get("g_hat", 0.0), sigma=sig.get("sigma", 0.0),
+            tau_bar=svc.pipeline.tau_bar, force=svc.pipeline.alloc.forces,
+            speed=svc.pipeline.speeds, lateness=svc.last_lateness_us,
             armed=1.0 if svc.modes.armed else 0.0,
         )  # fmt: skip
+        self.adaptive.observe(svc.pipeline.law)
         if self.lockstep:
             self._record_truth()
 
@@ -220,7 +269,10 @@ class HilRun:
 
     def _record_truth(self) -> None:
         s = self.sim
-        self.truth.add(s.t, eta=s.x[:6], thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps)
+        jacobian_into(s.x[:6], self._J)
+        np.dot(self._J, s.x[6:], out=self._eta_dot)
+        self.truth.add(s.t, eta=s.x[:6], eta_dot=self._eta_dot, dist_accel=s.disturbance_accel,
+                       thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps)  # fmt: skip
 
     def _arm(self, t_sim: float) -> None:
         mode = VehicleMode(self.sc.mission.mode.value)

@@ -11,7 +11,7 @@ import numpy as np
 
 from controller.dof import DOF_NAMES
 from controller.supervision.failsafes import FailsafeEvent
-from hil_sim.scenario import ScenarioConfig
+from hil_sim.scenario import ScenarioConfig, plant_error_of
 
 if TYPE_CHECKING:
     from hil_sim.demo import HilRun
@@ -40,6 +40,168 @@ def tracking_errors(run: HilRun) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     start = run.armed_at + run.sc.expect.settle_s
     sel = armed & (t >= start) if math.isfinite(start) else np.zeros(t.size, dtype=bool)
     return t[sel], err[sel], st.view("closed")[sel] > 0.5
+
+
+#: Hold: the reference has been still (η̇_d = 0, η̈_d = 0 in every DOF) for this long (s).
+HOLD_AFTER_STILL_S = 5.0
+#: ... and no scripted fault started within this long before (s) or is under way.
+HOLD_AFTER_FAULT_S = 10.0
+#: A commanded force this close to a limit (N) counts as at the limit.
+AT_LIMIT_TOL_N = 1e-6
+#: Before a step of the sea, f̂ and the truth are averaged over this long (s).
+STEP_BASELINE_S = 10.0
+#: |Δ truth| below this (m/s², rad/s²) is too small a step to judge f̂ on.
+STEP_MIN_ACCEL = 0.005
+
+
+def _interp_truth(run: HilRun, key: str, t: np.ndarray) -> np.ndarray:
+    tr = run.truth
+    v = tr.view(key)
+    out = np.empty((t.size, v.shape[1]))
+    for i in range(v.shape[1]):
+        out[:, i] = np.interp(t, tr.times, v[:, i])
+    return out
+
+
+def _fault_windows(sc: ScenarioConfig) -> list[tuple[float, float]]:
+    return [(f.start_s, f.end_s) for f in sc.faults]
+
+
+def sea_steps(sc: ScenarioConfig) -> list[float]:
+    """Times (s) at which the sea steps: current_step and buoyancy_change faults, the
+    [current] step."""
+    from hil_sim.scenario import FaultKind
+
+    steps = [f.start_s for f in sc.faults
+             if f.kind in (FaultKind.CURRENT_STEP, FaultKind.BUOYANCY_CHANGE)]  # fmt: skip
+    if math.isfinite(sc.current.step_time_s):
+        steps.append(sc.current.step_time_s)
+    return sorted(steps)
+
+
+def hold_mask(run: HilRun) -> np.ndarray:
+    """Service cycles at hold: armed, the reference still in every DOF for
+    :data:`HOLD_AFTER_STILL_S`, no fault under way or started in the last
+    :data:`HOLD_AFTER_FAULT_S` (a sea step counts as a fault)."""
+    st = run.svc_trace
+    t = st.times
+    if t.size == 0:
+        return np.zeros(0, dtype=bool)
+    moving = (np.abs(st.view("eta_d_dot")) > 1e-9).any(axis=1) | (
+        np.abs(st.view("eta_d_ddot")) > 1e-9
+    ).any(axis=1)
+    moving |= st.view("armed")[:, 0] < 0.5
+    last_move = np.where(moving, t, -np.inf)
+    np.maximum.accumulate(last_move, out=last_move)
+    hold = t - last_move >= HOLD_AFTER_STILL_S
+    for start, end in _fault_windows(run.sc):
+        hold &= ~((t >= start) & (t < end + HOLD_AFTER_FAULT_S))
+    for step in sea_steps(run.sc):
+        hold &= ~((t >= step) & (t < step + HOLD_AFTER_FAULT_S))
+    return hold
+
+
+def command_metrics(run: HilRun) -> dict[str, Any]:
+    """Per-thruster commanded force at hold (std, mean) and the time at a force limit."""
+    st = run.svc_trace
+    f = st.view("force")
+    hold = hold_mask(run)
+    armed = st.view("armed")[:, 0] > 0.5
+    th = run.system.vehicle.thrusters
+    lo = np.array([x.force_min_N for x in th])
+    hi = np.array([x.force_max_N for x in th])
+    near = (f <= lo + AT_LIMIT_TOL_N) | (f >= hi - AT_LIMIT_TOL_N)
+    at_limit: np.ndarray = np.asarray(near.any(axis=1))
+    dt = 1.0 / run.service.rate_hz
+    fh = f[hold]
+    return {
+        "hold_s": round(float(hold.sum()) * dt, 3),
+        "hold_command_std_N": [float(x) for x in fh.std(axis=0)] if fh.size else [],
+        "hold_command_mean_N": [float(x) for x in fh.mean(axis=0)] if fh.size else [],
+        "hold_command_max_abs_N": [float(x) for x in np.abs(fh).max(axis=0)] if fh.size else [],
+        "hold_at_limit_share": float(at_limit[hold].mean()) if hold.any() else 0.0,
+        "time_at_thruster_limit_s": round(float(at_limit[armed].sum()) * dt, 3),
+        "time_at_thruster_limit_share": float(at_limit[armed].mean()) if armed.any() else 0.0,
+    }
+
+
+def estimator_errors(run: HilRun) -> dict[str, Any]:
+    """RMS of the estimate against the truth, per DOF (η and η̇), over the armed time after
+    the settle time, at the service's cycles."""
+    st = run.svc_trace
+    t = st.times
+    if t.size == 0 or run.truth.n == 0:
+        return {}
+    armed = st.view("armed")[:, 0] > 0.5
+    start = run.armed_at + run.sc.expect.settle_s
+    sel = armed & (t >= start) & (st.view("valid") > 0.5).all(axis=1)
+    if not sel.any():
+        return {}
+    eta = _interp_truth(run, "eta", t[sel])
+    eta_dot = _interp_truth(run, "eta_dot", t[sel])
+    e = st.view("eta")[sel] - eta
+    e[:, 3:] = _wrap(e[:, 3:])
+    ed = st.view("eta_dot")[sel] - eta_dot
+    return {
+        "eta_rms": {n: float(np.sqrt(np.mean(e[:, i] ** 2))) for i, n in enumerate(DOF_NAMES)},
+        "eta_dot_rms": {
+            n: float(np.sqrt(np.mean(ed[:, i] ** 2))) for i, n in enumerate(DOF_NAMES)
+        },
+    }
+
+
+def step_metrics(run: HilRun) -> list[dict[str, Any]]:
+    """For each step of the sea: the standing offset (mean truth − reference over
+    [step + standing_after_s, + standing_window_s]) per DOF, and how much of the step f̂
+    has learnt: Δf̂ / Δa, a the injected disturbance mapped into each DOF's acceleration
+    (J M⁻¹ F with the true M), both as window means after minus before the step."""
+    ex = run.sc.expect
+    st = run.svc_trace
+    t = st.times
+    if t.size == 0 or run.truth.n == 0:
+        return []
+    err_t, err, _ = tracking_errors(run)
+    truth_a = _interp_truth(run, "dist_accel", t)
+    f_hat = st.view("f_hat")
+    steps = sea_steps(run.sc)
+    out = []
+    for k, ts in enumerate(steps):
+        nxt = steps[k + 1] if k + 1 < len(steps) else math.inf
+        w0 = ts + ex.standing_after_s
+        w1 = min(w0 + ex.standing_window_s, nxt, run.duration)
+        prev = steps[k - 1] if k else -math.inf
+        b0 = max(ts - STEP_BASELINE_S, prev, run.armed_at + ex.settle_s)
+        win_e = (err_t >= w0) & (err_t < w1)
+        after = (t >= w0) & (t < w1)
+        before = (t >= b0) & (t < ts)
+        rec: dict[str, Any] = {"t": ts, "window_s": [w0, w1]}
+        if win_e.sum() < 10 or before.sum() < 10:
+            rec["complete"] = False
+            out.append(rec)
+            continue
+        rec["complete"] = True
+        rec["standing_offset"] = {n: float(err[win_e, i].mean()) for i, n in enumerate(DOF_NAMES)}
+        d_truth = truth_a[after].mean(axis=0) - truth_a[before].mean(axis=0)
+        d_fhat = f_hat[after].mean(axis=0) - f_hat[before].mean(axis=0)
+        rec["truth_accel_step"] = {n: float(d_truth[i]) for i, n in enumerate(DOF_NAMES)}
+        rec["fhat_step"] = {n: float(d_fhat[i]) for i, n in enumerate(DOF_NAMES)}
+        rec["fhat_explained"] = {
+            n: (float(d_fhat[i] / d_truth[i]) if abs(d_truth[i]) >= STEP_MIN_ACCEL else None)
+            for i, n in enumerate(DOF_NAMES)
+        }
+        out.append(rec)
+    return out
+
+
+def adaptive_metrics(run: HilRun) -> dict[str, Any]:
+    a = run.adaptive
+    ranges = {
+        name: {"min": [float(x) for x in r[0]], "max": [float(x) for x in r[1]],
+               "lower_bound": [float(x) for x in a.bounds[name][0]],
+               "upper_bound": [float(x) for x in a.bounds[name][1]]}
+        for name, r in a.ranges.items()
+    }  # fmt: skip
+    return {"inside_projections": a.inside(), "ranges": ranges}
 
 
 def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
@@ -76,6 +238,7 @@ def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
         "realtime_factor": round(run.duration / wall_s, 2) if wall_s > 0 else math.nan,
         "rate_hz": run.service.rate_hz,
         "controller": run.system.controller.kind.value,
+        "plant_error": plant_error_of(run.hil, run.sc)[1],
         "armed_at_s": run.armed_at,
         "dof": dof,
         "peak_thruster_force_N": float(np.max(np.abs(thrust))) if thrust.size else 0.0,
@@ -91,6 +254,10 @@ def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
         "driver_commands_seen": run.sim.drivers.commands_seen,
         "run_record_rows": run.recorder.rows_written,
         "run_record_dropped": run.recorder.dropped_rows,
+        "commands": command_metrics(run),
+        "estimator_error": estimator_errors(run),
+        "steps": step_metrics(run),
+        "adaptive": adaptive_metrics(run),
     }
 
 
@@ -114,6 +281,28 @@ def format_summary(s: dict[str, Any]) -> str:
         f"loop lateness p99 {s['loop_lateness_us_p99']:.0f} µs, cycle p99 "
         f"{s['loop_cycle_us_p99']:.0f} µs, missed deadlines {s['loop_missed_cycles']}",
     ]
+    c = s.get("commands")
+    if c and c["hold_command_std_N"]:
+        lines.append(f"at hold ({c['hold_s']:.0f} s): commanded force std per thruster "
+                     + " ".join(f"{x:.2f}" for x in c["hold_command_std_N"])
+                     + f" N; at a limit {100 * c['hold_at_limit_share']:.1f} % of hold, "
+                     f"{c['time_at_thruster_limit_s']:.2f} s armed")  # fmt: skip
+    est = s.get("estimator_error")
+    if est:
+        lines.append("estimate − truth RMS: " + ", ".join(
+            f"{n}̇ {v * (1.0 if n in ('x', 'y', 'z') else 180.0 / math.pi):.4f}"
+            for n, v in est["eta_dot_rms"].items()) + " (m/s, deg/s)")  # fmt: skip
+    for st in s.get("steps", []):
+        if not st.get("complete"):
+            continue
+        off = ", ".join(f"{n} {v * (100.0 if n in ('x', 'y', 'z') else 180.0 / math.pi):+.2f}"
+                        for n, v in st["standing_offset"].items())  # fmt: skip
+        ex = ", ".join(f"{n} {v:.2f}" for n, v in st["fhat_explained"].items() if v is not None)
+        lines.append(f"step at {st['t']:.0f} s: standing offset (cm, deg) {off}; "
+                     f"f̂ explains {ex or 'n/a'}")  # fmt: skip
+    ad = s.get("adaptive")
+    if ad and ad["ranges"]:
+        lines.append(f"adaptive states inside their projections: {ad['inside_projections']}")
     fs = s["failsafe_events"]
     lines.append(f"failsafe events: {len(fs)}" + ("" if fs else " (none)"))
     for ev in fs:

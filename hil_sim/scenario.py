@@ -9,11 +9,18 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controller.config import CONFIG_DIR, RestoringConfig
+from controller.config import (
+    CONFIG_DIR,
+    DEFAULT_VEHICLE_CONFIG,
+    RestoringConfig,
+    VehicleConfig,
+    load_system_config,
+)
 from controller.config.guidance import MissionConfig
 from controller.config.loader import ConfigValueError, bounded, load_toml, parse_config
 from hil_sim.board_emulation import STREAMS, BoardConfig
 from hil_sim.disturbances import CurrentSettings, RandomWrenchSettings
+from hil_sim.plant_error import PlantErrorConfig, true_plant
 
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 HIL_CONFIG = CONFIG_DIR / "hil.toml"
@@ -70,6 +77,19 @@ class ExpectConfig:
     settle_s: float = bounded(5.0, ge=0.0)  # s after arming before errors count
     failsafes: tuple[str, ...] = ()  # failsafe names that must fire
     failsafe_deadline_s: float = bounded(1.0, gt=0.0)  # after the fault's start_s
+    # at hold (hil_sim.demo_metrics.hold_mask): each thruster's commanded force, N
+    hold_command_std_max_N: float = bounded(math.inf, gt=0.0)  # standard deviation
+    hold_at_limit_max_share: float = bounded(1.0, ge=0.0, le=1.0)  # share of cycles at a limit
+    # after each step of the sea (current_step, buoyancy_change, [current] step): the mean
+    # error over [step + standing_after_s, + standing_window_s] (m, rad); inf: unchecked
+    standing_offset_max: tuple[float, ...] = bounded((math.inf,) * 6, length=6, gt=0.0)
+    standing_after_s: float = bounded(20.0, ge=0.0)
+    standing_window_s: float = bounded(20.0, gt=0.0)
+    # the share of each step's disturbance that f̂ has learnt (Δf̂ / Δ truth, the truth
+    # mapped into the DOF's acceleration), per DOF; 0: unchecked
+    fhat_explained_min: tuple[float, ...] = bounded((0.0,) * 6, length=6, ge=0.0, le=1.0)
+    # the adaptive states (RAFSMC: Θ̂_f, ĝ rules, σ) never leave their projection sets
+    adaptive_states_bounded: bool = True
 
 
 @dataclass(frozen=True)
@@ -87,6 +107,8 @@ class ScenarioConfig:
     faults: tuple[FaultSpec, ...] = ()
     expect: ExpectConfig = field(default_factory=ExpectConfig)
     controller_file: str = ""  # another vehicle TOML for the service (relative), "" = default
+    # the simulated vehicle's model error; replaces hil.toml's [plant_error] as a whole
+    plant_error: PlantErrorConfig | None = None
 
     def __post_init__(self) -> None:
         if self.mission.arm_at_s >= self.duration_s:
@@ -100,6 +122,20 @@ class HilConfig:
     physics_dt_s: float = bounded(0.001, gt=0.0, le=0.01)  # RK4 step of the plant, s
     restoring: RestoringConfig = field(default_factory=RestoringConfig)  # overrides the vehicle's
     board: BoardConfig = field(default_factory=BoardConfig)
+    # how the simulated vehicle differs from the controller's model (hil_sim.plant_error)
+    plant_error: PlantErrorConfig = field(default_factory=PlantErrorConfig)
+
+
+def plant_error_of(hil: HilConfig, scenario: ScenarioConfig) -> tuple[PlantErrorConfig, str]:
+    """The model error in force for a run and where it comes from (for error messages)."""
+    if scenario.plant_error is not None:
+        return scenario.plant_error, f"scenario {scenario.name}"
+    return hil.plant_error, "hil config"
+
+
+def _scenario_vehicle(sc: ScenarioConfig) -> VehicleConfig:
+    path = CONFIG_DIR / sc.controller_file if sc.controller_file else DEFAULT_VEHICLE_CONFIG
+    return load_system_config(path).vehicle
 
 
 def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
@@ -111,12 +147,18 @@ def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
 
         names = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
         raise ConfigError(str(p), "", f"no such scenario (shipped: {', '.join(names)})")
-    return parse_config(ScenarioConfig, load_toml(p), str(p))
+    sc = parse_config(ScenarioConfig, load_toml(p), str(p))
+    if sc.plant_error is not None:  # checked against the vehicle and the shipped simulator
+        true_plant(_scenario_vehicle(sc), load_hil_config().restoring, sc.plant_error, str(p))
+    return sc
 
 
 def load_hil_config(path: str | Path = HIL_CONFIG) -> HilConfig:
     p = Path(path)
-    return parse_config(HilConfig, load_toml(p), str(p))
+    hil = parse_config(HilConfig, load_toml(p), str(p))
+    vehicle = load_system_config(DEFAULT_VEHICLE_CONFIG).vehicle
+    true_plant(vehicle, hil.restoring, hil.plant_error, str(p))
+    return hil
 
 
 def scenario_names() -> list[str]:

@@ -17,13 +17,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.config import SystemConfig
-from controller.kinematics import rzyx, thruster_matrix
+from controller.kinematics import jacobian_into, rzyx, thruster_matrix
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
 from hil_sim.driver_emulation import DriverEmulation
-from hil_sim.plant import Plant, PlantParams, vehicle_plant_params
-from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig
+from hil_sim.plant import Plant, PlantParams
+from hil_sim.plant_error import TruePlant, true_plant
+from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig, plant_error_of
 
 FloatArray = NDArray[np.float64]
 
@@ -31,10 +32,17 @@ FloatArray = NDArray[np.float64]
 GARBAGE_BURST_PERIOD_S = 0.1
 
 
-def plant_params(system: SystemConfig, hil: HilConfig) -> PlantParams:
-    """The plant from the vehicle config; restoring as ``hil.toml`` says (the controller
-    never knows it)."""
-    return vehicle_plant_params(system.vehicle, hil.restoring)
+def simulated_vehicle(system: SystemConfig, hil: HilConfig, scenario: ScenarioConfig) -> TruePlant:
+    """The simulated vehicle: the vehicle config with restoring as ``hil.toml`` says and the
+    model error in force (the scenario's ``[plant_error]``, else hil.toml's); the controller
+    is never told either."""
+    pe, source = plant_error_of(hil, scenario)
+    return true_plant(system.vehicle, hil.restoring, pe, source)
+
+
+def plant_params(system: SystemConfig, hil: HilConfig, scenario: ScenarioConfig) -> PlantParams:
+    """The simulated vehicle's plant parameters (:func:`simulated_vehicle`)."""
+    return simulated_vehicle(system, hil, scenario).params
 
 
 class FaultyBus(can.BusABC):
@@ -75,7 +83,8 @@ class HilSimulator:
         self.system = system
         self.hil = hil
         self.scenario = scenario
-        self.base_params = plant_params(system, hil)
+        self.vehicle = simulated_vehicle(system, hil, scenario)
+        self.base_params = self.vehicle.params
         x0 = np.zeros(12)
         x0[:6] = scenario.initial_eta
         self.plant = Plant(self.base_params, x0)
@@ -84,14 +93,22 @@ class HilSimulator:
             scenario.seed,
         )
         self.board = BoardEmulation(hil.board, board_sink, scenario.seed + 1)
-        self.drivers = DriverEmulation(driver_bus, system.vehicle.thrusters)
-        th = system.vehicle.thrusters
+        self.drivers = DriverEmulation(driver_bus, self.vehicle.thrusters)
+        th = self.vehicle.thrusters
         self.B = thruster_matrix(np.array([t.position_m for t in th]),
                                  np.array([t.direction for t in th]))  # fmt: skip
         self.t = 0.0
         self.x = self.plant.state
         self.nu_dot = np.zeros(6)
         self.tau = np.zeros(6)
+        #: the injected disturbance: the physical wrench of the sea (random wrench, tether,
+        #: buoyancy change, the current's extra drag) on the body (N, N·m), and the earth-frame
+        #: acceleration it causes, J(η) M⁻¹ F (m/s², rad/s²), at the last step
+        self.disturbance_body = np.zeros(6)
+        self.disturbance_accel = np.zeros(6)
+        self._J = np.zeros((6, 6))
+        self._d_lin = np.array(self.base_params.D_lin)
+        self._d_quad = np.array(self.base_params.D_quad)
         self.buoyancy_extra_N = 0.0
         self.current_extra = np.zeros(3)
         self.can_send_failing = False
@@ -177,11 +194,26 @@ class HilSimulator:
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
             p[:3] -= R.T @ np.array([0.0, 0.0, -self.buoyancy_extra_N])
         current = self.dist.current_ned(t) + self.current_extra
+        self._observe_disturbance(p, current)
         nu_old = self.x[6:].copy()
         self.x = self.plant.step(t, dt, self.tau, p, current)
         self.nu_dot[:] = (self.x[6:] - nu_old) / dt
         self.t = t + dt
         self.board.step(self.t, self.x[:6], self.x[6:], self.nu_dot)
+
+    def _observe_disturbance(self, p: FloatArray, current_ned: FloatArray) -> None:
+        """Fill :attr:`disturbance_body` and :attr:`disturbance_accel` for this step."""
+        eta, nu = self.x[:6], self.x[6:]
+        jacobian_into(eta, self._J)
+        F = self.disturbance_body
+        np.negative(p, out=F)  # P is subtracted from τ: the push is −P
+        if current_ned.any():
+            vc = self._J[:3, :3].T @ current_ned  # body frame
+            v = nu[:3]
+            vr = v - vc
+            dl, dq = self._d_lin[:3], self._d_quad[:3]
+            F[:3] += (dl * v + dq * v * np.abs(v)) - (dl * vr + dq * vr * np.abs(vr))
+        np.dot(self._J, self.base_params.M_inv @ F, out=self.disturbance_accel)
 
     @property
     def depth_m(self) -> float:
