@@ -53,13 +53,20 @@ class EstimatorConfig:
     heading_noise_rad: float = bounded(0.01, gt=0.0)
     rates_noise_rad_s: float = bounded(0.01, gt=0.0)
     position_noise_m: float = bounded(0.1, gt=0.0)
-    # process noise
-    accel_noise_density_m_s2_rtHz: float = bounded(0.01, gt=0.0)  # fused vertical accel
-    accel_bias_density_m_s3_rtHz: float = bounded(1e-3, ge=0.0)  # bias random walk
-    accel_bias_initial_sigma_m_s2: float = bounded(0.05, ge=0.0)  # both 0: no bias state
-    depth_accel_density_m_s2_rtHz: float = bounded(0.2, gt=0.0)  # CV model, accel unused
-    angle_accel_density_rad_s2_rtHz: float = bounded(0.5, gt=0.0)
-    position_accel_density_m_s2_rtHz: float = bounded(0.1, gt=0.0)
+    accel_noise_m_s2: float = bounded(0.02, gt=0.0)  # accelerometer, per sample and axis
+    # the attitude estimate's error, through which g leaks into the horizontal acceleration
+    accel_tilt_noise_rad: float = bounded(0.002, ge=0.0)
+    # process noise of the [p, v, d, b] filters (p̈ = a_m + d + w_v, ḋ = w_d, ḃ = w_b)
+    translation_accel_density_m_s2_rtHz: float = bounded(0.005, gt=0.0)  # w_v of x, y, z
+    translation_disturbance_density_m_s3_rtHz: float = bounded(0.1, gt=0.0)  # w_d of x, y, z
+    angle_accel_density_rad_s2_rtHz: float = bounded(0.005, gt=0.0)  # w_v of φ, θ, ψ
+    angle_disturbance_density_rad_s3_rtHz: float = bounded(0.03, gt=0.0)  # w_d of φ, θ, ψ
+    accel_bias_density_m_s3_rtHz: float = bounded(1e-3, ge=0.0)  # w_b: bias random walk
+    accel_bias_initial_sigma_m_s2: float = bounded(0.05, ge=0.0)
+    disturbance_initial_sigma: float = bounded(0.3, gt=0.0)  # d at a filter's start, m/s² | rad/s²
+    # the commanded wrench through the nominal model as the filters' process model (a_m);
+    # off: a_m = 0 (a kinematic filter)
+    command_model: bool = True
     initial_rate_sigma: float = bounded(0.5, gt=0.0)  # m/s | rad/s, at (re)start of a filter
     # a pressure-depth this far (m) from the filter's prediction restarts the depth filter
     # from the measurement instead of being fused (a jump no vehicle makes between samples;

@@ -5,12 +5,18 @@ kernels), ``health`` (each stream's state and counters), ``board_input`` (board 
 their clock and the estimator's inputs).
 """
 
-from controller.estimation.estimator import EstimatorOutput, StateEstimator, SurfaceCaptureError
+from controller.estimation.estimator import (
+    EstimatorOutput,
+    NominalModel,
+    StateEstimator,
+    SurfaceCaptureError,
+)
 from controller.estimation.health import Counter, Source, SourceStatus
 
 __all__ = [
     "Counter",
     "EstimatorOutput",
+    "NominalModel",
     "Source",
     "SourceStatus",
     "StateEstimator",

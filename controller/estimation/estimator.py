@@ -13,16 +13,27 @@ y starboard, z down.
 What is estimated, and from what
 --------------------------------
 
+One four-state Kalman filter per DOF, ``[p, v, d, b]`` (:mod:`controller.estimation.filters`):
+``p̈ = a_m + d``, where ``a_m`` is the acceleration the **nominal model** (``M``, ``D`` of
+the vehicle file, :class:`NominalModel`) gives for the body wrench the service commanded
+(:meth:`StateEstimator.on_command`, through the rotors' first-order lag), ``d`` what the
+model does not explain (disturbance, model error; a random walk) and ``b`` the
+accelerometer's bias in that earth axis (x, y, z only; a random walk, turned with the
+vehicle's yaw since the bias is fixed in the body).
+
 =====  ==========================================  =======================================
-DOF    position                                    rate
+DOF    measurements of ``p``                       of ``v`` / of ``a_m + d + b``
 =====  ==========================================  =======================================
-x, y   position source (DVL/USBL), 2-state KF      same KF (constant-velocity model)
-z      pressure: ``z = (P - P_surface)/(rho g)``   KF on [z, ż, b_a] fusing the vertical
-                                                   acceleration when it is usable
-φ, θ   attitude samples, 2-state KF (angle, rate)  board rates via ``T(φ, θ)`` when fresh,
-                                                   else the KF's rate
-ψ      compass heading, unwrapped, 2-state KF      as φ, θ
+x, y   position fix (DVL/USBL), latency handled    accelerometer ``(R f + g)_x,y`` when
+                                                   attitude and heading are valid
+z      pressure: ``z = (P - P_surface)/(rho g)``   accelerometer ``(R f + g)_z`` when the
+                                                   attitude is valid
+φ, θ   attitude samples                            board rates ``T(φ, θ)[p, q, r]``
+ψ      compass heading, unwrapped                  as φ, θ
 =====  ==========================================  =======================================
+
+Without a model (or before the first command) ``a_m = 0``: a kinematic filter in which
+``d`` carries the whole acceleration.
 
 Accelerometer sign convention. ``on_accel`` takes the *specific force* ``f`` in the body
 frame (m/s², gravity included), the quantity an accelerometer measures:
@@ -31,18 +42,8 @@ and level the accelerometer therefore reads ``f = (0, 0, −g)``. The earth-fram
 acceleration is ``a = R(Θ) f + [0, 0, g]``, whose third component is the vertical
 acceleration (m/s², positive = accelerating downwards, i.e. ``z̈``). A board whose
 accelerometer reads ``+g`` at rest (z-up sensor frame) must be converted by the service.
-
-Depth filter. States ``[z, ż, b_a]`` (m, m/s, m/s²), ``b_a`` the bias of the vertical
-acceleration. While the accelerometer is fresh *and* the attitude is valid (needed to
-rotate ``f``), the acceleration drives the filter as a known input (zero-order hold):
-``z̈ = a_z − b_a + n_a``; otherwise a constant-velocity model with white acceleration is
-used. Pressure-depth is the only measurement. This gives a vertical velocity without
-differentiating noisy depth.
-
-Angle filters. ``[angle, rate]`` per Euler angle, constant-rate model, updated with the
-measured angle; when board angular rates are fresh (and the attitude valid) their Euler
-rates ``T(φ, θ) [p, q, r]`` also update the rate state, so the switch between the two
-rate sources is smooth.
+Its horizontal components carry ``g`` times the attitude error; their variance says so
+(``accel_tilt_noise_rad``).
 
 Validity. Each source has a staleness timeout and range checks (see
 :class:`EstimatorConfig`). A sample that is non-finite, out of range, or older than the
@@ -52,15 +53,16 @@ at the asked time: depth needs pressure, roll/pitch need attitude, yaw needs hea
 need position. When a stream resumes after being stale its filter restarts from the new
 sample (rates from zero, or from the board's rates once they arrive).
 
-Time handling. Filters are advanced to each sample's time; a sample stamped slightly
-earlier than its filter's time (two sources feeding one filter, jitter) is applied at the
-filter time (``dt`` clamped at 0). :meth:`~StateEstimator.estimate` extrapolates the filter
+Time handling. Filters are advanced to each sample's and each command's time; a sample
+stamped earlier than its filter's time (a USBL fix 0.1 s old, a pressure sample's 5 ms)
+is compared with the filter's state extrapolated back to the sample's time. :meth:`~StateEstimator.estimate` extrapolates the filter
 means to the loop time without changing the filters (so asking twice is harmless).
 Invalid DOF hold their last filter value with zero rate (0 if never seen): never NaN, the
 caller must use ``valid``.
 
-Hot path. ``estimate(t)`` allocates nothing: it fills the arrays of one preallocated
-:class:`EstimatorOutput` (returned every time, the same object) with one numba kernel.
+Hot path. ``estimate(t)`` and ``on_command`` allocate nothing: they fill preallocated
+arrays (the :class:`EstimatorOutput` returned every time is the same object) with numba
+kernels.
 """
 
 from __future__ import annotations
@@ -75,16 +77,16 @@ from controller.config.estimation import (
     SURFACE_RING,
     EstimatorConfig,
 )
+from controller.config.vehicle import VehicleConfig
 from controller.dof import DOF_NAMES
 from controller.estimation.filters import (
     _accel_ned_nb,
-    _cr_init_nb,
-    _cr_predict_nb,
-    _cr_update_nb,
-    _depth_predict_nb,
-    _depth_update_nb,
     _euler_rates_nb,
-    _extrapolate_nb,
+    _extrapolate4_nb,
+    _kf4_init_nb,
+    _kf4_predict_nb,
+    _kf4_update_nb,
+    _model_accel_nb,
 )
 from controller.estimation.health import Counter, Source, SourceStatus
 from controller.kinematics import STATUS_OK, wrap_to_pi
@@ -118,8 +120,8 @@ class EstimatorOutput:
         eta_dot: earth-frame rates (m/s, rad/s), shape (6,).
         valid: per-DOF validity (bool, shape (6,)) of both ``eta`` and ``eta_dot``.
         status: per-source :class:`SourceStatus`, indexed by :class:`Source`.
-        rates_from_board: the φ̇, θ̇, ψ̇ of valid angles come from the board's rates.
-        accel_fused: the vertical acceleration drives the depth filter at ``t``.
+        rates_from_board: the board's rates are fresh and fused into φ̇, θ̇, ψ̇.
+        accel_fused: the vertical acceleration is fused into the depth filter at ``t``.
         counters: int64 (6, 6), ``counters[Source, Counter]`` (a view, live).
         raw: float64 (6, 4), the last *accepted* sample per source ``[t, v1, v2, v3]``
             (a view, live; NaN until the first one): pressure ``[t, P_Pa, T_C, z_m]``,
@@ -168,18 +170,61 @@ _FROZEN = SourceStatus.FROZEN
 _NEVER = SourceStatus.NEVER_SEEN
 
 
+class NominalModel:
+    """What the estimator knows of the vehicle: the nominal ``M`` (diagonal) and ``D`` of
+    ``config/ariana-i.toml`` and the rotors' time constant (the commanded wrench reaches the
+    water through it).
+
+    Args:
+        mass_diag: ``M_ii`` (kg, kg·m²), (6,).
+        damping_linear: (N·s/m, N·m·s/rad), (6,).
+        damping_quadratic: (N·s²/m², N·m·s²/rad²), (6,).
+        rotor_time_constant_s: first-order lag of the wrench (s), ≥ 0 (0: none).
+    """
+
+    def __init__(
+        self,
+        mass_diag: npt.ArrayLike,
+        damping_linear: npt.ArrayLike,
+        damping_quadratic: npt.ArrayLike,
+        rotor_time_constant_s: float = 0.0,
+    ) -> None:
+        self.mass = np.array(mass_diag, dtype=float)
+        self.d_lin = np.array(damping_linear, dtype=float)
+        self.d_quad = np.array(damping_quadratic, dtype=float)
+        self.lag_s = float(rotor_time_constant_s)
+        if self.mass.shape != (6,) or not (self.mass > 0.0).all():
+            raise ValueError("mass_diag must be 6 positive values")
+        if not (math.isfinite(self.lag_s) and self.lag_s >= 0.0):
+            raise ValueError("rotor_time_constant_s must be finite and >= 0")
+
+    @classmethod
+    def from_vehicle(cls, vehicle: VehicleConfig) -> NominalModel:
+        """The vehicle file's model; the lag is the thrusters' mean time constant."""
+        lag = float(np.mean([t.time_constant_s for t in vehicle.thrusters]))
+        return cls(vehicle.mass_diag, vehicle.damping_linear, vehicle.damping_quadratic, lag)
+
+
+#: Filter indices per source (rows of the [p, v, d, b] filters).
+_X, _Y, _Z, _ROLL, _PITCH, _YAW = range(6)
+
+
 class StateEstimator:
     """Fuses the board's sensor streams into η, η̇ and their validity (see module doc).
 
     Feed samples with the ``on_*`` methods (each returns True when the sample was
-    accepted) and ask :meth:`estimate` once per control cycle.
+    accepted), the commanded body wrench with :meth:`on_command`, and ask
+    :meth:`estimate` once per control cycle.
 
     Args:
         cfg: the estimator's configuration.
+        model: the nominal vehicle model for the process model; ``None`` (or
+            ``cfg.command_model`` false): the filters run without it (``a_m = 0``).
     """
 
-    def __init__(self, cfg: EstimatorConfig) -> None:
+    def __init__(self, cfg: EstimatorConfig, model: NominalModel | None = None) -> None:
         self.cfg = cfg
+        self.model = model if cfg.command_model else None
         self._timeout = [
             cfg.pressure_timeout_s,
             cfg.attitude_timeout_s,
@@ -201,25 +246,22 @@ class StateEstimator:
         self._accel_ned = np.full(3, np.nan)
         self._J = np.zeros((6, 6))
         self._scratch3 = np.zeros(3)
+        self._scratch6 = np.zeros(6)
         self._pqr = np.zeros(3)
-        # depth filter [z, ż, b]
-        self._xd = np.zeros(3)
-        self._Pd = np.zeros((3, 3))
-        self._Fd = np.zeros((3, 3))
-        self._Td = np.zeros((3, 3))
-        self._t_depth = -math.inf
-        self._depth_init = False
+        # the [p, v, d, b] filters, one per DOF (rows x, y, z, φ, θ, ψ)
+        self._Xf = np.zeros((6, 4))
+        self._Pf = np.zeros((6, 4, 4))
+        self._t_f = np.full(6, -math.inf)  # time each filter has been predicted to (s)
+        self._init = np.zeros(6, dtype=np.bool_)
         self.depth_resets = 0  # depth filter restarts on an implausible jump
-        self._a_z = 0.0  # held vertical acceleration input (m/s²)
         self._accel_usable = False  # last accel sample could be rotated (attitude valid)
-        # angle filters [angle, rate] x 3 and position filters x 2
-        self._Xa = np.zeros((3, 2))
-        self._Pa = np.zeros((3, 2, 2))
-        self._t_ang = np.full(3, -math.inf)
-        self._ang_init = [False, False, False]
-        self._Xp = np.zeros((2, 2))
-        self._Pp = np.zeros((2, 2, 2))
-        self._t_pos = -math.inf
+        # the process model's input: the commanded wrench (body), its lagged copy, a_m
+        self._tau_cmd = np.zeros(6)  # N, N·m: the last command, acting since _t_cmd
+        self._tau_eff = np.zeros(6)  # N, N·m: what the rotors deliver (first-order lag)
+        self._t_cmd = -math.inf
+        self._a_m = np.zeros(6)  # m/s², rad/s²: model acceleration, held between commands
+        self.commands = 0  # commands taken by the process model
+        self._bias_psi = 0.0  # yaw (rad) at which the x, y bias states were last turned
         self._last_heading = 0.0
         self._yaw_unwrapped = 0.0
         # surface capture ring of accepted pressure samples
@@ -229,16 +271,26 @@ class StateEstimator:
         self._surface_Pa = cfg.surface_pressure_Pa
         self._rho_g = cfg.water_density_kg_m3 * cfg.gravity_m_s2
         self._r_depth = (cfg.pressure_noise_Pa / self._rho_g) ** 2
-        self._q_a = cfg.accel_noise_density_m_s2_rtHz**2
-        self._q_b = cfg.accel_bias_density_m_s3_rtHz**2
-        self._q_cv = cfg.depth_accel_density_m_s2_rtHz**2
-        self._q_ang = cfg.angle_accel_density_rad_s2_rtHz**2
-        self._q_pos = cfg.position_accel_density_m_s2_rtHz**2
         self._r_att = cfg.attitude_noise_rad**2
         self._r_head = cfg.heading_noise_rad**2
         self._r_rate = cfg.rates_noise_rad_s**2
         self._r_pos = cfg.position_noise_m**2
+        self._r_acc_z = cfg.accel_noise_m_s2**2
+        tilt = cfg.gravity_m_s2 * cfg.accel_tilt_noise_rad  # m/s² of g through a tilt error
+        self._r_acc_xy = cfg.accel_noise_m_s2**2 + tilt**2
         self._v0 = cfg.initial_rate_sigma**2
+        self._d0 = cfg.disturbance_initial_sigma**2
+        self._b0 = cfg.accel_bias_initial_sigma_m_s2**2
+        lin = (0, 1, 2)
+        self._q_v = np.array([
+            cfg.translation_accel_density_m_s2_rtHz**2 if i in lin
+            else cfg.angle_accel_density_rad_s2_rtHz**2 for i in range(6)
+        ])  # fmt: skip
+        self._q_d = np.array([
+            cfg.translation_disturbance_density_m_s3_rtHz**2 if i in lin
+            else cfg.angle_disturbance_density_rad_s3_rtHz**2 for i in range(6)
+        ])  # fmt: skip
+        self._q_b = np.array([cfg.accel_bias_density_m_s3_rtHz**2] * 3 + [0.0] * 3)
         self._out = EstimatorOutput(self._counters, self._raw, self._accel_ned)
         self._out.surface_pressure_Pa = self._surface_Pa
 
@@ -300,9 +352,85 @@ class StateEstimator:
         return _OOR if self._last_rejected[source] else _STALE
 
     def _angle_at(self, i: int, t: float) -> float:
-        return float(self._Xa[i, 0] + self._Xa[i, 1] * max(t - self._t_ang[i], 0.0))
+        """Filter ``i``'s position/angle predicted to ``t`` (s) without changing it."""
+        k = 3 + i
+        dt = max(t - self._t_f[k], 0.0)
+        u = self._a_m[k] + self._Xf[k, 2]
+        return float(self._Xf[k, 0] + self._Xf[k, 1] * dt + 0.5 * u * dt * dt)
+
+    # ------------------------------------------------------------------ filter plumbing
+
+    def _advance(self, i: int, t: float) -> None:
+        """Predict filter ``i`` to ``t`` (s) if ``t`` is ahead of it."""
+        dt = t - self._t_f[i]
+        if dt > 0.0:
+            _kf4_predict_nb(self._Xf, self._Pf, i, dt, self._a_m[i], self._q_v[i],
+                            self._q_d[i], self._q_b[i])  # fmt: skip
+            self._t_f[i] = t
+
+    def _start(self, i: int, t: float, p: float, v: float, var_p: float, var_v: float) -> None:
+        _kf4_init_nb(self._Xf, self._Pf, i, p, v, var_p, var_v, self._d0,
+                     self._b0 if i < 3 and not self._init[i] else self._Pf[i, 3, 3])  # fmt: skip
+        if i >= 3:
+            self._Pf[i, 3, 3] = 0.0  # angles have no accelerometer bias
+            self._Xf[i, 3] = 0.0
+        self._t_f[i] = t
+        self._init[i] = True
+
+    def _measure(self, i: int, t: float, kind: int, y: float, r: float) -> float:
+        """Fuse ``y`` taken at ``t`` (s) into filter ``i``: ``kind`` 0 = position/angle,
+        1 = rate, 2 = acceleration. A sample older than the filter is compared with the
+        filter's state extrapolated back to its time. Returns the innovation."""
+        lag = self._t_f[i] - t
+        if lag <= 0.0:
+            self._advance(i, t)
+            lag = 0.0
+        a = float(self._a_m[i])
+        X, P = self._Xf, self._Pf
+        if kind == 0:  # p(t) = p − v Δ + ½ (a_m + d) Δ²
+            return float(_kf4_update_nb(X, P, i, 1.0, -lag, 0.5 * lag * lag, 0.0, y,
+                                        0.5 * a * lag * lag, r))  # fmt: skip
+        if kind == 1:  # v(t) = v − (a_m + d) Δ
+            return float(_kf4_update_nb(X, P, i, 0.0, 1.0, -lag, 0.0, y, -a * lag, r))
+        return float(_kf4_update_nb(X, P, i, 0.0, 0.0, 1.0, 1.0, y, a, r))  # a_m + d + b
 
     # ------------------------------------------------------------------ inputs
+
+    def on_command(self, t: float, tau_body: FloatArray) -> bool:
+        """The body wrench (N, N·m) the service commanded at ``t`` (s), acting from ``t``.
+
+        The filters are predicted to ``t`` under the previous command; the wrench then
+        reaches the water through the rotors' first-order lag, and the nominal model turns
+        it into the model acceleration ``a_m`` held until the next command. Non-finite
+        values count as zero. Ignored without a model. No allocation.
+        """
+        if self.model is None or not math.isfinite(t) or t < self._t_cmd:
+            return False
+        init = self._init
+        for i in range(6):
+            if init[i]:
+                self._advance(i, t)
+        m = self.model
+        if math.isfinite(self._t_cmd):
+            dt = t - self._t_cmd
+            alpha = 1.0 - math.exp(-dt / m.lag_s) if m.lag_s > 0.0 else 1.0
+            eff = self._tau_eff
+            np.subtract(self._tau_cmd, eff, out=self._scratch6)
+            self._scratch6 *= alpha
+            eff += self._scratch6
+        np.copyto(self._tau_cmd, tau_body)
+        np.nan_to_num(self._tau_cmd, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        self._t_cmd = t
+        self.commands += 1
+        X = self._Xf
+        eta, eta_dot = self._out.eta, self._out.eta_dot  # scratch until estimate() refills
+        for i in range(6):
+            eta[i] = X[i, 0] if init[i] else 0.0
+            eta_dot[i] = X[i, 1] if init[i] else 0.0
+        if _model_accel_nb(eta, eta_dot, self._tau_eff, m.mass, m.d_lin, m.d_quad, self._J,
+                           self._scratch6, self._a_m) != STATUS_OK:  # fmt: skip
+            self._a_m[:] = 0.0
+        return True
 
     def on_pressure(self, t: float, pressure_Pa: float, temperature_C: float) -> bool:
         """Absolute pressure (Pa) and sensor temperature (°C) at time ``t`` (s).
@@ -332,46 +460,25 @@ class StateEstimator:
         self._ring_t[k] = t
         self._ring_p[k] = pressure_Pa
         self._ring_i += 1
-        if not (restart or not self._depth_init):
-            self._predict_depth(t)
-            if abs(z - self._xd[0]) > cfg.depth_reset_innovation_m:
-                self.depth_resets += 1
-                log.warning(
-                    "depth filter restarted: pressure-depth %.2f m is %.2f m from the "
-                    "prediction", z, z - self._xd[0],
-                )
-                restart = True
-        if restart or not self._depth_init:
-            self._xd[0] = z
-            self._xd[1] = 0.0
-            self._xd[2] = 0.0
-            self._Pd[:] = 0.0
-            self._Pd[0, 0] = self._r_depth
-            self._Pd[1, 1] = self._v0
-            self._Pd[2, 2] = cfg.accel_bias_initial_sigma_m_s2**2
-            self._t_depth = t
-            self._depth_init = True
+        jump = z - self._angle_like(_Z, t) if self._init[_Z] else 0.0
+        if not restart and abs(jump) > cfg.depth_reset_innovation_m:
+            self.depth_resets += 1
+            log.warning(
+                "depth filter restarted: pressure-depth %.2f m is %.2f m from the prediction",
+                z, jump,
+            )  # fmt: skip
+            restart = True
+        if restart or not self._init[_Z]:
+            self._start(_Z, t, z, 0.0, self._r_depth, self._v0)
             return True
-        _depth_update_nb(self._xd, self._Pd, z, self._r_depth)
+        self._measure(_Z, t, 0, z, self._r_depth)
         return True
 
-    def _predict_depth(self, t: float) -> None:
-        dt = t - self._t_depth
-        if dt > 0.0:
-            accel_on = self._accel_usable and self._is_ok(Source.ACCEL, t)
-            _depth_predict_nb(
-                self._xd,
-                self._Pd,
-                self._Fd,
-                self._Td,
-                dt,
-                accel_on,
-                self._a_z,
-                self._q_a,
-                self._q_b,
-                self._q_cv,
-            )
-            self._t_depth = t
+    def _angle_like(self, i: int, t: float) -> float:
+        """Filter ``i``'s position at ``t`` (s), forwards or backwards, without changing it."""
+        dt = t - self._t_f[i]
+        u = self._a_m[i] + self._Xf[i, 2]
+        return float(self._Xf[i, 0] + self._Xf[i, 1] * dt + 0.5 * u * dt * dt)
 
     def on_attitude(self, t: float, roll_rad: float, pitch_rad: float) -> bool:
         """Roll φ and pitch θ (rad) at time ``t`` (s); rejected beyond the configured limits."""
@@ -387,8 +494,8 @@ class StateEstimator:
         restart = self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2] = t, roll_rad, pitch_rad
-        self._angle_sample(0, t, roll_rad, self._r_att, restart)
-        self._angle_sample(1, t, pitch_rad, self._r_att, restart)
+        self._angle_sample(_ROLL, t, roll_rad, self._r_att, restart)
+        self._angle_sample(_PITCH, t, pitch_rad, self._r_att, restart)
         return True
 
     def on_heading(self, t: float, heading_rad: float) -> bool:
@@ -416,26 +523,34 @@ class StateEstimator:
         self._last_heading = heading_rad
         raw = self._raw[s]
         raw[0], raw[1], raw[2] = t, heading_rad, self._yaw_unwrapped
-        self._angle_sample(2, t, self._yaw_unwrapped, self._r_head, restart)
+        self._angle_sample(_YAW, t, self._yaw_unwrapped, self._r_head, restart)
         return True
 
     def _angle_sample(self, i: int, t: float, value: float, r: float, restart: bool) -> None:
-        if restart or not self._ang_init[i]:
-            _cr_init_nb(self._Xa, self._Pa, i, value, 0.0, r, self._v0)
-            self._t_ang[i] = t
-            self._ang_init[i] = True
+        if restart or not self._init[i]:
+            rate = 0.0
+            if self._is_ok(Source.RATES, t) and math.isfinite(self._raw[Source.RATES, 0]):
+                rate = float(self._board_euler_rates(t)[i - 3])
+            self._start(i, t, value, rate, r, self._v0)
             return
-        dt = t - self._t_ang[i]
-        if dt > 0.0:
-            _cr_predict_nb(self._Xa, self._Pa, i, dt, self._q_ang)
-            self._t_ang[i] = t
-        _cr_update_nb(self._Xa, self._Pa, i, 0, value, r)
+        self._measure(i, t, 0, value, r)
+
+    def _board_euler_rates(self, t: float) -> FloatArray:
+        """T(φ, θ)[p, q, r] of the last board rates at the angles at ``t`` (zeros if T is
+        singular or the attitude unknown)."""
+        e = self._scratch3
+        e[:] = 0.0
+        if self._init[_ROLL] and self._init[_PITCH]:
+            phi, theta = self._angle_at(0, t), self._angle_at(1, t)
+            if _euler_rates_nb(phi, theta, self._pqr, self._J, e) != STATUS_OK:
+                e[:] = 0.0
+        return e
 
     def on_angular_rate(self, t: float, p_rad_s: float, q_rad_s: float, r_rad_s: float) -> bool:
         """Body angular rates p, q, r (rad/s) at time ``t`` (s) (optional source).
 
         While fresh and with a valid attitude, their Euler rates ``T(φ, θ)[p, q, r]`` are
-        the output rates and also update the rate states of the angle filters.
+        fused into the rate states of the angle filters (a direct measurement of ``v``).
         """
         s = Source.RATES
         if not self._admit(s, t):
@@ -458,20 +573,19 @@ class StateEstimator:
         e = self._scratch3
         if _euler_rates_nb(phi, theta, pqr, self._J, e) != STATUS_OK:
             return True
-        for i, src in ((0, Source.ATTITUDE), (1, Source.ATTITUDE), (2, Source.HEADING)):
-            if self._ang_init[i] and self._is_ok(src, t):
-                dt = t - self._t_ang[i]
-                if dt > 0.0:
-                    _cr_predict_nb(self._Xa, self._Pa, i, dt, self._q_ang)
-                    self._t_ang[i] = t
-                _cr_update_nb(self._Xa, self._Pa, i, 1, float(e[i]), self._r_rate)
+        e0, e1, e2 = float(e[0]), float(e[1]), float(e[2])
+        for i, src, v in ((_ROLL, Source.ATTITUDE, e0), (_PITCH, Source.ATTITUDE, e1),
+                          (_YAW, Source.HEADING, e2)):  # fmt: skip
+            if self._init[i] and self._is_ok(src, t):
+                self._measure(i, t, 1, v, self._r_rate)
         return True
 
     def on_accel(self, t: float, ax_m_s2: float, ay_m_s2: float, az_m_s2: float) -> bool:
         """Specific force ``f`` (m/s², body frame, gravity included) at time ``t`` (s).
 
-        Level and at rest the accelerometer reads ``(0, 0, −g)`` (z down). The vertical
-        acceleration ``(R f)_z + g`` drives the depth filter when the attitude is valid.
+        Level and at rest the accelerometer reads ``(0, 0, −g)`` (z down). The earth-frame
+        acceleration ``R f + [0, 0, g]`` is fused as a measurement of ``a_m + d + b``: its
+        z component when the attitude is valid, x and y when the heading is valid too.
         Rejected if non-finite or any component exceeds ``accel_limit_m_s2``.
         """
         s = Source.ACCEL
@@ -482,33 +596,50 @@ class StateEstimator:
         lim = self.cfg.accel_limit_m_s2
         if abs(ax_m_s2) > lim or abs(ay_m_s2) > lim or abs(az_m_s2) > lim:
             return self._reject(s, Counter.OUT_OF_RANGE)
-        was_ok = self._is_ok(s, t)
         if self._frozen(s, t, ax_m_s2, ay_m_s2, az_m_s2):
             return self._reject(s, Counter.FROZEN)
         self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2], raw[3] = t, ax_m_s2, ay_m_s2, az_m_s2
-        # advance the depth filter with the previous (held) acceleration first
-        if self._depth_init and self._is_ok(Source.PRESSURE, t):
-            if not was_ok:
-                self._accel_usable = False  # the held input is stale: do not use it
-            self._predict_depth(t)
         a = self._accel_ned
-        if self._is_ok(Source.ATTITUDE, t):
-            heading_ok = self._is_ok(Source.HEADING, t)
-            psi = self._angle_at(2, t) if heading_ok else 0.0
-            _accel_ned_nb(
-                self._angle_at(0, t), self._angle_at(1, t), psi, raw[1:], self.cfg.gravity_m_s2,
-                self._J, a,
-            )  # fmt: skip
-            if not heading_ok:
-                a[0] = a[1] = math.nan
-            self._a_z = float(a[2])
-            self._accel_usable = True
-        else:
+        if not self._is_ok(Source.ATTITUDE, t):
             a[:] = math.nan
             self._accel_usable = False
+            return True
+        heading_ok = self._is_ok(Source.HEADING, t)
+        psi = self._angle_at(2, t) if heading_ok else 0.0
+        _accel_ned_nb(
+            self._angle_at(0, t), self._angle_at(1, t), psi, raw[1:], self.cfg.gravity_m_s2,
+            self._J, a,
+        )  # fmt: skip
+        if not heading_ok:
+            a[0] = a[1] = math.nan
+        self._accel_usable = True
+        if self._init[_Z] and self._is_ok(Source.PRESSURE, t):
+            self._measure(_Z, t, 2, float(a[2]), self._r_acc_z)
+        if heading_ok and self._is_ok(Source.POSITION, t):
+            self._rotate_bias(float(self._Xf[_YAW, 0]))
+            for i in (_X, _Y):
+                if self._init[i]:
+                    self._measure(i, t, 2, float(a[i]), self._r_acc_xy)
         return True
+
+    def _rotate_bias(self, psi: float) -> None:
+        """The accelerometer's bias is fixed in the body: when the vehicle turns, its earth
+        x, y components turn with it. Rotate the x and y filters' ``b`` (and mix their
+        variances) by the yaw change since the last call."""
+        d = psi - self._bias_psi
+        self._bias_psi = psi
+        if d == 0.0 or not (self._init[_X] and self._init[_Y]):
+            return
+        c, s = math.cos(d), math.sin(d)
+        X, P = self._Xf, self._Pf
+        bx, by = X[_X, 3], X[_Y, 3]
+        X[_X, 3] = c * bx - s * by
+        X[_Y, 3] = s * bx + c * by
+        px, py = P[_X, 3, 3], P[_Y, 3, 3]
+        P[_X, 3, 3] = c * c * px + s * s * py
+        P[_Y, 3, 3] = s * s * px + c * c * py
 
     def on_position(self, t: float, x_m: float, y_m: float) -> bool:
         """NED position x, y (m) from a DVL/USBL at time ``t`` (s) (optional source)."""
@@ -525,16 +656,12 @@ class StateEstimator:
         restart = self._accept(s, t)
         raw = self._raw[s]
         raw[0], raw[1], raw[2] = t, x_m, y_m
-        dt = t - self._t_pos
-        for i, v in ((0, x_m), (1, y_m)):
-            if restart:
-                _cr_init_nb(self._Xp, self._Pp, i, v, 0.0, self._r_pos, self._v0)
+        for i, v in ((_X, x_m), (_Y, y_m)):
+            if restart or not self._init[i]:
+                self._start(i, t, v, 0.0, self._r_pos, self._v0)
             else:
-                _cr_predict_nb(self._Xp, self._Pp, i, dt, self._q_pos)
-                _cr_update_nb(self._Xp, self._Pp, i, 0, v, self._r_pos)
-        self._t_pos = t
+                self._measure(i, t, 0, v, self._r_pos)
         return True
-
     # ------------------------------------------------------------------ surface pressure
 
     @property
@@ -557,7 +684,7 @@ class StateEstimator:
         self._surface_Pa = float(pressure_Pa)
         self._out.surface_pressure_Pa = self._surface_Pa
         shift = (old - self._surface_Pa) / self._rho_g
-        self._xd[0] += shift
+        self._Xf[_Z, 0] += shift
         self._raw[Source.PRESSURE, 3] += shift
         log.info("surface pressure set to %.1f Pa (was %.1f Pa)", self._surface_Pa, old)
 
@@ -632,24 +759,11 @@ class StateEstimator:
         v[5] = st[2] is _OK
         accel_on = self._accel_usable and st[3] is _OK
         o.accel_fused = accel_on and v[2]
-        o.rates_from_board = _extrapolate_nb(
-            t,
-            v,
-            self._t_depth,
-            self._xd,
-            accel_on,
-            self._a_z,
-            self._t_ang,
-            self._Xa,
-            self._t_pos,
-            self._Xp,
-            att and st[4] is _OK,
-            self._pqr,
-            self._J,
-            self._scratch3,
-            o.eta,
-            o.eta_dot,
-        )
+        for i in range(6):
+            if not self._init[i]:
+                v[i] = False
+        _extrapolate4_nb(t, v, self._t_f, self._Xf, self._a_m, o.eta, o.eta_dot)
+        o.rates_from_board = att and st[4] is _OK
         return o
 
     @property

@@ -1,10 +1,19 @@
 """The estimator's filter algebra as numba kernels: written out, no allocation.
 
-Constant-rate ``[angle, rate]`` filters (also used for x, y), the depth filter ``[z, ż, b_a]``
-and the extrapolation of every filter to the loop time. Pure functions of their arrays.
+One four-state filter per DOF, ``[p, v, d, b]``: position or angle ``p`` (m, rad), its
+earth-frame rate ``v`` (m/s, rad/s), the acceleration the nominal model does not explain
+``d`` (m/s², rad/s²) and, for x, y, z, the accelerometer's bias in that earth axis ``b``
+(m/s²). The process model is ``p̈ = a_m + d`` with ``a_m`` the acceleration the nominal
+model gives for the commanded wrench (:func:`_model_accel_nb`), ``d`` a random walk, ``b``
+a random walk. Measurements are scalar: ``p`` (pressure-depth, position fix, angle),
+``v`` (board rates) and ``a_m + d + b`` (accelerometer). Also: the
+kernels for the attitude algebra, and the extrapolation of every filter to the loop time.
+Pure functions of their arrays.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -14,148 +23,6 @@ from controller.kinematics import STATUS_OK, jacobian_into_nb
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-
-
-
-
-@njit(cache=True)
-def _cr_predict_nb(X: FloatArray, P: FloatArray, i: int, dt: float, q: float) -> None:
-    """Constant-rate model ``[angle, rate]`` of filter ``i``: predict by ``dt`` (s)."""
-    if dt <= 0.0:
-        return
-    X[i, 0] += X[i, 1] * dt
-    p00 = P[i, 0, 0]
-    p01 = P[i, 0, 1]
-    p11 = P[i, 1, 1]
-    dt2 = dt * dt
-    n00 = p00 + 2.0 * dt * p01 + dt2 * p11 + q * dt2 * dt / 3.0
-    n01 = p01 + dt * p11 + q * dt2 / 2.0
-    P[i, 0, 0] = n00
-    P[i, 0, 1] = n01
-    P[i, 1, 0] = n01
-    P[i, 1, 1] = p11 + q * dt
-
-
-@njit(cache=True)
-def _cr_update_nb(X: FloatArray, P: FloatArray, i: int, k: int, z: float, r: float) -> None:
-    """Scalar update of filter ``i`` with a direct measurement ``z`` of state ``k``."""
-    s = P[i, k, k] + r
-    k0 = P[i, 0, k] / s
-    k1 = P[i, 1, k] / s
-    nu = z - X[i, k]
-    X[i, 0] += k0 * nu
-    X[i, 1] += k1 * nu
-    pk0 = P[i, k, 0]
-    pk1 = P[i, k, 1]
-    P[i, 0, 0] -= k0 * pk0
-    P[i, 0, 1] -= k0 * pk1
-    P[i, 1, 0] = P[i, 0, 1]
-    P[i, 1, 1] -= k1 * pk1
-
-
-@njit(cache=True)
-def _cr_init_nb(
-    X: FloatArray, P: FloatArray, i: int, value: float, rate: float, r: float, r_rate: float
-) -> None:
-    X[i, 0] = value
-    X[i, 1] = rate
-    P[i, 0, 0] = r
-    P[i, 0, 1] = 0.0
-    P[i, 1, 0] = 0.0
-    P[i, 1, 1] = r_rate
-
-
-@njit(cache=True)
-def _depth_predict_nb(
-    x: FloatArray,
-    P: FloatArray,
-    F: FloatArray,
-    Tmp: FloatArray,
-    dt: float,
-    accel_on: bool,
-    a_z: float,
-    q_a: float,
-    q_b: float,
-    q_cv: float,
-) -> None:
-    """Predict the depth filter ``[z, ż, b]`` by ``dt`` (s).
-
-    With the accelerometer (``accel_on``): ``z̈ = a_z − b + n_a``, ``ḃ = n_b``; without it:
-    ``z̈ = n_cv`` and ``ḃ = n_b`` (the bias is then decoupled from z, ż).
-    Q is the exact discretisation of the white noises.
-    """
-    if dt <= 0.0:
-        return
-    dt2 = dt * dt
-    dt3 = dt2 * dt
-    for i in range(3):
-        for j in range(3):
-            F[i, j] = 1.0 if i == j else 0.0
-    F[0, 1] = dt
-    if accel_on:
-        u = a_z - x[2]
-        x[0] += x[1] * dt + 0.5 * u * dt2
-        x[1] += u * dt
-        F[0, 2] = -0.5 * dt2
-        F[1, 2] = -dt
-        q = q_a
-    else:
-        x[0] += x[1] * dt
-        q = q_cv
-    # Tmp = F P
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += F[i, k] * P[k, j]
-            Tmp[i, j] = acc
-    # P = Tmp Fᵀ + Q
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += Tmp[i, k] * F[j, k]
-            P[i, j] = acc
-    P[0, 0] += q * dt3 / 3.0
-    P[0, 1] += q * dt2 / 2.0
-    P[1, 0] += q * dt2 / 2.0
-    P[1, 1] += q * dt
-    if accel_on:
-        # bias random walk seen through the double integrator
-        dt4 = dt3 * dt
-        P[0, 0] += q_b * dt4 * dt / 20.0
-        P[0, 1] += q_b * dt4 / 8.0
-        P[1, 0] += q_b * dt4 / 8.0
-        P[0, 2] -= q_b * dt3 / 6.0
-        P[2, 0] -= q_b * dt3 / 6.0
-        P[1, 1] += q_b * dt3 / 3.0
-        P[1, 2] -= q_b * dt2 / 2.0
-        P[2, 1] -= q_b * dt2 / 2.0
-    P[2, 2] += q_b * dt
-
-
-@njit(cache=True)
-def _depth_update_nb(x: FloatArray, P: FloatArray, z: float, r: float) -> None:
-    """Scalar update of the depth filter with a pressure-depth ``z`` (m), variance ``r``."""
-    s = P[0, 0] + r
-    nu = z - x[0]
-    k0 = P[0, 0] / s
-    k1 = P[1, 0] / s
-    k2 = P[2, 0] / s
-    x[0] += k0 * nu
-    x[1] += k1 * nu
-    x[2] += k2 * nu
-    p0 = (P[0, 0], P[0, 1], P[0, 2])
-    for j in range(3):
-        P[0, j] -= k0 * p0[j]
-        P[1, j] -= k1 * p0[j]
-        P[2, j] -= k2 * p0[j]
-    # keep P symmetric against round-off
-    for i in range(3):
-        for j in range(i + 1, 3):
-            m = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = m
-            P[j, i] = m
 
 
 @njit(cache=True)
@@ -182,65 +49,200 @@ def _accel_ned_nb(
     out[2] += g
 
 
+# ---------------------------------------------------------------------------------------
+# the four-state model-based filter [p, v, d, b] (one per DOF, rows of X (6, 4), P (6, 4, 4))
+# ---------------------------------------------------------------------------------------
+
+
 @njit(cache=True)
-def _extrapolate_nb(
-    t: float,
-    valid: BoolArray,
-    t_depth: float,
-    xd: FloatArray,
-    accel_on: bool,
-    a_z: float,
-    t_ang: FloatArray,
-    Xa: FloatArray,
-    t_pos: float,
-    Xp: FloatArray,
-    board_on: bool,
-    pqr: FloatArray,
-    J: FloatArray,
-    scratch: FloatArray,
+def _kf4_init_nb(
+    X: FloatArray,
+    P: FloatArray,
+    i: int,
+    p: float,
+    v: float,
+    var_p: float,
+    var_v: float,
+    var_d: float,
+    var_b: float,
+) -> None:
+    """(Re)start filter ``i`` at ``p``, ``v``; ``d`` = 0; ``b`` kept (a sensor property)."""
+    X[i, 0] = p
+    X[i, 1] = v
+    X[i, 2] = 0.0
+    for r in range(4):
+        for c in range(4):
+            P[i, r, c] = 0.0
+    P[i, 0, 0] = var_p
+    P[i, 1, 1] = var_v
+    P[i, 2, 2] = var_d
+    P[i, 3, 3] = var_b
+
+
+@njit(cache=True)
+def _kf4_predict_nb(
+    X: FloatArray,
+    P: FloatArray,
+    i: int,
+    dt: float,
+    a_m: float,
+    q_v: float,
+    q_d: float,
+    q_b: float,
+) -> None:
+    """Predict filter ``i`` by ``dt`` (s) with the model acceleration ``a_m`` held.
+
+    ``p̈ = a_m + d + w_v``, ``ḋ = w_d``, ``ḃ = w_b``; ``q_*`` are the white noises' PSDs.
+    Q is the exact discretisation of the three noises through the chain.
+    """
+    if dt <= 0.0:
+        return
+    u = a_m + X[i, 2]
+    dt2 = dt * dt
+    dt3 = dt2 * dt
+    X[i, 0] += X[i, 1] * dt + 0.5 * u * dt2
+    X[i, 1] += u * dt
+    # P = F P Fᵀ, F = [[1, dt, dt²/2, 0], [0, 1, dt, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    h = 0.5 * dt2
+    # rows: T = F P
+    for c in range(4):
+        P[i, 0, c] = P[i, 0, c] + dt * P[i, 1, c] + h * P[i, 2, c]
+        P[i, 1, c] = P[i, 1, c] + dt * P[i, 2, c]
+    # columns: P = T Fᵀ
+    for r in range(4):
+        P[i, r, 0] = P[i, r, 0] + dt * P[i, r, 1] + h * P[i, r, 2]
+        P[i, r, 1] = P[i, r, 1] + dt * P[i, r, 2]
+    P[i, 0, 0] += q_v * dt3 / 3.0 + q_d * dt3 * dt2 / 20.0
+    P[i, 0, 1] += q_v * dt2 / 2.0 + q_d * dt2 * dt2 / 8.0
+    P[i, 1, 1] += q_v * dt + q_d * dt3 / 3.0
+    P[i, 0, 2] += q_d * dt3 / 6.0
+    P[i, 1, 2] += q_d * dt2 / 2.0
+    P[i, 2, 2] += q_d * dt
+    P[i, 3, 3] += q_b * dt
+    P[i, 1, 0] = P[i, 0, 1]
+    P[i, 2, 0] = P[i, 0, 2]
+    P[i, 2, 1] = P[i, 1, 2]
+
+
+@njit(cache=True)
+def _kf4_update_nb(
+    X: FloatArray,
+    P: FloatArray,
+    i: int,
+    h0: float,
+    h1: float,
+    h2: float,
+    h3: float,
+    y: float,
+    y_const: float,
+    r: float,
+) -> float:
+    """Scalar update of filter ``i`` with ``y = h·x + y_const + noise(r)``; returns the
+    innovation."""
+    ph0 = P[i, 0, 0] * h0 + P[i, 0, 1] * h1 + P[i, 0, 2] * h2 + P[i, 0, 3] * h3
+    ph1 = P[i, 1, 0] * h0 + P[i, 1, 1] * h1 + P[i, 1, 2] * h2 + P[i, 1, 3] * h3
+    ph2 = P[i, 2, 0] * h0 + P[i, 2, 1] * h1 + P[i, 2, 2] * h2 + P[i, 2, 3] * h3
+    ph3 = P[i, 3, 0] * h0 + P[i, 3, 1] * h1 + P[i, 3, 2] * h2 + P[i, 3, 3] * h3
+    s = h0 * ph0 + h1 * ph1 + h2 * ph2 + h3 * ph3 + r
+    if not s > 0.0:
+        return 0.0
+    nu = y - (h0 * X[i, 0] + h1 * X[i, 1] + h2 * X[i, 2] + h3 * X[i, 3] + y_const)
+    k0 = ph0 / s
+    k1 = ph1 / s
+    k2 = ph2 / s
+    k3 = ph3 / s
+    X[i, 0] += k0 * nu
+    X[i, 1] += k1 * nu
+    X[i, 2] += k2 * nu
+    X[i, 3] += k3 * nu
+    # P -= K (P h)ᵀ, then symmetrise against round-off
+    for c in range(4):
+        pc = ph0 if c == 0 else (ph1 if c == 1 else (ph2 if c == 2 else ph3))
+        P[i, 0, c] -= k0 * pc
+        P[i, 1, c] -= k1 * pc
+        P[i, 2, c] -= k2 * pc
+        P[i, 3, c] -= k3 * pc
+    for a in range(4):
+        for b in range(a + 1, 4):
+            m = 0.5 * (P[i, a, b] + P[i, b, a])
+            P[i, a, b] = m
+            P[i, b, a] = m
+    return nu
+
+
+@njit(cache=True)
+def _model_accel_nb(
     eta: FloatArray,
     eta_dot: FloatArray,
-) -> bool:
-    """Fill ``eta``/``eta_dot`` with the filter means predicted to ``t``.
+    tau: FloatArray,
+    mass: FloatArray,
+    d_lin: FloatArray,
+    d_quad: FloatArray,
+    J: FloatArray,
+    nu: FloatArray,
+    out: FloatArray,
+) -> int:
+    """Earth-frame acceleration η̈ (6,) the nominal model gives for the body wrench ``tau``.
 
-    Invalid DOF hold their filter value with zero rate. Returns True when the Euler rates
-    came from the board's angular rates.
+    ``ν = J⁻¹ η̇``; ``M ν̇ = τ − C(ν)ν − D(ν)ν`` with the diagonal nominal ``M`` (``mass``),
+    ``C`` from ``M`` (Fossen's m2c) and ``D(ν)ν = d_lin ν + d_quad ν|ν|``; then
+    ``η̈₁ = R (ν̇₁ + ω × ν₁)`` and ``η̈₂ = T ν̇₂`` (the small ``Ṫ ω`` is left to ``d``).
+    Returns a STATUS_* code (``out`` untouched unless OK).
     """
-    # x, y
-    for i in range(2):
+    status = jacobian_into_nb(eta[3], eta[4], eta[5], J)
+    if status != STATUS_OK:
+        return status
+    sphi = math.sin(eta[3])
+    cphi = math.cos(eta[3])
+    sth = math.sin(eta[4])
+    cth = math.cos(eta[4])
+    for k in range(3):  # ν₁ = Rᵀ η̇₁
+        nu[k] = J[0, k] * eta_dot[0] + J[1, k] * eta_dot[1] + J[2, k] * eta_dot[2]
+    nu[3] = eta_dot[3] - sth * eta_dot[5]  # ω = T⁻¹ η̇₂
+    nu[4] = cphi * eta_dot[4] + cth * sphi * eta_dot[5]
+    nu[5] = -sphi * eta_dot[4] + cth * cphi * eta_dot[5]
+    u, v, w, p, q, r = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    a0, a1, a2 = mass[0] * u, mass[1] * v, mass[2] * w
+    b0, b1, b2 = mass[3] * p, mass[4] * q, mass[5] * r
+    # −C(ν)ν = [a × ω; a × ν₁ + b × ω]
+    f0 = a1 * r - a2 * q
+    f1 = a2 * p - a0 * r
+    f2 = a0 * q - a1 * p
+    f3 = (a1 * w - a2 * v) + (b1 * r - b2 * q)
+    f4 = (a2 * u - a0 * w) + (b2 * p - b0 * r)
+    f5 = (a0 * v - a1 * u) + (b0 * q - b1 * p)
+    acc0 = (tau[0] + f0 - d_lin[0] * u - d_quad[0] * u * abs(u)) / mass[0] + (q * w - r * v)
+    acc1 = (tau[1] + f1 - d_lin[1] * v - d_quad[1] * v * abs(v)) / mass[1] + (r * u - p * w)
+    acc2 = (tau[2] + f2 - d_lin[2] * w - d_quad[2] * w * abs(w)) / mass[2] + (p * v - q * u)
+    al0 = (tau[3] + f3 - d_lin[3] * p - d_quad[3] * p * abs(p)) / mass[3]
+    al1 = (tau[4] + f4 - d_lin[4] * q - d_quad[4] * q * abs(q)) / mass[4]
+    al2 = (tau[5] + f5 - d_lin[5] * r - d_quad[5] * r * abs(r)) / mass[5]
+    for k in range(3):
+        out[k] = J[k, 0] * acc0 + J[k, 1] * acc1 + J[k, 2] * acc2
+        out[3 + k] = J[3 + k, 3] * al0 + J[3 + k, 4] * al1 + J[3 + k, 5] * al2
+    return STATUS_OK
+
+
+@njit(cache=True)
+def _extrapolate4_nb(
+    t: float,
+    valid: BoolArray,
+    t_f: FloatArray,
+    X: FloatArray,
+    a_m: FloatArray,
+    eta: FloatArray,
+    eta_dot: FloatArray,
+) -> None:
+    """``eta``/``eta_dot`` = the filter means predicted to ``t`` with ``p̈ = a_m + d``;
+    invalid DOF hold their value with zero rate."""
+    for i in range(6):
         if valid[i]:
-            dt = max(t - t_pos, 0.0)
-            eta[i] = Xp[i, 0] + Xp[i, 1] * dt
-            eta_dot[i] = Xp[i, 1]
+            dt = t - t_f[i]
+            if dt < 0.0:
+                dt = 0.0
+            u = a_m[i] + X[i, 2]
+            eta[i] = X[i, 0] + X[i, 1] * dt + 0.5 * u * dt * dt
+            eta_dot[i] = X[i, 1] + u * dt
         else:
-            eta[i] = Xp[i, 0]
+            eta[i] = X[i, 0]
             eta_dot[i] = 0.0
-    # z
-    if valid[2]:
-        dt = max(t - t_depth, 0.0)
-        if accel_on:
-            u = a_z - xd[2]
-            eta[2] = xd[0] + xd[1] * dt + 0.5 * u * dt * dt
-            eta_dot[2] = xd[1] + u * dt
-        else:
-            eta[2] = xd[0] + xd[1] * dt
-            eta_dot[2] = xd[1]
-    else:
-        eta[2] = xd[0]
-        eta_dot[2] = 0.0
-    # angles
-    for i in range(3):
-        if valid[3 + i]:
-            dt = max(t - t_ang[i], 0.0)
-            eta[3 + i] = Xa[i, 0] + Xa[i, 1] * dt
-            eta_dot[3 + i] = Xa[i, 1]
-        else:
-            eta[3 + i] = Xa[i, 0]
-            eta_dot[3 + i] = 0.0
-    used = False
-    if board_on and _euler_rates_nb(eta[3], eta[4], pqr, J, scratch) == STATUS_OK:
-        used = True
-        for i in range(3):
-            if valid[3 + i]:
-                eta_dot[3 + i] = scratch[i]
-    return used

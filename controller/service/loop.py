@@ -34,7 +34,12 @@ import numpy as np
 
 from controller.config import SystemConfig
 from controller.dof import DOF_NAMES
-from controller.estimation import SourceStatus, StateEstimator, SurfaceCaptureError
+from controller.estimation import (
+    NominalModel,
+    SourceStatus,
+    StateEstimator,
+    SurfaceCaptureError,
+)
 from controller.guidance.references import (
     Hold,
     Reference,
@@ -211,7 +216,7 @@ class ControlService:
         self.rate_hz = cfg.service.rate_hz
         self.dt = 1.0 / self.rate_hz
         self.stats = LoopStats(late_threshold_us=0.25e6 * self.dt)
-        self.estimator = StateEstimator(cfg.estimator)
+        self.estimator = StateEstimator(cfg.estimator, NominalModel.from_vehicle(cfg.vehicle))
         self.pipeline = ControlPipeline(cfg)
         self.modes = ModeManager(degrade_on_sensor_loss=False, disarm_on_failsafe=False)
         self.failsafes = FailsafeMonitor(cfg.failsafe.clear_after_s)
@@ -239,6 +244,7 @@ class ControlService:
         self._surface_captured = not cfg.service.capture_surface_pressure
         self._start_t = math.nan
         self._row = np.zeros(len(RECORD_COLUMNS))
+        self._zero6 = np.zeros(6)
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._stall_thread: threading.Thread | None = None
@@ -558,6 +564,8 @@ class ControlService:
             armed = False  # one disarmed cycle: the drivers' re-arm sequence
             log.warning("driver watchdog tripped: sending a disarmed cycle to re-arm")
         self._send(now, armed)
+        # the estimator's process model: the wrench these speeds ask of the water from now
+        self.estimator.on_command(now, self.pipeline.wrench if self.armed_on_bus else self._zero6)
         self._record(now, status, lateness_us)
         self._drain_events()
         for cycle_hook in self.cycle_hooks:

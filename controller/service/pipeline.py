@@ -52,6 +52,9 @@ class ControlPipeline:
         self.tau_body = np.zeros(6)  # N, N·m (body frame)
         self.pilot_body = np.zeros(6)
         self.speeds = np.zeros(self.alloc.n)  # rev/s, the command
+        #: the body wrench the speeds command (B f; zero when the speeds are forced to zero),
+        #: N, N·m: the estimator's process model input
+        self.wrench = np.zeros(6)
         self.closed = np.zeros(6, dtype=bool)  # DOF closed-loop this cycle
         self._JT = np.zeros((6, 6))
         self._zero6 = np.zeros(6)
@@ -89,6 +92,7 @@ class ControlPipeline:
         speeds = self.speeds
         self.tau_bar[:] = 0.0
         self.tau_body[:] = 0.0
+        self.wrench[:] = 0.0
         if mode is VehicleMode.DISARMED:
             speeds[:] = 0.0
             self.closed[:] = False
@@ -129,4 +133,5 @@ class ControlPipeline:
         if not np.isfinite(speeds).all():
             speeds[:] = 0.0
             return CycleStatus.NON_FINITE
+        self.wrench[:] = self.alloc.achieved
         return CycleStatus.OK

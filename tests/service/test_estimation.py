@@ -204,38 +204,84 @@ def test_accel_not_fused_without_attitude() -> None:
 # --------------------------------------------------------------------------- rates
 
 
-def test_rates_from_board_when_fresh_else_kf() -> None:
+def _turning(t: float) -> tuple[float, float, float, np.ndarray]:
+    """A vehicle turning at constant Euler rates: (φ, θ, ψ, [p, q, r])."""
+    rates = np.array([0.05, -0.02, 0.3])  # φ̇, θ̇, ψ̇, rad/s
+    phi, theta, psi = 0.1 + rates[0] * t, 0.2 + rates[1] * t, -1.0 + rates[2] * t
+    pqr = np.linalg.solve(tzyx(phi, theta), rates)
+    return phi, theta, psi, pqr
+
+
+def test_board_rates_are_fused_when_fresh_and_the_filter_goes_on_without_them() -> None:
+    """The board's rates T(φ, θ)[p, q, r] are a measurement of the angle filters' rate
+    states (fused, not copied: docs/tuning.md, estimator); without them the angles alone
+    carry the rates."""
+    rng = np.random.default_rng(4)
     e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
-    roll_rate = 0.05  # rad/s, a slow roll ramp seen by the attitude stream
-    pqr = np.array([0.2, -0.1, 0.3])
+    true_rates = np.array([0.05, -0.02, 0.3])
+    fused, raw = [], []
     t = 0.0
-    for k in range(100):
+    for k in range(300):
         t = k * 0.01
-        e.on_attitude(t, 0.1 + roll_rate * t, 0.2)
-        e.on_heading(t, 1.0)
-        e.on_angular_rate(t, *map(float, pqr))
-    out = e.estimate(t + 0.005)
-    assert out.rates_from_board
-    expected = tzyx(out.eta[3], out.eta[4]) @ pqr
-    np.testing.assert_allclose(out.eta_dot[3:], expected, rtol=1e-12)
+        phi, theta, psi = _turning(t)[:3]
+        pqr = _turning(t)[3]
+        e.on_attitude(t, phi + rng.normal(0, 0.0035), theta + rng.normal(0, 0.0035))
+        e.on_heading(t, wrap_to_pi(psi + rng.normal(0, 0.0087)))
+        noisy = pqr + rng.normal(0, 0.005, 3)
+        e.on_angular_rate(t, *map(float, noisy))
+        out = e.estimate(t + 0.005)
+        assert out.rates_from_board
+        if t > 1.0:
+            fused.append(out.eta_dot[3:] - true_rates)
+            raw.append(tzyx(phi, theta) @ noisy - true_rates)
+    rms_fused = np.sqrt(np.mean(np.square(fused), axis=0))
+    rms_raw = np.sqrt(np.mean(np.square(raw), axis=0))
+    assert (rms_fused < 0.6 * rms_raw).all(), (rms_fused, rms_raw)  # quieter than the gyro
     # the rate stream stops; the attitude and heading go on
-    for k in range(100, 400):
+    for k in range(300, 700):
         t = k * 0.01
-        e.on_attitude(t, 0.1 + roll_rate * t, 0.2)
-        e.on_heading(t, 1.0)
+        phi, theta, psi = _turning(t)[:3]
+        e.on_attitude(t, phi + rng.normal(0, 0.0035), theta + rng.normal(0, 0.0035))
+        e.on_heading(t, wrap_to_pi(psi + rng.normal(0, 0.0087)))
         out = e.estimate(t)
-        if t < 0.99 + 0.1:
+        if t < 2.99 + 0.1:
             assert out.rates_from_board
     assert not out.rates_from_board
     assert out.status[Source.RATES] is SourceStatus.STALE
-    assert out.eta_dot[3] == pytest.approx(roll_rate, abs=0.005)
-    assert out.eta_dot[4] == pytest.approx(0.0, abs=0.005)
-    assert out.eta_dot[5] == pytest.approx(0.0, abs=0.005)
+    np.testing.assert_allclose(out.eta_dot[3:], true_rates, atol=0.02)
     # rates resume: used again at once
-    e.on_angular_rate(t, 0.0, 0.0, 0.0)
-    out = e.estimate(t)
-    assert out.rates_from_board
-    np.testing.assert_allclose(out.eta_dot[3:], 0.0, atol=1e-15)
+    e.on_angular_rate(t, *map(float, _turning(t)[3]))
+    assert e.estimate(t).rates_from_board
+
+
+def test_commanded_wrench_drives_the_rate_before_the_sensors_see_it() -> None:
+    """With the nominal model, a yaw moment changes ψ̇ at once; without the model the filter
+    must wait for the heading to move."""
+    from controller.config import load_system_config
+    from controller.estimation import NominalModel
+
+    vehicle = load_system_config().vehicle
+    cfg = EstimatorConfig(frozen_after_s=0.0)
+    est = {
+        "model": StateEstimator(cfg, NominalModel.from_vehicle(vehicle)),
+        "none": StateEstimator(cfg),
+    }
+    tau = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 20.0])  # N·m of yaw
+    for e in est.values():
+        for k in range(100):  # at rest, level
+            t = 0.01 * k
+            e.on_attitude(t, 0.0, 0.0)
+            e.on_heading(t, 0.0)
+            e.on_command(t, np.zeros(6))
+        for k in range(100, 111):  # 0.1 s of commanded moment; the heading has not moved yet
+            t = 0.01 * k
+            e.on_command(t, tau)
+    r_model = est["model"].estimate(1.1).eta_dot[5]
+    r_none = est["none"].estimate(1.1).eta_dot[5]
+    assert est["none"].commands == 0  # no model: commands are ignored
+    # 20 N·m / 57.82 kg·m² through the 50 ms rotor lag: about 0.02 rad/s after 0.1 s
+    assert 0.01 < r_model < 0.04
+    assert r_none == 0.0
 
 
 def test_board_rates_not_used_without_attitude() -> None:
