@@ -43,6 +43,7 @@ __all__ = [
     "jacobian_inv",
     "jacobian_transpose",
     "jacobian_transpose_into",
+    "nominal_accel_nb",
     "rzyx",
     "smtrx",
     "thruster_matrix",
@@ -409,3 +410,63 @@ def jacobian_transpose_into(eta: FloatArray, out: FloatArray) -> FloatArray:
             raise ValueError("jacobian_transpose_into: pitch theta is NaN")
         raise EulerSingularityError(_singularity_message(theta))
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# the nominal decoupled dynamics, for the estimator's process model and the laws' priors
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def nominal_accel_nb(
+    eta: FloatArray,
+    eta_dot: FloatArray,
+    tau: FloatArray,
+    mass: FloatArray,
+    d_lin: FloatArray,
+    d_quad: FloatArray,
+    J: FloatArray,
+    nu: FloatArray,
+    out: FloatArray,
+) -> int:
+    """Earth-frame acceleration η̈ (6,) the nominal model gives for the body wrench ``tau``
+    (N, N·m) at ``eta`` (m, rad) and ``eta_dot`` (m/s, rad/s); ``J`` (6, 6) and ``nu`` (6,)
+    are scratch.
+
+    ``ν = J⁻¹ η̇``; ``M ν̇ = τ − C(ν)ν − D(ν)ν`` with the diagonal nominal ``M`` (``mass``),
+    ``C`` from ``M`` (Fossen's m2c) and ``D(ν)ν = d_lin ν + d_quad ν|ν|``; then
+    ``η̈₁ = R (ν̇₁ + ω × ν₁)`` and ``η̈₂ = T ν̇₂`` (the small ``Ṫ ω`` is left to ``d``).
+    Returns a STATUS_* code (``out`` untouched unless OK).
+    """
+    status = jacobian_into_nb(eta[3], eta[4], eta[5], J)
+    if status != STATUS_OK:
+        return status
+    sphi = math.sin(eta[3])
+    cphi = math.cos(eta[3])
+    sth = math.sin(eta[4])
+    cth = math.cos(eta[4])
+    for k in range(3):  # ν₁ = Rᵀ η̇₁
+        nu[k] = J[0, k] * eta_dot[0] + J[1, k] * eta_dot[1] + J[2, k] * eta_dot[2]
+    nu[3] = eta_dot[3] - sth * eta_dot[5]  # ω = T⁻¹ η̇₂
+    nu[4] = cphi * eta_dot[4] + cth * sphi * eta_dot[5]
+    nu[5] = -sphi * eta_dot[4] + cth * cphi * eta_dot[5]
+    u, v, w, p, q, r = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    a0, a1, a2 = mass[0] * u, mass[1] * v, mass[2] * w
+    b0, b1, b2 = mass[3] * p, mass[4] * q, mass[5] * r
+    # −C(ν)ν = [a × ω; a × ν₁ + b × ω]
+    f0 = a1 * r - a2 * q
+    f1 = a2 * p - a0 * r
+    f2 = a0 * q - a1 * p
+    f3 = (a1 * w - a2 * v) + (b1 * r - b2 * q)
+    f4 = (a2 * u - a0 * w) + (b2 * p - b0 * r)
+    f5 = (a0 * v - a1 * u) + (b0 * q - b1 * p)
+    acc0 = (tau[0] + f0 - d_lin[0] * u - d_quad[0] * u * abs(u)) / mass[0] + (q * w - r * v)
+    acc1 = (tau[1] + f1 - d_lin[1] * v - d_quad[1] * v * abs(v)) / mass[1] + (r * u - p * w)
+    acc2 = (tau[2] + f2 - d_lin[2] * w - d_quad[2] * w * abs(w)) / mass[2] + (p * v - q * u)
+    al0 = (tau[3] + f3 - d_lin[3] * p - d_quad[3] * p * abs(p)) / mass[3]
+    al1 = (tau[4] + f4 - d_lin[4] * q - d_quad[4] * q * abs(q)) / mass[4]
+    al2 = (tau[5] + f5 - d_lin[5] * r - d_quad[5] * r * abs(r)) / mass[5]
+    for k in range(3):
+        out[k] = J[k, 0] * acc0 + J[k, 1] * acc1 + J[k, 2] * acc2
+        out[3 + k] = J[3 + k, 3] * al0 + J[3 + k, 4] * al1 + J[3 + k, 5] * al2
+    return STATUS_OK

@@ -55,8 +55,9 @@ sample (rates from zero, or from the board's rates once they arrive).
 
 Time handling. Filters are advanced to each sample's and each command's time; a sample
 stamped earlier than its filter's time (a USBL fix 0.1 s old, a pressure sample's 5 ms)
-is compared with the filter's state extrapolated back to the sample's time. :meth:`~StateEstimator.estimate` extrapolates the filter
-means to the loop time without changing the filters (so asking twice is harmless).
+is compared with the filter's state extrapolated back to the sample's time.
+:meth:`~StateEstimator.estimate` extrapolates the filter means to the loop time without
+changing the filters (so asking twice is harmless).
 Invalid DOF hold their last filter value with zero rate (0 if never seen): never NaN, the
 caller must use ``valid``.
 
@@ -282,10 +283,10 @@ class StateEstimator:
         self._d0 = cfg.disturbance_initial_sigma**2
         self._b0 = cfg.accel_bias_initial_sigma_m_s2**2
         lin = (0, 1, 2)
-        self._q_v = np.array([
-            cfg.translation_accel_density_m_s2_rtHz**2 if i in lin
-            else cfg.angle_accel_density_rad_s2_rtHz**2 for i in range(6)
-        ])  # fmt: skip
+        q_lin, q_ang = cfg.translation_accel_density_m_s2_rtHz, cfg.angle_accel_density_rad_s2_rtHz
+        if self.model is None:
+            q_ang = cfg.kinematic_angle_accel_density_rad_s2_rtHz
+        self._q_v = np.array([q_lin**2 if i in lin else q_ang**2 for i in range(6)])
         self._q_d = np.array([
             cfg.translation_disturbance_density_m_s3_rtHz**2 if i in lin
             else cfg.angle_disturbance_density_rad_s3_rtHz**2 for i in range(6)

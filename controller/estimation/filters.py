@@ -4,22 +4,22 @@ One four-state filter per DOF, ``[p, v, d, b]``: position or angle ``p`` (m, rad
 earth-frame rate ``v`` (m/s, rad/s), the acceleration the nominal model does not explain
 ``d`` (m/s², rad/s²) and, for x, y, z, the accelerometer's bias in that earth axis ``b``
 (m/s²). The process model is ``p̈ = a_m + d`` with ``a_m`` the acceleration the nominal
-model gives for the commanded wrench (:func:`_model_accel_nb`), ``d`` a random walk, ``b``
-a random walk. Measurements are scalar: ``p`` (pressure-depth, position fix, angle),
-``v`` (board rates) and ``a_m + d + b`` (accelerometer). Also: the
-kernels for the attitude algebra, and the extrapolation of every filter to the loop time.
-Pure functions of their arrays.
+model gives for the commanded wrench (:func:`controller.kinematics.nominal_accel_nb`),
+``d`` and ``b`` random walks. Measurements are scalar: ``p`` (pressure-depth, position
+fix, angle), ``v`` (board rates) and ``a_m + d + b`` (accelerometer). Also: the kernels of
+the attitude algebra, and the extrapolation of every filter to the loop time. Pure
+functions of their arrays.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from controller.kinematics import STATUS_OK, jacobian_into_nb
+from controller.kinematics import STATUS_OK, jacobian_into_nb, nominal_accel_nb
+
+_model_accel_nb = nominal_accel_nb  # the estimator's process model (controller.kinematics)
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -168,59 +168,6 @@ def _kf4_update_nb(
             P[i, a, b] = m
             P[i, b, a] = m
     return nu
-
-
-@njit(cache=True)
-def _model_accel_nb(
-    eta: FloatArray,
-    eta_dot: FloatArray,
-    tau: FloatArray,
-    mass: FloatArray,
-    d_lin: FloatArray,
-    d_quad: FloatArray,
-    J: FloatArray,
-    nu: FloatArray,
-    out: FloatArray,
-) -> int:
-    """Earth-frame acceleration η̈ (6,) the nominal model gives for the body wrench ``tau``.
-
-    ``ν = J⁻¹ η̇``; ``M ν̇ = τ − C(ν)ν − D(ν)ν`` with the diagonal nominal ``M`` (``mass``),
-    ``C`` from ``M`` (Fossen's m2c) and ``D(ν)ν = d_lin ν + d_quad ν|ν|``; then
-    ``η̈₁ = R (ν̇₁ + ω × ν₁)`` and ``η̈₂ = T ν̇₂`` (the small ``Ṫ ω`` is left to ``d``).
-    Returns a STATUS_* code (``out`` untouched unless OK).
-    """
-    status = jacobian_into_nb(eta[3], eta[4], eta[5], J)
-    if status != STATUS_OK:
-        return status
-    sphi = math.sin(eta[3])
-    cphi = math.cos(eta[3])
-    sth = math.sin(eta[4])
-    cth = math.cos(eta[4])
-    for k in range(3):  # ν₁ = Rᵀ η̇₁
-        nu[k] = J[0, k] * eta_dot[0] + J[1, k] * eta_dot[1] + J[2, k] * eta_dot[2]
-    nu[3] = eta_dot[3] - sth * eta_dot[5]  # ω = T⁻¹ η̇₂
-    nu[4] = cphi * eta_dot[4] + cth * sphi * eta_dot[5]
-    nu[5] = -sphi * eta_dot[4] + cth * cphi * eta_dot[5]
-    u, v, w, p, q, r = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
-    a0, a1, a2 = mass[0] * u, mass[1] * v, mass[2] * w
-    b0, b1, b2 = mass[3] * p, mass[4] * q, mass[5] * r
-    # −C(ν)ν = [a × ω; a × ν₁ + b × ω]
-    f0 = a1 * r - a2 * q
-    f1 = a2 * p - a0 * r
-    f2 = a0 * q - a1 * p
-    f3 = (a1 * w - a2 * v) + (b1 * r - b2 * q)
-    f4 = (a2 * u - a0 * w) + (b2 * p - b0 * r)
-    f5 = (a0 * v - a1 * u) + (b0 * q - b1 * p)
-    acc0 = (tau[0] + f0 - d_lin[0] * u - d_quad[0] * u * abs(u)) / mass[0] + (q * w - r * v)
-    acc1 = (tau[1] + f1 - d_lin[1] * v - d_quad[1] * v * abs(v)) / mass[1] + (r * u - p * w)
-    acc2 = (tau[2] + f2 - d_lin[2] * w - d_quad[2] * w * abs(w)) / mass[2] + (p * v - q * u)
-    al0 = (tau[3] + f3 - d_lin[3] * p - d_quad[3] * p * abs(p)) / mass[3]
-    al1 = (tau[4] + f4 - d_lin[4] * q - d_quad[4] * q * abs(q)) / mass[4]
-    al2 = (tau[5] + f5 - d_lin[5] * r - d_quad[5] * r * abs(r)) / mass[5]
-    for k in range(3):
-        out[k] = J[k, 0] * acc0 + J[k, 1] * acc1 + J[k, 2] * acc2
-        out[3 + k] = J[3 + k, 3] * al0 + J[3 + k, 4] * al1 + J[3 + k, 5] * al2
-    return STATUS_OK
 
 
 @njit(cache=True)

@@ -217,7 +217,10 @@ def test_board_rates_are_fused_when_fresh_and_the_filter_goes_on_without_them() 
     states (fused, not copied: docs/tuning.md, estimator); without them the angles alone
     carry the rates."""
     rng = np.random.default_rng(4)
-    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0))
+    # a filter that trusts its process model as much as it does with the commanded wrench
+    # (without the model its default follows the gyros: kinematic_angle_accel_density)
+    e = StateEstimator(EstimatorConfig(frozen_after_s=0.0,
+                                       kinematic_angle_accel_density_rad_s2_rtHz=0.005))
     true_rates = np.array([0.05, -0.02, 0.3])
     fused, raw = [], []
     t = 0.0
