@@ -59,8 +59,24 @@ class RafsmcConfig:
     # Adapt on s_Δ = s − φ sat(s/φ) (eq. 42: a dead zone inside the boundary layer)
     # instead of s (eq. 29-31 as written). Off for the paper's cases.
     adapt_in_boundary_layer: bool = False
+    # Not in the paper (docs/tuning.md). A dead zone of this half-width on s for the three
+    # adaptation laws, s_Δ = s − δ sat(s/δ), sized to the noise of s rather than to φ;
+    # 0: none (m/s, rad/s). Exclusive with adapt_in_boundary_layer.
+    dead_zone: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0)
+    # σ-modification (leakage) of Θ̂_f towards Θ_f0 and of the ĝ rules towards ĝ(0),
+    # weighted by each rule's firing strength, 1/s; 0: none (the paper)
+    leakage_f: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0)
+    leakage_m: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0)
+    # Not in the paper (its case 1 knows nothing of F): f̂ = f_nom(η, η̇) + Ω(s)ᵀΘ̂_f, with
+    # f_nom the nominal model's (vehicle file) damping and Coriolis acceleration, so that
+    # the approximator learns the model's error and the disturbance (docs/tuning.md)
+    nominal_model: bool = False
 
     def __post_init__(self) -> None:
+        if self.adapt_in_boundary_layer and any(self.dead_zone):
+            raise ConfigValueError(
+                "dead_zone", "is exclusive with adapt_in_boundary_layer (which uses φ)"
+            )
         for i in range(N_DOF):
             if self.sigma_min[i] > self.sigma0[i]:
                 raise ConfigValueError(f"sigma_min[{i}]", "must be <= sigma0")
@@ -84,6 +100,16 @@ class Afsmc2Config:
     theta_f_max: float = bounded(100.0, gt=0.0)  # m/s²
     fuzzy: FuzzyConfig = FuzzyConfig(s_range=(0.5,) * 6)
     adapt_in_boundary_layer: bool = False
+    # as RAFSMC's (not in the paper): a dead zone on s, leakage of Θ̂_f, the nominal prior
+    dead_zone: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0)  # m/s | rad/s
+    leakage_f: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0)  # 1/s
+    nominal_model: bool = False
+
+    def __post_init__(self) -> None:
+        if self.adapt_in_boundary_layer and any(self.dead_zone):
+            raise ConfigValueError(
+                "dead_zone", "is exclusive with adapt_in_boundary_layer (which uses φ)"
+            )
 
 
 @dataclass(frozen=True)
@@ -106,6 +132,12 @@ class PidConfig:
     kd: Vec6 = bounded(length=6, ge=0.0)  # N·s/m | N·m·s/rad
     output_limit: Vec6 = bounded(length=6, gt=0.0)  # |τ̄| limit, N | N·m (anti-windup)
     integral_limit: Vec6 = bounded(length=6, ge=0.0)  # |Ki ∫e| limit, N | N·m
+    # reference feed-forward with the nominal mass: + M_ii η̈_d (the same model RAFSMC's ĝ(0)
+    # and u carry)
+    mass_feedforward: bool = False
+    # and the nominal damping and Coriolis terms cancelled: + M_ii (−f_nom(η, η̇)), as
+    # RAFSMC's nominal_model (the same knowledge of the vehicle for both)
+    nominal_model: bool = False
 
 
 @dataclass(frozen=True)
@@ -119,6 +151,9 @@ class ControllerConfig:
     pid: PidConfig | None = None
     # |τ̄| clamp on any law's output before allocation, N | N·m (keeps numbers finite)
     output_limit: Vec6 = bounded((1.0e4,) * 6, length=6, gt=0.0)
+    # first-order low-pass on every law's τ̄ per DOF (cut-off, Hz; 0: none), applied by the
+    # pipeline before Jᵀ and the allocation: smooth thruster commands (docs/tuning.md)
+    command_filter_hz: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0, le=100.0)
 
     def __post_init__(self) -> None:
         if getattr(self, self.kind.value) is None:

@@ -54,6 +54,10 @@ class ConfigError(ValueError):
         where = f"{source}: {key}" if key else source
         super().__init__(f"{where}: {why}")
 
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str]]:
+        # picklable with its own arguments (a process pool sends it back to its parent)
+        return (type(self), (self.source, self.key, self.why))
+
 
 class ConfigValueError(ValueError):
     """Raised by a dataclass's ``__post_init__``: ``key`` is relative to that dataclass."""

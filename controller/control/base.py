@@ -179,11 +179,13 @@ class ControlLaw(ABC):
         """
         if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
             return self.tau
-        self._control(dt, eta_dot, eta_d_ddot)
+        self._control(dt, eta, eta_dot, eta_d_ddot)
         return self._finish()
 
     @abstractmethod
-    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
+    def _control(
+        self, dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: FloatArray
+    ) -> None:
         """Fill :attr:`tau` from e, ė, s (already computed), and adapt when ``dt > 0``."""
 
 

@@ -38,11 +38,11 @@ def make_control_law(cfg: ControllerConfig, vehicle: VehicleConfig) -> ControlLa
     limit = vec(cfg.output_limit)
     mass = vec(vehicle.mass_diag)
     if cfg.kind is ControllerKind.RAFSMC and cfg.rafsmc is not None:
-        return Rafsmc(cfg.rafsmc, limit)
+        return Rafsmc(cfg.rafsmc, limit, vehicle)
     if cfg.kind is ControllerKind.AFSMC2 and cfg.afsmc2 is not None:
-        return Afsmc2(cfg.afsmc2, mass, limit)
+        return Afsmc2(cfg.afsmc2, mass, limit, vehicle)
     if cfg.kind is ControllerKind.SMC and cfg.smc is not None:
         return Smc(cfg.smc, vehicle, limit)
     if cfg.kind is ControllerKind.PID and cfg.pid is not None:
-        return Pid(cfg.pid, limit)
+        return Pid(cfg.pid, limit, vehicle)
     raise ValueError(f"controller kind {cfg.kind.value!r} has no gains configured")

@@ -27,7 +27,9 @@ class Smc(SlidingModeLaw):
         self.f_hat = np.zeros(N)
         self._signals.update(f_hat=self.f_hat)
 
-    def _control(self, dt: float, eta_dot: FloatArray, eta_d_ddot: FloatArray) -> None:
+    def _control(
+        self, dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: FloatArray
+    ) -> None:
         v = np.clip(eta_dot, -ERROR_CLIP, ERROR_CLIP)
         f = self.f_hat
         np.abs(v, out=f)

@@ -1,6 +1,7 @@
 """One control cycle's computation, pure: estimate + reference + mode → propeller speeds.
 
     τ̄ = law(η, η̇, η_d, η̇_d, η̈_d) on the closed-loop DOF     (earth frame)
+    τ̄ ← low-pass(τ̄)  (the configured command filter, per DOF)
     τ  = Jᵀ(η) τ̄ + pilot wrench on the pilot's DOF           (body frame)
     f  = allocate(τ)  within each thruster's limits          (N)
     n  = sign(f) sqrt(|f| / C_T)                             (rev/s)
@@ -58,9 +59,34 @@ class ControlPipeline:
         self.closed = np.zeros(6, dtype=bool)  # DOF closed-loop this cycle
         self._JT = np.zeros((6, 6))
         self._zero6 = np.zeros(6)
+        # the command filter: first-order low-pass of τ̄ per DOF (``[controller]``)
+        self._filter_hz = np.array(cfg.controller.command_filter_hz, dtype=float)
+        self._filtered = self._filter_hz > 0.0
+        self._tau_f = np.zeros(6)  # filter state, N | N·m
+        self._alpha = np.ones(6)
+        self._alpha_dt = -1.0
 
     def reset(self) -> None:
         self.law.reset()
+        self._tau_f[:] = 0.0
+
+    def _filter(self, tau_bar: FloatArray, dt: float, closed: BoolArray) -> None:
+        """τ̄ ← the low-passed τ̄ on the filtered DOF; a DOF out of closed loop restarts at 0."""
+        if dt != self._alpha_dt and dt > 0.0:
+            self._alpha_dt = dt
+            np.multiply(self._filter_hz, -2.0 * np.pi * dt, out=self._alpha)
+            np.exp(self._alpha, out=self._alpha)
+            np.subtract(1.0, self._alpha, out=self._alpha)
+        f = self._tau_f
+        if dt > 0.0:
+            for i in range(6):
+                if self._filtered[i]:
+                    f[i] += self._alpha[i] * (tau_bar[i] - f[i]) if closed[i] else -f[i]
+                    tau_bar[i] = f[i]
+        else:
+            for i in range(6):
+                if self._filtered[i]:
+                    tau_bar[i] = f[i] if closed[i] else 0.0
 
     def set_available(self, available: BoolArray) -> None:
         """Thrusters the allocation may use (recomputes B⁺; call on change only)."""
@@ -107,6 +133,8 @@ class ControlPipeline:
         tau_bar = self.tau_bar
         if closed.any():
             tau_bar[:] = self.law.step(t, dt, eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, closed)
+        if self._filtered.any():
+            self._filter(tau_bar, dt, closed)
         if ascend:
             tau_bar[HEAVE] = -self.ascend_force_N  # NED: negative z is up
         if closed.any() or ascend:
