@@ -26,7 +26,9 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 def tracking_errors(run: HilRun) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, error (n, 6) = truth − η_d at the service's cycles, closed mask (n, 6)),
-    over the armed time after the scenario's settle time."""
+    over the armed time after the scenario's settle time. The per-DOF statistics of
+    :func:`summarise` count a DOF's error only while it is in closed loop (a failsafe that
+    makes the vehicle neutral leaves it to the sea)."""
     st, tr = run.svc_trace, run.truth
     t = st.times
     if t.size == 0 or tr.n == 0:
@@ -64,7 +66,11 @@ def _interp_truth(run: HilRun, key: str, t: np.ndarray) -> np.ndarray:
 
 
 def _fault_windows(sc: ScenarioConfig) -> list[tuple[float, float]]:
-    return [(f.start_s, f.end_s) for f in sc.faults]
+    """(start, end) of the faults that are not steps of the sea (those have no end)."""
+    from hil_sim.scenario import FaultKind
+
+    sea = (FaultKind.CURRENT_STEP, FaultKind.BUOYANCY_CHANGE)
+    return [(f.start_s, f.end_s) for f in sc.faults if f.kind not in sea]
 
 
 def sea_steps(sc: ScenarioConfig) -> list[float]:
@@ -81,8 +87,8 @@ def sea_steps(sc: ScenarioConfig) -> list[float]:
 
 def hold_mask(run: HilRun) -> np.ndarray:
     """Service cycles at hold: armed, the reference still in every DOF for
-    :data:`HOLD_AFTER_STILL_S`, no fault under way or started in the last
-    :data:`HOLD_AFTER_FAULT_S` (a sea step counts as a fault)."""
+    :data:`HOLD_AFTER_STILL_S`, no fault under way or ended within
+    :data:`HOLD_AFTER_FAULT_S`, no step of the sea within :data:`HOLD_AFTER_FAULT_S`."""
     st = run.svc_trace
     t = st.times
     if t.size == 0:
@@ -114,9 +120,20 @@ def command_metrics(run: HilRun) -> dict[str, Any]:
     at_limit: np.ndarray = np.asarray(near.any(axis=1))
     dt = 1.0 / run.service.rate_hz
     fh = f[hold]
+    # the standard deviation about each hold segment's own mean, pooled: a step of the sea
+    # moves the mean between segments, which is no noise
+    dev = np.zeros_like(fh)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], hold.astype(np.int8), [0]))))
+    k = 0
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        seg = f[a:b]
+        dev[k : k + seg.shape[0]] = seg - seg.mean(axis=0)
+        k += seg.shape[0]
     return {
         "hold_s": round(float(hold.sum()) * dt, 3),
-        "hold_command_std_N": [float(x) for x in fh.std(axis=0)] if fh.size else [],
+        "hold_segments": int(edges.size // 2),
+        "hold_command_std_N": [float(x) for x in np.sqrt(np.mean(dev**2, axis=0))]
+        if fh.size else [],
         "hold_command_mean_N": [float(x) for x in fh.mean(axis=0)] if fh.size else [],
         "hold_command_max_abs_N": [float(x) for x in np.abs(fh).max(axis=0)] if fh.size else [],
         "hold_at_limit_share": float(at_limit[hold].mean()) if hold.any() else 0.0,
@@ -209,7 +226,7 @@ def summarise(run: HilRun, wall_s: float) -> dict[str, Any]:
     dof: dict[str, dict[str, Any]] = {}
     for i, name in enumerate(DOF_NAMES):
         controlled = bool(closed.size and closed[:, i].mean() >= CONTROLLED_SHARE)
-        e = err[:, i]
+        e = err[closed[:, i], i] if closed.size else err[:, i]
         dof[name] = {
             "controlled": controlled,
             "rms_error": float(np.sqrt(np.mean(e**2))) if e.size else math.nan,

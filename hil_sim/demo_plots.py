@@ -104,7 +104,25 @@ def write_demo_plots(run: HilRun, out: Path) -> list[Path]:
     fig.savefig(p, dpi=100)
     plt.close(fig)
     paths.append(p)
-    # 4. lateness
+    # 4. f̂ against the injected disturbance mapped into each DOF's acceleration
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    truth = tr.view("dist_accel")
+    for i, ax in enumerate(axes.T.ravel()):
+        ax.plot(tt, truth[:, i], lw=0.7, alpha=0.7, label="injected, J M⁻¹ F (truth)")
+        ax.plot(ts, st.view("f_hat")[:, i], lw=1.0, label="f̂ (the law)")
+        _shade_failsafes(ax, run)
+        ax.set_ylabel(f"{DOF_NAMES[i]} ({'m/s²' if i < 3 else 'rad/s²'})")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("time t (s)")
+    fig.suptitle(f"{run.sc.name}: f̂ against the disturbance the simulator injects")
+    fig.tight_layout()
+    p = out / "fhat.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+    # 5. lateness
     fig, ax = plt.subplots(figsize=(7, 3.6))
     lat = st.view("lateness")[:, 0]
     lat = lat[np.isfinite(lat)]

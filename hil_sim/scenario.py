@@ -109,6 +109,9 @@ class ScenarioConfig:
     controller_file: str = ""  # another vehicle TOML for the service (relative), "" = default
     # the simulated vehicle's model error; replaces hil.toml's [plant_error] as a whole
     plant_error: PlantErrorConfig | None = None
+    # the vehicle is held at initial_eta (on its launch frame, on the winch) until the
+    # mission arms it, and released then; false: it drifts from t = 0
+    held_until_armed: bool = True
 
     def __post_init__(self) -> None:
         if self.mission.arm_at_s >= self.duration_s:

@@ -88,6 +88,9 @@ class HilSimulator:
         x0 = np.zeros(12)
         x0[:6] = scenario.initial_eta
         self.plant = Plant(self.base_params, x0)
+        self._x0 = x0.copy()
+        #: the vehicle is held at its initial pose until this time (s): the mission's arming
+        self.release_s = scenario.mission.arm_at_s if scenario.held_until_armed else -math.inf
         self.dist = DisturbanceGenerator(
             DisturbanceSettings(random_wrench=scenario.random_wrench, current=scenario.current),
             scenario.seed,
@@ -196,7 +199,11 @@ class HilSimulator:
         current = self.dist.current_ned(t) + self.current_extra
         self._observe_disturbance(p, current)
         nu_old = self.x[6:].copy()
-        self.x = self.plant.step(t, dt, self.tau, p, current)
+        if t < self.release_s:  # held on the launch frame: the sea cannot move it
+            self.plant.reset(self._x0, t + dt)
+            self.x = self.plant.state
+        else:
+            self.x = self.plant.step(t, dt, self.tau, p, current)
         self.nu_dot[:] = (self.x[6:] - nu_old) / dt
         self.t = t + dt
         self.board.step(self.t, self.x[:6], self.x[6:], self.nu_dot)

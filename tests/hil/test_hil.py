@@ -57,8 +57,62 @@ def test_scenario_meets_its_stated_bounds(runs: dict, name: str) -> None:
     assert s["run_record_dropped"] == 0 and s["run_record_rows"] > 0
     summary = json.loads((out / "summary.json").read_text())
     for key in ("scenario", "duration_s", "dof", "peak_thruster_force_N", "loop_lateness_us_p99",
-                "failsafe_events"):  # fmt: skip
+                "failsafe_events", "commands", "estimator_error", "steps", "adaptive"):  # fmt: skip
         assert key in summary
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_hold_commands_are_smooth_and_off_the_limits(runs: dict, name: str) -> None:
+    s, _ = runs[name]
+    ex = load_scenario(name).expect
+    c = s["commands"]
+    if c["hold_s"] > 0.0:
+        assert max(c["hold_command_std_N"]) <= ex.hold_command_std_max_N, (name, c)
+        assert c["hold_at_limit_share"] <= ex.hold_at_limit_max_share, (name, c)
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_adaptive_states_stay_inside_their_projections(runs: dict, name: str) -> None:
+    s, _ = runs[name]
+    if load_scenario(name).expect.adaptive_states_bounded:
+        assert s["adaptive"]["inside_projections"], (name, s["adaptive"])
+
+
+@pytest.mark.parametrize("name", [n for n in scenario_names() if any(
+    math.isfinite(v) for v in load_scenario(n).expect.standing_offset_max)])  # fmt: skip
+def test_standing_offset_after_a_step_of_the_sea(runs: dict, name: str) -> None:
+    s, _ = runs[name]
+    ex = load_scenario(name).expect
+    steps = [st for st in s["steps"] if st["complete"]]
+    assert steps, (name, s["steps"])
+    for st in steps:
+        for i, dof in enumerate(DOFS):
+            assert abs(st["standing_offset"][dof]) <= ex.standing_offset_max[i], (name, dof, st)
+
+
+@pytest.mark.parametrize("name", [n for n in scenario_names()
+                                  if any(load_scenario(n).expect.fhat_explained_min)])
+def test_f_hat_explains_the_step_of_the_sea(runs: dict, name: str) -> None:
+    """f̂ against the injected disturbance mapped into each DOF's acceleration (J M⁻¹ F):
+    the change across the step, window means after − before."""
+    s, _ = runs[name]
+    ex = load_scenario(name).expect
+    st = next(st for st in s["steps"] if st["complete"])
+    for i, dof in enumerate(DOFS):
+        if ex.fhat_explained_min[i] > 0.0:
+            explained = st["fhat_explained"][dof]
+            assert explained is not None, (name, dof, st)
+            assert explained >= ex.fhat_explained_min[i], (name, dof, st)
+
+
+def test_the_adaptation_is_not_inert(runs: dict) -> None:
+    """After the 15 N buoyancy step f̂_z has moved towards the truth: a bound on the value
+    learnt, not on a time (with the paper's dead zone on the boundary layer it stays 0)."""
+    s, _ = runs["buoyancy_step"]
+    st = next(st for st in s["steps"] if st["complete"])
+    truth = st["truth_accel_step"]["z"]
+    assert truth > 0.05  # 15 N down on about 170 kg: +0.09 m/s², less the sea's changes
+    assert st["fhat_step"]["z"] >= 0.5 * truth, st
 
 
 @pytest.mark.parametrize("name", [n for n in scenario_names() if load_scenario(n).expect.failsafes])
@@ -121,6 +175,6 @@ def test_paper_scenario_agrees_with_the_offline_run(runs: dict) -> None:
 
 def test_plots_are_written(runs: dict) -> None:
     _, out = runs["default"]
-    for name in ("tracking.png", "thrusters.png", "controller.png", "lateness.png"):
+    for name in ("tracking.png", "thrusters.png", "controller.png", "fhat.png", "lateness.png"):
         p = out / name
         assert p.read_bytes()[:4] == b"\x89PNG" and p.stat().st_size > 10_000

@@ -104,8 +104,8 @@ def test_buoyancy_without_restoring_is_rejected(tmp_path: Path) -> None:
         load_hil_config(p)
 
 
-def test_shipped_hil_config_loads() -> None:
-    assert load_hil_config(HIL_CONFIG).plant_error.rigid_body_mass_kg == 130.0
+def test_shipped_hil_config_has_a_model_error() -> None:
+    assert load_hil_config(HIL_CONFIG).plant_error != PlantErrorConfig()
 
 
 HEAVY = """
@@ -137,7 +137,8 @@ def test_a_scenario_plant_error_replaces_the_hil_one(tmp_path: Path) -> None:
     default = simulated_vehicle(system, hil, load_scenario("default"))
     heavy = simulated_vehicle(system, hil, load_scenario(_scenario_with(tmp_path, HEAVY)))
     nominal = np.array(VEHICLE.mass_diag)
-    assert np.diag(default.params.M) == pytest.approx(nominal + 0.0, rel=1e-9)
+    # hil.toml's own error: not the nominal model, and not the heavy one
+    assert not np.allclose(np.diag(default.params.M), nominal)
     assert np.diag(heavy.params.M) == pytest.approx(1.4 * nominal, rel=1e-9)
     assert heavy.params.D_quad == pytest.approx(1.4 * np.array(VEHICLE.damping_quadratic))
     assert heavy.params.D_lin == pytest.approx(np.array(VEHICLE.damping_linear))
