@@ -26,7 +26,8 @@ EXAMPLES = """examples:
   rov-hil scenarios                            list the shipped scenarios
   rov-hil paper --out runs/paper               the paper's Section V simulation
   rov-hil serve --can socketcan:vcan0 --pty-link /tmp/board     for a separate service
-  rov-hil soak --duration 3600                 an hour in lockstep: memory, drift, bounds"""
+  rov-hil soak --duration 3600                 an hour in lockstep: memory, drift, bounds
+  rov-hil sweep --scenario heavy_vehicle --seeds 20 --out runs/sweep    RAFSMC against the PID"""
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
@@ -91,10 +92,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           file=sys.stderr, flush=True)  # fmt: skip
     mav = False if args.no_mavlink else None
     summary = run_demo(args.scenario, out, lockstep=args.lockstep, duration_s=args.duration,
-                       plots=not args.no_plots, mavlink=mav)  # fmt: skip
+                       plots=not args.no_plots, mavlink=mav,
+                       controller=args.controller)  # fmt: skip
     print(format_summary(summary))
     print(f"\nwritten: {out}/summary.json, run.csv, can.log"
-          + (", tracking.png, thrusters.png, controller.png, lateness.png"
+          + (", tracking.png, thrusters.png, controller.png, fhat.png, lateness.png"
              if not args.no_plots else ""))  # fmt: skip
     return 0
 
@@ -172,6 +174,12 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from hil_sim.sweep import run_command
+
+    return run_command(args)
+
+
 def _cmd_soak(args: argparse.Namespace) -> int:
     from hil_sim.soak import run_command
 
@@ -179,7 +187,7 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from hil_sim import soak
+    from hil_sim import soak, sweep
 
     fmt = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(prog="rov-hil", description=__doc__, epilog=EXAMPLES,
@@ -203,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "runs/<UTC time>/)")  # fmt: skip
     d.add_argument("--can", metavar="IFACE:CH", help="python-can bus; anything but virtual runs "
                    "simulator and service as two processes")  # fmt: skip
+    d.add_argument("--controller", metavar="KIND", choices=("rafsmc", "afsmc2", "smc", "pid"),
+                   help="fly this law with its gains from the vehicle file (default: its "
+                   "[controller] kind)")  # fmt: skip
     d.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     d.add_argument("--no-mavlink", action="store_true", help="no telemetry to a ground station "
                    "(default: udpout 127.0.0.1:14550 in real time)")  # fmt: skip
@@ -235,6 +246,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
     v.add_argument("--truth", metavar="FILE", help="write the true state to this CSV at the end")
     v.set_defaults(func=_cmd_serve)
+
+    w = sub.add_parser("sweep", help="lockstep episodes over scenarios × controllers × seeds",
+                       description=sweep.__doc__, formatter_class=fmt)  # fmt: skip
+    sweep.add_arguments(w)
+    w.set_defaults(func=_cmd_sweep)
 
     s = sub.add_parser("soak", help="lockstep soak: memory, drift, adaptive bounds",
                        description=soak.__doc__, formatter_class=fmt)  # fmt: skip

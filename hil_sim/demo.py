@@ -429,11 +429,19 @@ def run_demo(
     plots: bool = True,
     progress: bool = True,
     mavlink: bool | None = None,
+    controller: str | None = None,
 ) -> dict[str, Any]:
     sc = load_scenario(scenario)
     out = out_dir or default_out_dir()
+    system = None
+    if controller is not None:
+        from controller.config import ControllerKind
+
+        base = load_system_config()
+        system = dataclasses.replace(base, controller=dataclasses.replace(
+            base.controller, kind=ControllerKind(controller)))  # fmt: skip
     run = HilRun(sc, out, lockstep=lockstep, duration_s=duration_s, progress=progress,
-                 mavlink=mavlink)  # fmt: skip
+                 mavlink=mavlink, system=system)  # fmt: skip
     summary = run.run()
     if plots:
         from hil_sim.demo_plots import write_demo_plots
