@@ -67,9 +67,9 @@ class EstimatorConfig:
     # the commanded wrench through the nominal model as the filters' process model (a_m);
     # off: a_m = 0 (a kinematic filter)
     command_model: bool = True
-    # w_v of the angle filters without the model (no model, or the model off): the thrust's
-    # moment is unknown then and the rates must come from the gyros and the angles (x, y, z
-    # keep theirs: the accelerometer measures their acceleration either way)
+    # w_v of the angle filters without the model (no model, or the model off) or without
+    # fresh gyros: what the model does not predict must then be followed from the gyros or
+    # the angles alone (x, y, z keep theirs: the accelerometer measures their acceleration)
     kinematic_angle_accel_density_rad_s2_rtHz: float = bounded(0.5, gt=0.0)
     initial_rate_sigma: float = bounded(0.5, gt=0.0)  # m/s | rad/s, at (re)start of a filter
     # a pressure-depth this far (m) from the filter's prediction restarts the depth filter

@@ -287,6 +287,9 @@ class StateEstimator:
         if self.model is None:
             q_ang = cfg.kinematic_angle_accel_density_rad_s2_rtHz
         self._q_v = np.array([q_lin**2 if i in lin else q_ang**2 for i in range(6)])
+        # without fresh gyros the angle filters have only the angles to follow what the model
+        # does not predict (the vehicle turned by hand, a collision): kinematic noise then
+        self._q_v_kin = cfg.kinematic_angle_accel_density_rad_s2_rtHz**2
         self._q_d = np.array([
             cfg.translation_disturbance_density_m_s3_rtHz**2 if i in lin
             else cfg.angle_disturbance_density_rad_s3_rtHz**2 for i in range(6)
@@ -365,8 +368,11 @@ class StateEstimator:
         """Predict filter ``i`` to ``t`` (s) if ``t`` is ahead of it."""
         dt = t - self._t_f[i]
         if dt > 0.0:
-            _kf4_predict_nb(self._Xf, self._Pf, i, dt, self._a_m[i], self._q_v[i],
-                            self._q_d[i], self._q_b[i])  # fmt: skip
+            q_v = self._q_v[i]
+            if i >= 3 and not self._is_ok(Source.RATES, t):
+                q_v = self._q_v_kin
+            _kf4_predict_nb(self._Xf, self._Pf, i, dt, self._a_m[i], q_v, self._q_d[i],
+                            self._q_b[i])  # fmt: skip
             self._t_f[i] = t
 
     def _start(self, i: int, t: float, p: float, v: float, var_p: float, var_v: float) -> None:
