@@ -105,7 +105,9 @@ def build_episode(ep: EpisodeSpec, spec: CampaignSpec) -> tuple[ScenarioConfig, 
     for p in spec.perturbations:
         vals = [draws[c] for c in p.columns()]
         if p.table == "plant_error":
-            pe = raw.setdefault("plant_error", {})
+            if "plant_error" not in raw:  # a scenario's table replaces hil.toml's as a whole:
+                raw["plant_error"] = copy.deepcopy(hil_raw.get("plant_error", {}))  # start there
+            pe = raw["plant_error"]
             if p.length == 1:
                 pe[p.key] = vals[0]
             else:
