@@ -1,8 +1,7 @@
 """Pure MAVLink mappings of the ground-station bridge: no I/O, no clock, no threads.
 
-* the loop snapshot's layout (:class:`Snapshot`): one flat float64 buffer the loop's hook
-  fills in one ``np.concatenate`` and the bridge's thread copies out;
-* our modes ↔ ArduSub custom modes (:data:`ARDUSUB_MODE`);
+* our modes ↔ ArduSub custom modes (:data:`ARDUSUB_MODE`), and why the others are refused
+  (:data:`ARDUSUB_REFUSED`);
 * MANUAL_CONTROL axes → pilot inputs (:func:`manual_control_to_pilot`);
 * thruster speeds → PWM-style servo outputs (:func:`speeds_to_pwm`);
 * SYS_STATUS sensor bits (:func:`sensor_bits`), HEARTBEAT fields (:func:`heartbeat_fields`);
@@ -20,7 +19,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -28,19 +26,22 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from controller.dof import DOF_NAMES
 from controller.estimation import Source, SourceStatus
-from controller.service.pipeline import CycleStatus
+from controller.gcs.snapshot import LAW_SIGNALS, Snapshot
 from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import MODES, ModeReference, VehicleMode, controlled_dofs
 
 __all__ = [
     "ARDUSUB_MODE",
     "ARDUSUB_MODE_NAMES",
-    "LAW_SIGNALS",
-    "Snapshot",
+    "ARDUSUB_REFUSED",
+    "CAPABILITIES",
+    "Origin",
     "TelemetryEncoder",
+    "autopilot_version",
     "heartbeat_fields",
     "manual_control_to_pilot",
     "mode_from_custom",
+    "mode_refusal",
     "sensor_bits",
     "speeds_to_pwm",
     "statustext_chunks",
@@ -56,12 +57,27 @@ M = mavlink2
 ARDUSUB_MODE: dict[VehicleMode, int] = {
     m: s.ardusub_mode for m, s in MODES.items() if s.allows_arming and s.ardusub_mode is not None
 }
-#: ArduSub's custom mode names, for refusals that name what was asked.
+#: ArduSub's custom mode names (ArduSub/mode.h Mode::Number), for refusals and the docs.
 ARDUSUB_MODE_NAMES: dict[int, str] = {
     0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE",
     9: "SURFACE", 16: "POSHOLD", 19: "MANUAL", 20: "MOTOR_DETECT", 21: "SURFTRAK",
 }  # fmt: skip
+#: The ArduSub modes we do not have, and why (the refusal's STATUSTEXT).
+ARDUSUB_REFUSED: dict[int, str] = {
+    0: "not implemented yet",
+    9: "not implemented yet",
+    16: "not implemented yet",
+    1: "no body-rate control (ACRO): use STABILIZE",
+    3: "no missions (uploads are refused): use GUIDED targets",
+    7: "no CIRCLE: it needs a mission-style position controller",
+    20: "no motor detection: the thruster layout is in the vehicle config",
+    21: "no SURFTRAK: the vehicle has no rangefinder (altitude above the bottom)",
+}
 _CUSTOM_TO_MODE = {v: k for k, v in ARDUSUB_MODE.items()}
+if set(ARDUSUB_REFUSED) & set(_CUSTOM_TO_MODE) or (
+    set(ARDUSUB_REFUSED) | set(_CUSTOM_TO_MODE)
+) != set(ARDUSUB_MODE_NAMES):
+    raise AssertionError("every ArduSub mode is either ours or refused with a reason")
 
 
 def mode_from_custom(custom_mode: int) -> VehicleMode | None:
@@ -69,106 +85,13 @@ def mode_from_custom(custom_mode: int) -> VehicleMode | None:
     return _CUSTOM_TO_MODE.get(int(custom_mode))
 
 
-# --------------------------------------------------------------------------- snapshot
-
-#: The law signals carried by the snapshot (6 each), with their NAMED_VALUE_FLOAT prefix.
-LAW_SIGNALS: tuple[tuple[str, str], ...] = (
-    ("s", "s"), ("f_hat", "fhat"), ("g_hat", "ghat"), ("sigma", "sig"), ("i_term", "int"),
-    ("tau_bar", "tau"),
-)  # fmt: skip
-
-# header entries (a Python list: an item store costs ~20 ns, a numpy scalar store ~150 ns)
-H_T, H_MONO, H_MODE, H_ARMED, H_CYCLE, H_FAILSAFES, H_SOURCES, H_SURFACE = range(8)
-HEADER = 8
-
-
-class Snapshot:
-    """What the bridge knows of one control cycle: a header list and a flat float64 buffer.
-
-    ``head``: cycle time t (s, the service's clock), ``time.monotonic()`` at the copy (s),
-    mode, armed, cycle status, the active failsafes (tuple), the six source statuses
-    (tuple), the surface pressure (Pa). ``arrays``: the arrays of :meth:`array_fields`,
-    filled in one ``np.concatenate(..., out=snapshot.arrays)``.
-    """
-
-    #: (name, length) of the arrays; ``n`` is the thruster count.
-    @staticmethod
-    def array_fields(n: int) -> tuple[tuple[str, int], ...]:
-        return (
-            ("eta", 6), ("eta_dot", 6), ("valid", 6), ("eta_d", 6), ("eta_d_dot", 6),
-            ("pressure", 2),  # last accepted [P (Pa), T (°C)]
-            *((name, 6) for name, _ in LAW_SIGNALS),
-            ("speeds", n), ("driver_V", n), ("driver_A", n),
-        )  # fmt: skip
-
-    def __init__(self, n_thrusters: int) -> None:
-        self.n = n_thrusters
-        fields = self.array_fields(n_thrusters)
-        self.head: list[Any] = [
-            math.nan, math.nan, VehicleMode.DISARMED, False, CycleStatus.DISARMED, (),
-            (SourceStatus.NEVER_SEEN,) * len(Source), math.nan,
-        ]  # fmt: skip
-        self.arrays: FloatArray = np.full(sum(k for _, k in fields), math.nan)
-        o = 0
-        self._views: dict[str, FloatArray] = {}
-        for name, k in fields:
-            self._views[name] = self.arrays[o : o + k]
-            o += k
-        v = self._views
-        self.eta, self.eta_dot, self.valid_f = v["eta"], v["eta_dot"], v["valid"]
-        self.eta_d, self.eta_d_dot, self.pressure = v["eta_d"], v["eta_d_dot"], v["pressure"]
-        self.speeds, self.driver_V, self.driver_A = v["speeds"], v["driver_V"], v["driver_A"]
-
-    def signal(self, name: str) -> FloatArray:
-        """A law signal's 6 values (see :data:`LAW_SIGNALS`)."""
-        return self._views[name]
-
-    def copy_from(self, other: Snapshot) -> None:
-        self.head[:] = other.head
-        np.copyto(self.arrays, other.arrays)
-
-    @property
-    def t(self) -> float:
-        return float(self.head[H_T])
-
-    @property
-    def mono(self) -> float:
-        return float(self.head[H_MONO])
-
-    @property
-    def filled(self) -> bool:
-        """A cycle has been copied in."""
-        return math.isfinite(self.head[H_MONO])
-
-    @property
-    def mode(self) -> VehicleMode:
-        m: VehicleMode = self.head[H_MODE]
-        return m
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.head[H_ARMED])
-
-    @property
-    def failsafes(self) -> frozenset[Failsafe]:
-        return frozenset(self.head[H_FAILSAFES])
-
-    @property
-    def cycle_status(self) -> CycleStatus:
-        c: CycleStatus = self.head[H_CYCLE]
-        return c
-
-    @property
-    def surface_pressure_Pa(self) -> float:
-        return float(self.head[H_SURFACE])
-
-    def source(self, s: Source) -> SourceStatus:
-        st: SourceStatus = self.head[H_SOURCES][s]
-        return st
-
-    @property
-    def valid(self) -> npt.NDArray[np.bool_]:
-        return self.valid_f > 0.5
+def mode_refusal(custom_mode: int) -> str:
+    """Why ArduSub mode ``custom_mode`` is refused (a STATUSTEXT)."""
+    ours = ", ".join(ARDUSUB_MODE_NAMES[c] for c in sorted(_CUSTOM_TO_MODE))
+    name = ARDUSUB_MODE_NAMES.get(int(custom_mode))
+    if name is None:
+        return f"mode {custom_mode} is not an ArduSub mode (ours: {ours})"
+    return f"mode {name} ({custom_mode}) not supported: {ARDUSUB_REFUSED[int(custom_mode)]}"
 
 
 # --------------------------------------------------------------------------- pilot
@@ -254,6 +177,7 @@ def sensor_bits(snap: Snapshot, fresh: bool) -> SensorBits:
     """SYS_STATUS ``onboard_control_sensors_*`` from the snapshot.
 
     Sensors: present (position once seen), enabled, healthy while their source is OK.
+    Geofence: not present, healthy (no fence, so never breached).
     AHRS: healthy while roll and pitch are valid. Motor outputs: enabled when armed,
     healthy without a driver or CAN-send failsafe. Control bits (xy, z, attitude, yaw):
     enabled when closed-loop in the mode, healthy when also valid. Pre-arm check: healthy
@@ -292,6 +216,9 @@ def sensor_bits(snap: Snapshot, fresh: bool) -> SensorBits:
     enabled |= prearm
     if fresh and not (fs - _NOT_BLOCKING):
         health |= prearm
+    # no geofence: never breached. ArduPilot keeps this health bit set unless the fence
+    # is breached, and MAVProxy's fence module reports "fence breach" when it is clear
+    health |= M.MAV_SYS_STATUS_GEOFENCE
     return SensorBits(present, enabled, health)
 
 
@@ -376,6 +303,30 @@ def _nan_unless(ok: bool, v: float) -> float:
 
 # --------------------------------------------------------------------------- telemetry
 
+#: Mean Earth radius (m), for the flat-earth offset of GLOBAL_POSITION_INT from the origin.
+EARTH_RADIUS_M = 6_371_000.0
+UINT16_MAX = 65535
+INT16_MAX = 32767
+
+
+@dataclass(frozen=True)
+class Origin:
+    """The local frame's origin on Earth: latitude, longitude (deg), surface AMSL (m)."""
+
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_m: float = 0.0
+
+    def offset(self, north_m: float, east_m: float) -> tuple[int, int]:
+        """(lat, lon) in 1e-7 deg of a point north_m, east_m (m) from the origin
+        (flat earth: fine over an ROV's tether length)."""
+        lat = self.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
+        coslat = max(math.cos(math.radians(self.lat_deg)), 1e-6)
+        lon = self.lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * coslat))
+        lon = (lon + 180.0) % 360.0 - 180.0
+        return round(max(-90.0, min(90.0, lat)) * 1e7), round(lon * 1e7)
+
+
 
 class TelemetryEncoder:
     """Telemetry messages from a :class:`Snapshot` (pymavlink message objects).
@@ -385,6 +336,7 @@ class TelemetryEncoder:
         max_rps, min_rps: each thruster's full forward / reverse speed (rev/s).
         named_value_dofs: the DOF whose law signals go out as NAMED_VALUE_FLOAT.
         law_signals: the law signal names the active law has (others are not sent).
+        origin: where the local frame is on Earth (HOME_POSITION, GLOBAL_POSITION_INT).
     """
 
     def __init__(
@@ -394,10 +346,12 @@ class TelemetryEncoder:
         min_rps: Sequence[float],
         named_value_dofs: Sequence[str],
         law_signals: Sequence[str],
+        origin: Origin | None = None,
     ) -> None:
         self.mav = mav
         self.max_rps = tuple(max_rps)
         self.min_rps = tuple(min_rps)
+        self.origin = origin or Origin()
         self.t0 = math.nan  # first snapshot's t: time_boot_ms is counted from there
         dofs = [DOF_NAMES.index(d) for d in named_value_dofs]
         have = set(law_signals)
@@ -546,3 +500,99 @@ class TelemetryEncoder:
             self.mav.named_value_float_encode(ms, name, float(snap.signal(sig)[i]))
             for name, sig, i in self.named
         ]
+
+    def global_position(self, snap: Snapshot) -> mavlink2.MAVLink_message | None:
+        """GLOBAL_POSITION_INT as ArduSub fills it: ``relative_alt`` = −depth (mm, up is
+        positive: QGroundControl's depth), ``alt`` = origin − depth (mm AMSL), lat/lon the
+        origin offset by x, y when they are valid (else the origin), velocities (cm/s,
+        NED), heading (cdeg, UINT16_MAX without a valid one). Not sent without a valid
+        depth."""
+        v = snap.valid
+        if not v[2]:
+            return None
+        e, d = snap.eta, snap.eta_dot
+        north = float(e[0]) if v[0] and v[1] else 0.0
+        east = float(e[1]) if v[0] and v[1] else 0.0
+        lat, lon = self.origin.offset(north, east)
+        depth = float(e[2])
+        rel_mm = round(-depth * 1000.0)
+        alt_mm = round((self.origin.alt_m - depth) * 1000.0)
+
+        def cm_s(i: int) -> int:
+            return max(-32768, min(32767, round(float(d[i]) * 100.0))) if v[i] else 0
+
+        hdg = UINT16_MAX
+        if v[5]:
+            hdg = round(math.degrees(float(e[5]) % (2.0 * math.pi)) * 100.0) % 36000
+        return self.mav.global_position_int_encode(
+            self.boot_ms(snap), lat, lon, alt_mm, rel_mm, cm_s(0), cm_s(1), cm_s(2), hdg,
+        )  # fmt: skip
+
+    def altitude(self, snap: Snapshot) -> mavlink2.MAVLink_message | None:
+        """ALTITUDE: monotonic, local and relative = −depth (m, up positive), AMSL =
+        origin − depth; terrain and bottom clearance NaN (no altimeter). Needs a valid
+        depth."""
+        if not snap.valid[2]:
+            return None
+        up = -float(snap.eta[2])
+        t_us = int(max(0.0, snap.t - (self.t0 if math.isfinite(self.t0) else snap.t)) * 1e6)
+        return self.mav.altitude_encode(
+            t_us, up, self.origin.alt_m + up, up, up, math.nan, math.nan
+        )
+
+    def battery_status(self, snap: Snapshot) -> mavlink2.MAVLink_message | None:
+        """BATTERY_STATUS: the highest driver supply as cell 0 (mV, the total: cells
+        unknown), the drivers' current sum (cA); consumed and remaining unknown (−1).
+        Not sent while no driver reports a supply."""
+        volts = [x for x in snap.driver_V if math.isfinite(x) and x > 0.0]
+        if not volts:
+            return None
+        mv = min(UINT16_MAX - 1, round(max(volts) * 1000.0))
+        amps = [x for x in snap.driver_A if math.isfinite(x)]
+        ca = max(-1, min(32767, round(sum(amps) * 100.0))) if amps else -1
+        cells = [mv] + [UINT16_MAX] * 9
+        return self.mav.battery_status_encode(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_UNKNOWN, INT16_MAX, cells, ca,
+            -1, -1, -1,
+        )  # fmt: skip
+
+    def system_time(self, snap: Snapshot | None, unix_s: float) -> mavlink2.MAVLink_message:
+        """SYSTEM_TIME: the wall clock (µs since 1970) and the boot time of the others."""
+        ms = self.boot_ms(snap) if snap is not None and snap.filled else 0
+        return self.mav.system_time_encode(int(unix_s * 1e6), ms)
+
+    def home_position(self, unix_s: float) -> mavlink2.MAVLink_message:
+        """HOME_POSITION: the origin (the local frame's 0, 0, 0 at the surface)."""
+        lat, lon = self.origin.offset(0.0, 0.0)
+        return self.mav.home_position_encode(
+            lat, lon, round(self.origin.alt_m * 1000.0), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+            0.0, 0.0, 0.0, int(unix_s * 1e6),
+        )  # fmt: skip
+
+    def extra_named(self, snap: Snapshot, values: Sequence[tuple[bytes, float]]
+                    ) -> list[mavlink2.MAVLink_message]:  # fmt: skip
+        ms = self.boot_ms(snap) if snap.filled else 0
+        return [self.mav.named_value_float_encode(ms, n, float(v)) for n, v in values]
+
+
+#: AUTOPILOT_VERSION capabilities: MAVLink 2, C-cast float parameters (ArduPilot's), the
+#: mission protocol with INT items for missions, fences and rally points (answered with
+#: empty lists), COMMAND_INT, local position targets. No FTP: a GCS then uses
+#: PARAM_REQUEST_LIST at once (QGroundControl asks FTP only when this bit is set).
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)  # fmt: skip
+
+
+def autopilot_version(mav: mavlink2.MAVLink, version: Sequence[int],
+                      uid: int = 0) -> mavlink2.MAVLink_message:  # fmt: skip
+    """AUTOPILOT_VERSION: :data:`CAPABILITIES`, ``flight_sw_version`` = major.minor.patch
+    (FIRMWARE_VERSION_TYPE_OFFICIAL)."""
+    parts = [int(x) & 0xFF for x in list(version)[:3]] + [0] * (3 - len(version))
+    sw = (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+    return mav.autopilot_version_encode(CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                        0, 0, uid)  # fmt: skip

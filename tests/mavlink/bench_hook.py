@@ -29,16 +29,20 @@ from tests.mavlink.gcs import GcsClient, Pacer
 def isolated(n: int = 50_000) -> None:
     h = Harness()
     h.settle(0.5)
-    b = MavlinkBridge(h.service, MavlinkConfig(enabled=True))
-    hook = b._on_cycle
+    b = MavlinkBridge(h.service, MavlinkConfig(enabled=True, separate_process=False))
+    b.start()
+    port = b.port
+    assert port is not None
+    hook = port.on_cycle
     for path, period in (("copy", 0.0), ("skip", 1e12)):
-        b._copy_period = period
+        port.copy_period_s = period
         for i in range(2000):
             hook(1e6 + i)
         t0 = time.perf_counter_ns()
         for i in range(n):
             hook(2e6 + i)
         print(f"hook alone, {path} path: {(time.perf_counter_ns() - t0) / n / 1e3:.2f} µs/call")
+    b.close()
     h.close()
 
 

@@ -105,7 +105,8 @@ def make_rig() -> Iterator[Callable[..., Rig]]:
         h.truth.depth_m = depth_m
         h.settle(1.0)
         gcs = GcsClient(key=gcs_key, accept_unsigned=False) if gcs_key else GcsClient()
-        cfg = MavlinkConfig(enabled=True, address=gcs.address, **{**TEST_RATES, **overrides})
+        opts = {"separate_process": False, **TEST_RATES, **overrides}
+        cfg = MavlinkConfig(enabled=True, address=gcs.address, **opts)
         bridge = MavlinkBridge(h.service, cfg)
         bridge.start()
         rig = Rig(h, gcs, bridge, Pacer(h), cfg)

@@ -18,13 +18,14 @@ from controller.config.gcs import (
 from controller.config.loader import ConfigError, parse_config
 from controller.gcs.codec import (
     ARDUSUB_MODE,
-    Snapshot,
     heartbeat_fields,
     manual_control_to_pilot,
     mode_from_custom,
     speeds_to_pwm,
     statustext_chunks,
 )
+from controller.gcs.snapshot import Snapshot
+from controller.service.pipeline import CycleStatus
 from controller.supervision.modes import VehicleMode
 from tests.mavlink.gcs import M
 
@@ -81,9 +82,7 @@ def test_heartbeat_fields() -> None:
     assert heartbeat_fields(None, False, VehicleMode.MANUAL) == (
         M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, 19,
         M.MAV_STATE_BOOT)  # fmt: skip
-    snap.head[1] = 1.0  # filled
-    snap.head[2] = VehicleMode.TRACK
-    snap.head[3] = True
+    snap.set_header(0.0, 1.0, VehicleMode.TRACK, True, CycleStatus.OK)  # filled, armed
     base, custom, state = heartbeat_fields(snap, True, VehicleMode.MANUAL)
     assert custom == 4 and base & M.MAV_MODE_FLAG_SAFETY_ARMED and state == M.MAV_STATE_ACTIVE
     assert heartbeat_fields(snap, False, VehicleMode.MANUAL)[2] == M.MAV_STATE_EMERGENCY

@@ -110,4 +110,4 @@ def test_a_closed_bridge_leaves_no_failsafe_behind(make_rig: Callable[..., Rig])
     rig.bridge.close()
     rig.until(lambda: not active(rig), 3.0, "gcs_link cleared after close")
     rig.run(0.1)
-    assert rig.bridge._on_cycle not in rig.svc.cycle_hooks
+    assert not rig.bridge.hooked

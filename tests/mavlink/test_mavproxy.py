@@ -101,9 +101,9 @@ def test_mavproxy_sees_an_ardusub_vehicle(tmp_path: Path, signed: bool) -> None:
     hb = next(m for m in ours if m.get_type() == "HEARTBEAT")
     assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA, out
     assert types["ATTITUDE"] > 10 and types["SCALED_PRESSURE"] > 5, (types, out)
-    assert types["PARAM_VALUE"] >= 18, (types, out)  # MAVProxy fetched the parameter list
+    assert types["PARAM_VALUE"] >= 56, (types, out)  # MAVProxy fetched the parameter list
     if signed:
         assert all(m.get_signed() for m in ours)
     assert hb.custom_mode == 19
     assert "Mode MANUAL" in out, out  # MAVProxy names our custom mode with ArduSub's table
-    assert "Received 18 parameters" in out, out
+    assert "Received 56 parameters" in out, out

@@ -28,11 +28,14 @@ def param_set(rig: Rig, name: str, value: float) -> Any:
 def test_the_list_has_every_live_gain_of_the_law(rig: Rig) -> None:
     since = time.monotonic()
     rig.gcs.send(rig.gcs.mav.param_request_list_encode(1, 1))
-    rig.until(lambda: len(param_values(rig, since)) >= 18, 3.0, "18 PARAM_VALUE")
+    n = len(rig.bridge.gains) + 38  # the gains, SYSID_* (2), JS_GAIN_* (4), BTNn_* (32)
+    rig.until(lambda: len(param_values(rig, since)) >= n, 3.0, f"{n} PARAM_VALUE")
     got = param_values(rig, since)
-    assert len(got) == 18 and {m.param_count for m in got} == {18}
-    assert sorted(m.param_index for m in got) == list(range(18))
+    assert len(got) == n and {m.param_count for m in got} == {n}
+    assert sorted(m.param_index for m in got) == list(range(n))
     names = {m.param_id for m in got}
+    gains = [m for m in got if m.param_id.startswith("RAFSMC_")]
+    assert len(gains) == 18 and {m.param_type for m in gains} == {M.MAV_PARAM_TYPE_REAL32}
     assert {"RAFSMC_K_Z", "RAFSMC_LAM_PITCH", "RAFSMC_PHI_YAW"} <= names
     k = {m.param_id: m.param_value for m in got}
     cfg = rig.svc.cfg.controller.rafsmc

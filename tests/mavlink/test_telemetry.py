@@ -126,24 +126,27 @@ def test_the_hook_costs_the_loop_little(rig: Rig) -> None:
     assert st.calls >= 200 and st.copies >= 0.5 * 2.0 * 2 * max(TEST_RATES.values())
     assert st.mean_us < 50.0 and st.p50_us < 20.0, st  # loose: measured p50 ≈ 2.4 µs
     # measured alone, the copy itself
-    b = rig.bridge
-    b._copy_period = 0.0
+    port = rig.bridge.port
+    assert port is not None
+    port.copy_period_s = 0.0
     n = 2000
     t0 = time.perf_counter()
     for i in range(n):
-        b._on_cycle(1e6 + i)
+        port.on_cycle(1e6 + i)
     per_call_us = (time.perf_counter() - t0) / n * 1e6
     assert per_call_us < 50.0, per_call_us
 
 
 def test_the_hook_never_waits_for_the_bridge(rig: Rig) -> None:
-    """While the bridge's thread holds the snapshot lock, the hook skips its copy."""
+    """While the bridge holds the snapshot lock, the hook skips its copy."""
     b = rig.bridge
-    b._copy_period = 0.0
+    port = b.port
+    assert port is not None
+    port.copy_period_s = 0.0
     before = b.hook_stats
-    with b._snap_lock:
+    with port.shared.lock:
         t0 = time.perf_counter()
-        b._on_cycle(1e7)
+        port.on_cycle(1e7)
         took = time.perf_counter() - t0
     after = b.hook_stats
     assert after.skipped == before.skipped + 1 and after.copies == before.copies

@@ -237,7 +237,7 @@ def test_mavlink_fuzz_with_signing_never_arms_and_counts(signed_rig: Rig) -> Non
     assert c.rejected_unsigned > c0.rejected_unsigned
     assert c.bad_packets > c0.bad_packets
     assert c.commands == c0.commands  # nothing reached the loop
-    assert rig.bridge._thread is not None and rig.bridge._thread.is_alive()
+    assert rig.bridge.alive
     # and the real GCS still commands the vehicle afterwards (its first packet may be
     # swallowed by a truncated datagram left in the parser: finding F2, test_findings.py)
     for _ in range(3):
