@@ -53,9 +53,9 @@ M = mavlink2
 
 # --------------------------------------------------------------------------- modes
 
-#: Our armed modes as ArduSub custom modes (ArduSub/mode.h: Mode::Number), from the table.
+#: Our modes as ArduSub custom modes (ArduSub/mode.h: Mode::Number), from the table.
 ARDUSUB_MODE: dict[VehicleMode, int] = {
-    m: s.ardusub_mode for m, s in MODES.items() if s.allows_arming and s.ardusub_mode is not None
+    m: s.ardusub_mode for m, s in MODES.items() if s.ardusub_mode is not None
 }
 #: ArduSub's custom mode names (ArduSub/mode.h Mode::Number), for refusals and the docs.
 ARDUSUB_MODE_NAMES: dict[int, str] = {
@@ -64,9 +64,6 @@ ARDUSUB_MODE_NAMES: dict[int, str] = {
 }  # fmt: skip
 #: The ArduSub modes we do not have, and why (the refusal's STATUSTEXT).
 ARDUSUB_REFUSED: dict[int, str] = {
-    0: "not implemented yet",
-    9: "not implemented yet",
-    16: "not implemented yet",
     1: "no body-rate control (ACRO): use STABILIZE",
     3: "no missions (uploads are refused): use GUIDED targets",
     7: "no CIRCLE: it needs a mission-style position controller",

@@ -55,7 +55,13 @@ from controller.gcs.snapshot import (
 from controller.guidance.references import SetpointFollower
 from controller.service.loop import ControlService
 from controller.supervision.failsafes import Failsafe, FailsafeEvent
-from controller.supervision.modes import CommandResult, ModeEvent, ResultCode, VehicleMode
+from controller.supervision.modes import (
+    MODES,
+    CommandResult,
+    ModeEvent,
+    ResultCode,
+    VehicleMode,
+)
 
 __all__ = ["HOOK_WINDOW", "HookStats", "LoopPort"]
 
@@ -363,6 +369,10 @@ class LoopPort:
 
         def run(t: float) -> Any:
             if not svc.modes.armed:
+                if not MODES[mode].allows_arming:
+                    why = f"{mode.name} cannot be armed into: arm, then change to it"
+                    self._events.append(Event(4, why))  # MAV_SEVERITY_WARNING
+                    return CommandResult(False, why, ResultCode.DENIED_BAD_REQUEST)
                 return CommandResult(True, f"{mode.name} selected", ResultCode.ACCEPTED), True
             return svc.request_mode(mode)
 

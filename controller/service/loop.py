@@ -354,20 +354,29 @@ class ControlService:
             hold = np.zeros(6)
             hold[2] = est.eta[2]
             hold[5] = est.eta[5]
+            if MODES[mode].closed_loop[0]:  # POSHOLD: x and y held too
+                hold[:2] = est.eta[:2]
             self.reference = Hold(hold)
+        elif ref_kind is ModeReference.SURFACE:  # SURFACE: from here up to 0 m
+            self.reference = SetpointFollower(self.cfg.setpoint, self._start_pose(), t)
+            self._surface(t)
         elif ref_kind is ModeReference.TRACK and isinstance(self.reference, Hold):
-            start = est.eta.copy()
-            start[3:5] = 0.0
-            # a pose a hair outside the bounds (depth −2 mm at the surface) starts on them
-            sp = self.cfg.setpoint
-            start[:3] = np.clip(start[:3], sp.position_min_m, sp.position_max_m)
-            self.reference = SetpointFollower(self.cfg.setpoint, start, t)
+            self.reference = SetpointFollower(self.cfg.setpoint, self._start_pose(), t)
         if MODES[mode].needs_any_dof:
             bad = self.estimator.invalid_dofs(t)
             if bad:
                 log.warning(
                     "TRACK: %s not tracked: %s", ", ".join(bad), self.estimator.invalid_reason(t)
                 )
+
+    def _start_pose(self) -> np.ndarray:
+        """The estimate, level, as a setpoint follower's start (m, rad)."""
+        start = self.estimator.output.eta.copy()
+        start[3:5] = 0.0
+        # a pose a hair outside the bounds (depth −2 mm at the surface) starts on them
+        sp = self.cfg.setpoint
+        start[:3] = np.clip(start[:3], sp.position_min_m, sp.position_max_m)
+        return start
 
     def _run_commands(self, t: float) -> None:
         while self._commands:

@@ -59,6 +59,9 @@ class VehicleMode(enum.Enum):
     MANUAL = "manual"
     DEPTH_HOLD = "depth_hold"
     TRACK = "track"
+    STABILIZE = "stabilize"
+    POSHOLD = "poshold"
+    SURFACE = "surface"
 
 
 class Input(enum.Enum):
@@ -79,8 +82,9 @@ class ModeReference(enum.Enum):
     """What η_d is in a mode."""
 
     NONE = "none"  # η_d follows the estimate: nothing held
-    HOLD = "hold"  # z and yaw held where they were on entry, roll and pitch level
+    HOLD = "hold"  # z, yaw (and x, y where closed-loop) held as on entry, roll, pitch level
     TRACK = "track"  # the trajectory or the setpoints the mission or the GCS gives
+    SURFACE = "surface"  # z to 0 m at the setpoint speed, roll and pitch level
 
 
 _ALL = (True,) * 6
@@ -134,6 +138,22 @@ MODES: dict[VehicleMode, ModeSpec] = {
                  "uncontrolled (zero force) and reported",
                  _ALL, _NONE, frozenset(), True, True, ModeReference.TRACK, _SENSORS,
                  4),  # ArduSub GUIDED: follows the setpoints the GCS sends
+        ModeSpec(VehicleMode.STABILIZE,
+                 "roll and pitch held level; surge, sway, heave and yaw rate from the pilot",
+                 (False, False, False, True, True, False), (True, True, True, False, False, True),
+                 frozenset({Input.ATTITUDE}), False, True, ModeReference.HOLD,
+                 frozenset({Input.ATTITUDE}), 0),  # ArduSub STABILIZE
+        ModeSpec(VehicleMode.POSHOLD,
+                 "x, y, z and yaw held where entered, roll and pitch level; needs a "
+                 "position source (DVL/USBL)",
+                 _ALL, _NONE, _SENSORS, False, True, ModeReference.HOLD, _SENSORS,
+                 16),  # ArduSub POSHOLD
+        ModeSpec(VehicleMode.SURFACE,
+                 "ascends to 0 m at the setpoint speed, roll and pitch level; surge, sway "
+                 "and yaw rate from the pilot; cannot be armed into (as ArduSub)",
+                 (False, False, True, True, True, False), (True, True, False, False, False, True),
+                 frozenset({Input.DEPTH, Input.ATTITUDE}), False, False, ModeReference.SURFACE,
+                 frozenset({Input.DEPTH, Input.ATTITUDE}), 9),  # ArduSub SURFACE
     )
 }  # fmt: skip
 

@@ -18,6 +18,8 @@ from controller.config.gcs import (
 from controller.config.loader import ConfigError, parse_config
 from controller.gcs.codec import (
     ARDUSUB_MODE,
+    ARDUSUB_MODE_NAMES,
+    ARDUSUB_REFUSED,
     heartbeat_fields,
     manual_control_to_pilot,
     mode_from_custom,
@@ -32,9 +34,13 @@ from tests.mavlink.gcs import M
 
 def test_mode_mapping_is_ardusub() -> None:
     assert ARDUSUB_MODE == {VehicleMode.MANUAL: 19, VehicleMode.DEPTH_HOLD: 2,
-                            VehicleMode.TRACK: 4}  # fmt: skip
+                            VehicleMode.TRACK: 4, VehicleMode.STABILIZE: 0,
+                            VehicleMode.POSHOLD: 16, VehicleMode.SURFACE: 9}  # fmt: skip
     assert mode_from_custom(2) is VehicleMode.DEPTH_HOLD
-    assert mode_from_custom(0) is None and mode_from_custom(9) is None  # STABILIZE, SURFACE
+    assert mode_from_custom(0) is VehicleMode.STABILIZE
+    assert mode_from_custom(1) is None and mode_from_custom(21) is None  # ACRO, SURFTRAK
+    # every ArduSub mode QGC offers is ours or refused with a reason
+    assert set(ARDUSUB_MODE_NAMES) == set(ARDUSUB_MODE.values()) | set(ARDUSUB_REFUSED)
 
 
 def test_manual_control_axes() -> None:

@@ -67,12 +67,47 @@ def test_a_mode_set_while_disarmed_is_the_one_arming_enters(rig: Rig) -> None:
 
 def test_unsupported_mode_and_command(rig: Rig) -> None:
     since = time.monotonic()
-    assert rig.set_mode(0).result == M.MAV_RESULT_UNSUPPORTED  # STABILIZE
-    assert "STABILIZE" in rig.wait_text("not supported", since)
+    assert rig.set_mode(1).result == M.MAV_RESULT_UNSUPPORTED  # ACRO
+    assert "ACRO" in rig.wait_text("not supported", since)
     assert rig.command(M.MAV_CMD_DO_SET_MODE, 0, 19).result == M.MAV_RESULT_UNSUPPORTED
     assert rig.command(M.MAV_CMD_NAV_TAKEOFF).result == M.MAV_RESULT_UNSUPPORTED
     assert rig.command(ARM, 7).result == M.MAV_RESULT_DENIED
     assert not rig.svc.modes.armed
+
+
+@pytest.mark.parametrize(("custom", "words"), [(1, "ACRO"), (3, "AUTO"), (7, "CIRCLE"),
+                                               (20, "MOTOR_DETECT"), (21, "SURFTRAK"),
+                                               (5, "not an ArduSub mode")])  # fmt: skip
+def test_every_other_mode_is_refused_with_its_reason(rig: Rig, custom: int, words: str) -> None:
+    since = time.monotonic()
+    assert rig.set_mode(custom).result == M.MAV_RESULT_UNSUPPORTED
+    text = rig.wait_text(words, since)
+    assert ":" in text  # the reason follows
+
+
+def test_the_modes_pilots_use(rig: Rig) -> None:
+    """STABILIZE (0), ALT_HOLD (2), POSHOLD (16), GUIDED (4), SURFACE (9, and NAV_LAND as
+    ArduSub), MANUAL (19): each entered, each in the heartbeat."""
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    for custom, mode in ((0, VehicleMode.STABILIZE), (2, VehicleMode.DEPTH_HOLD),
+                         (16, VehicleMode.POSHOLD), (4, VehicleMode.TRACK),
+                         (9, VehicleMode.SURFACE), (19, VehicleMode.MANUAL)):  # fmt: skip
+        assert rig.set_mode(custom).result == M.MAV_RESULT_ACCEPTED, mode
+        assert rig.svc.modes.mode is mode
+        rig.until(lambda c=custom: heartbeat_after(rig, time.monotonic()).custom_mode == c,
+                  3.0, f"heartbeat custom_mode {custom}")  # fmt: skip
+    assert rig.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.SURFACE
+    assert rig.command(M.MAV_CMD_NAV_LOITER_UNLIM).result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.POSHOLD
+
+
+def test_surface_cannot_be_armed_into(rig: Rig) -> None:
+    since = time.monotonic()
+    assert rig.set_mode(9).result == M.MAV_RESULT_DENIED
+    assert "SURFACE" in rig.wait_text("cannot be armed into", since)
+    assert rig.arm().result == M.MAV_RESULT_ACCEPTED
+    assert rig.svc.modes.mode is VehicleMode.MANUAL  # the selection did not change
 
 
 def test_arming_refused_is_denied_with_the_reason(rig: Rig) -> None:
