@@ -282,7 +282,8 @@ class MavlinkBridge:
 
     @property
     def counters(self) -> BridgeCounters:
-        """What the bridge received, sent and refused (a copy, refreshed every 20 ms)."""
+        """What the bridge received, sent and refused (a copy, refreshed at every wake-up of
+        the bridge)."""
         if self._status is not None:
             return self._status.counters
         return getattr(self, "_final", BridgeCounters())
@@ -293,6 +294,13 @@ class MavlinkBridge:
         if self._status is not None:
             return bool(self._status.value("gcs_connected"))
         return bool(getattr(self, "_final_connected", False))
+
+    @property
+    def peer_count(self) -> int:
+        """Sources of a valid packet within ``peer_timeout_s`` (udpin: destinations)."""
+        if self._status is not None:
+            return self._status.value("peers")
+        return 0
 
     @property
     def local_address(self) -> tuple[str, int] | None:

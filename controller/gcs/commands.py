@@ -64,7 +64,7 @@ class CommandHandler:
         counters: the bridge's counters.
         schedule: the telemetry schedule (message intervals, data streams).
         send_message: sends one message now by id (REQUEST_MESSAGE); False if unknown.
-        armed: whether the vehicle is armed (from the latest snapshot).
+        armed: whether the vehicle is armed (the latest snapshot, or :attr:`armed_hint`).
         joystick: the button and axis mapping (its parameters are the BTNn_*, JS_GAIN_*).
         clock: the bridge's clock (s).
     """
@@ -93,6 +93,9 @@ class CommandHandler:
         self.clock = clock
         #: the mode arming enters (DO_SET_MODE while disarmed selects it)
         self.arm_mode = VehicleMode.MANUAL
+        #: (bridge time, armed) of the last accepted arm or disarm: newer than a snapshot
+        #: copied before it (the loop copies its state at most every few cycles)
+        self.armed_hint: tuple[float, bool] | None = None
         self.rc = RcOverride()
         self._rc_until = -math.inf
         self._rc_sent = -math.inf
@@ -148,15 +151,24 @@ class CommandHandler:
 
         return done
 
+    def _noting(self, armed: bool, then: Callable[[Reply | None, str], None]
+                ) -> Callable[[Reply | None, str], None]:  # fmt: skip
+        def done(r: Reply | None, why: str) -> None:
+            if r is not None and r.accepted:
+                self.armed_hint = (self.clock(), armed)
+            then(r, why)
+
+        return done
+
     def arm(self, m: Any | None, command: int = M.MAV_CMD_COMPONENT_ARM_DISARM) -> None:
         mode = self.arm_mode
         done = self._answer(m, command, "arm") if m is not None else self._quiet("arm")
-        if not self.requests.submit(lambda i, d: Arm(i, d, mode), done):
+        if not self.requests.submit(lambda i, d: Arm(i, d, mode), self._noting(True, done)):
             self._busy_or_text(m, command)
 
     def disarm(self, m: Any | None, command: int = M.MAV_CMD_COMPONENT_ARM_DISARM) -> None:
         done = self._answer(m, command, "disarm") if m is not None else self._quiet("disarm")
-        if not self.requests.submit(lambda i, d: Disarm(i, d), done):
+        if not self.requests.submit(lambda i, d: Disarm(i, d), self._noting(False, done)):
             self._busy_or_text(m, command)
 
     def _quiet(self, name: str) -> Callable[[Reply | None, str], None]:

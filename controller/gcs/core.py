@@ -71,7 +71,7 @@ RX_PER_WAKE = 512
 PORT_PER_WAKE = 256
 #: Security notices (rejected packets) at most this often, s.
 SECURITY_NOTICE_PERIOD_S = 5.0
-#: The status block is refreshed this often, s.
+#: Silent peers are looked for this often, s.
 STATUS_PERIOD_S = 0.02
 #: The tlog is flushed this often, s.
 TLOG_FLUSH_S = 1.0
@@ -233,7 +233,7 @@ class GcsCore:
         self.joystick = Joystick(cfg.buttons, cfg.shift_buttons, self._joystick_gain())
         self.commands = CommandHandler(
             cfg, self.out, self.requests, self.counters, self.schedule, self.send_message,
-            lambda: self.snap.filled and self.snap.armed, self.joystick, self.clock,
+            self._armed, self.joystick, self.clock,
         )  # fmt: skip
         self.param_server = ParamServer(self.params, self.out, self.requests,
                                         self.commands.for_us, self._on_param_change,
@@ -275,6 +275,13 @@ class GcsCore:
         self._opened = True
         local = self.link.local_address
         return Ready(local[0], local[1]) if local is not None else Ready("", 0)
+
+    def _armed(self) -> bool:
+        """Armed, as the latest snapshot says, unless an arm/disarm was accepted since."""
+        hint = self.commands.armed_hint
+        if hint is not None and (not self.snap.filled or self.snap.mono < hint[0]):
+            return hint[1]
+        return self.snap.filled and self.snap.armed
 
     def _joystick_gain(self) -> JoystickGain:
         p = self.params
@@ -373,7 +380,7 @@ class GcsCore:
         if now - self._status_t >= STATUS_PERIOD_S:
             self._status_t = now
             self.link.expire(now)
-            self.publish_status(now)
+        self.publish_status(now)  # every wake-up: a reader sees the counters of what it saw
         if self.tlog is not None and now - self._flush_t >= TLOG_FLUSH_S:
             self._flush_t = now
             self.tlog.flush()

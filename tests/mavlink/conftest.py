@@ -22,7 +22,8 @@ from tests.mavlink.gcs import GcsClient, Injector, M, Pacer
 TEST_RATES: dict[str, Any] = dict(
     heartbeat_hz=4.0, attitude_hz=20.0, scaled_pressure_hz=10.0, local_position_hz=10.0,
     vfr_hud_hz=8.0, sys_status_hz=4.0, servo_output_hz=8.0, position_target_hz=10.0,
-    named_value_hz=4.0,
+    named_value_hz=4.0, global_position_hz=10.0, altitude_hz=8.0, system_time_hz=4.0,
+    battery_hz=4.0,
 )  # fmt: skip
 PASSPHRASE = "ariana-test-key"
 
@@ -68,6 +69,16 @@ class Rig:
 
     def set_mode(self, custom: int) -> Any:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom)
+
+    def wait_for(self, typ: str, since: float, pred: Callable[[Any], bool] = lambda m: True,
+                 timeout: float = 3.0) -> Any:
+        """The first ``typ`` message since ``since`` for which ``pred`` holds."""
+
+        def got() -> list[Any]:
+            return [m for m in self.gcs.messages(typ, since) if pred(m)]
+
+        self.until(got, timeout, typ)
+        return got()[0]
 
     def wait_text(self, part: str, since: float = 0.0, timeout: float = 3.0) -> str:
         self.until(lambda: any(part in t for t in self.gcs.texts(since)), timeout,

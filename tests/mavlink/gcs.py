@@ -30,11 +30,15 @@ class GcsClient:
         compid: int = 190,
         heartbeat_hz: float = 2.0,
         accept_unsigned: bool = True,
+        address: str = "udpin:127.0.0.1:0",
     ) -> None:
+        """``address``: where the GCS listens (default: a free port) or, ``udpout:…``, the
+        vehicle's own port when the vehicle listens."""
         self.conn = mavutil.mavlink_connection(
-            "udpin:127.0.0.1:0", source_system=sysid, source_component=compid,
-            dialect="ardupilotmega",
+            address, source_system=sysid, source_component=compid, dialect="ardupilotmega",
         )  # fmt: skip
+        if address.startswith("udpout:"):  # bind now, so that our port is known
+            self.conn.port.bind(("127.0.0.1", 0))
         assert isinstance(self.conn.mav, mavlink2.MAVLink)
         self.port: int = self.conn.port.getsockname()[1]
         self.ids = (sysid, compid)
@@ -89,7 +93,20 @@ class GcsClient:
             return [(t, m) for t, m in self.received if t >= since and m.get_type() == typ]
 
     def texts(self, since: float = 0.0) -> list[str]:
-        return [m.text for m in self.messages("STATUSTEXT", since)]
+        """STATUSTEXTs since ``since``, MAVLink 2 chunks (same ``id``) joined, in order."""
+        out: list[str] = []
+        open_: dict[int, int] = {}  # text id → index in out
+        for m in self.messages("STATUSTEXT", since):
+            tid = getattr(m, "id", 0)
+            if tid == 0:
+                out.append(m.text)
+                continue
+            if getattr(m, "chunk_seq", 0) == 0 or tid not in open_:
+                open_[tid] = len(out)
+                out.append(m.text)
+            else:
+                out[open_[tid]] += m.text
+        return out
 
     def close(self) -> None:
         self._stop.set()

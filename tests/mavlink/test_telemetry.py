@@ -18,26 +18,41 @@ RATE_OF = {
     "HEARTBEAT": "heartbeat_hz", "ATTITUDE": "attitude_hz",
     "SCALED_PRESSURE": "scaled_pressure_hz", "LOCAL_POSITION_NED": "local_position_hz",
     "VFR_HUD": "vfr_hud_hz", "SYS_STATUS": "sys_status_hz",
-    "SERVO_OUTPUT_RAW": "servo_output_hz",
+    "SERVO_OUTPUT_RAW": "servo_output_hz", "GLOBAL_POSITION_INT": "global_position_hz",
+    "ALTITUDE": "altitude_hz", "SYSTEM_TIME": "system_time_hz", "BATTERY_STATUS": "battery_hz",
 }  # fmt: skip
 
 
-def test_every_message_arrives_at_about_its_rate(rig: Rig) -> None:
-    """Counted on the GCS's wall clock over 3 s (the bridge schedules on its own wall clock;
-    the loop is stepped in real time so that its snapshot stays fresh)."""
+def test_every_message_at_its_interval(rig: Rig) -> None:
+    """The bridge's own schedule holds each configured interval (MESSAGE_INTERVAL, its
+    answer to GET_MESSAGE_INTERVAL), and every message arrives, never more often than its
+    interval allows.
+
+    Nothing here is timed on the wall clock: on a loaded machine a late wake-up of the
+    bridge or of the GCS's thread delays messages and bunches their arrivals, so a count
+    per second is no measure of the schedule. That the schedule sends each message at
+    exactly its interval, with no catch-up bursts, is checked on a stepped clock
+    (test_schedule.py). Here the count per type has only an upper bound, which no load
+    can break: the schedule's due times are one interval apart and a late message never
+    makes the next one early, so a window of ``dt`` holds at most ``dt × rate + 2``.
+    """
     rig.h.truth.roll = 0.1
-    t0 = time.monotonic()
-    rig.run(3.0)
-    dt = time.monotonic() - t0
-    counts = Counter(m.get_type() for _, m in rig.gcs.received if _ >= t0)
     for typ, key in RATE_OF.items():
-        expected = TEST_RATES[key] * dt
-        assert 0.7 * expected - 1 <= counts[typ] <= 1.3 * expected + 1, (typ, counts[typ], expected)
-    # named values: each name at named_value_hz
+        since = time.monotonic()
+        msg_id = getattr(M, f"MAVLINK_MSG_ID_{typ}")
+        assert rig.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id).result == M.MAV_RESULT_ACCEPTED
+        mi = rig.wait_for("MESSAGE_INTERVAL", since, lambda m, i=msg_id: m.message_id == i)
+        assert mi.interval_us == round(1e6 / TEST_RATES[key]), typ
+    t0 = time.monotonic()
+    rig.run(2.0)
+    dt = time.monotonic() - t0 + 0.5  # + what was sent before t0 and arrived after it
+    counts = Counter(m.get_type() for t, m in rig.gcs.received if t >= t0)
+    for typ, key in RATE_OF.items():
+        assert 1 <= counts[typ] <= dt * TEST_RATES[key] + 2, (typ, counts[typ])
     names = Counter(m.name for m in rig.gcs.messages("NAMED_VALUE_FLOAT", t0))
-    expected = TEST_RATES["named_value_hz"] * dt
-    for name in ("s_z", "fhat_z", "ghat_z", "sig_z", "tau_z", "s_pitch", "sig_yaw"):
-        assert 0.7 * expected - 1 <= names[name] <= 1.3 * expected + 1, (name, names[name])
+    for name in ("s_z", "fhat_z", "ghat_z", "sig_z", "tau_z", "s_pitch", "sig_yaw",
+                 "PilotGain", "InputHold"):  # fmt: skip
+        assert 1 <= names[name] <= dt * TEST_RATES["named_value_hz"] + 2, (name, names[name])
     assert "int_z" not in names  # RAFSMC has no integral term
     assert all(len(n) <= 10 for n in names)
     # disarmed: no target is shown
