@@ -10,6 +10,7 @@ bad configuration or command line, 1 when a port or bus cannot be opened.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import signal
 import sys
@@ -64,6 +65,11 @@ def overrides(args: argparse.Namespace) -> dict[str, Override]:
     put("service.rate_hz", args.rate, "--rate")
     put("records.directory", args.record, "--record")
     put("records.can_log", args.can_log, "--can-log")
+    if args.mavlink is not None:
+        put("mavlink.enabled", True, "--mavlink")
+        put("mavlink.address", args.mavlink, "--mavlink")
+    put("mavlink.source_system", args.sysid, "--sysid")
+    put("mavlink.tlog", args.tlog, "--tlog")
     return out
 
 
@@ -99,6 +105,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     can_log: CanTrafficLog | None = None
     if cfg.records.directory:
         run_dir = new_run_dir(Path(cfg.records.directory))
+        if cfg.mavlink.enabled and not cfg.mavlink.tlog:  # the tlog goes with the record
+            tlog = str(run_dir / "vehicle.tlog")
+            cfg = dataclasses.replace(cfg, mavlink=dataclasses.replace(cfg.mavlink, tlog=tlog))
         recorder = RunRecorder(run_dir / "run.csv", RECORD_COLUMNS, units=RECORD_UNITS,
                                ring_rows=cfg.records.ring_rows,
                                flush_period_s=cfg.records.flush_period_s)  # fmt: skip
@@ -224,6 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
         p.add_argument("--mission", metavar="FILE", help="arm and fly a mission file "
                        "(arm time, mode, reference; docs/service.md)")  # fmt: skip
+        p.add_argument("--mavlink", metavar="ADDR", help="ground-station link, e.g. "
+                       "udpout:127.0.0.1:14550 or udpin:0.0.0.0:14550 ([mavlink] address; "
+                       "turns it on)")  # fmt: skip
+        p.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id "
+                       "([mavlink] source_system)")  # fmt: skip
+        p.add_argument("--tlog", metavar="FILE", help="the vehicle's own MAVLink log "
+                       "([mavlink] tlog; default: vehicle.tlog in the run folder with "
+                       "--record)")  # fmt: skip
         p.set_defaults(func=fn)
     return parser
 

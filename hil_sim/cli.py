@@ -13,15 +13,21 @@ import logging
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controller import version
 from controller.config import ConfigError
 from firmware_iface.errors import LinkError
 
+if TYPE_CHECKING:
+    from controller.config import SystemConfig
+    from hil_sim.scenario import ScenarioConfig
+
 log = logging.getLogger("rov.hil")
 
 EXAMPLES = """examples:
   rov-hil demo                                 the main job: the default scenario, real time
+  rov-hil demo --mavlink udpout:127.0.0.1:14560 --sysid 2 --config my-vehicle.toml
   rov-hil demo --scenario current_buoyancy --lockstep --duration 60 --out runs/cb
   rov-hil scenarios                            list the shipped scenarios
   rov-hil paper --out runs/paper               the paper's Section V simulation
@@ -86,17 +92,40 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         return _demo_processes(args, out)
     clock = "lockstep" if args.lockstep else "real time"
     dur = args.duration if args.duration is not None else sc.duration_s
+    system = _demo_config(args, sc)
+    mav = False if args.no_mavlink else (True if args.mavlink else None)
+    link = "no ground-station link"
+    if mav is not False and system.mavlink.enabled and (mav or not args.lockstep):
+        m = system.mavlink
+        link = f"MAVLink {m.address} as system {m.source_system}"
     print(f"rov-hil demo: scenario {sc.name} ({sc.description}), {dur:g} s, {clock}; "
-          f"service and simulator in one process over a pty and a virtual CAN bus -> {out}",
-          file=sys.stderr, flush=True)  # fmt: skip
-    mav = False if args.no_mavlink else None
+          f"service and simulator in one process over a pty and a virtual CAN bus; {link} "
+          f"-> {out}", file=sys.stderr, flush=True)  # fmt: skip
     summary = run_demo(args.scenario, out, lockstep=args.lockstep, duration_s=args.duration,
-                       plots=not args.no_plots, mavlink=mav)  # fmt: skip
+                       plots=not args.no_plots, mavlink=mav, system=system,
+                       mavlink_tlog=not args.no_tlog)  # fmt: skip
     print(format_summary(summary))
-    print(f"\nwritten: {out}/summary.json, run.csv, can.log"
+    tlog = ", vehicle.tlog" if (out / "vehicle.tlog").exists() else ""
+    print(f"\nwritten: {out}/summary.json, run.csv, can.log{tlog}"
           + (", tracking.png, thrusters.png, controller.png, lateness.png"
              if not args.no_plots else ""))  # fmt: skip
     return 0
+
+
+def _demo_config(args: argparse.Namespace, sc: ScenarioConfig) -> SystemConfig:
+    """The vehicle config of the demo: ``--config`` (else the scenario's, else the shipped
+    one) with ``--mavlink`` and ``--sysid`` applied and checked as the file is."""
+    from controller.config import Override, load_system_config
+    from hil_sim.demo import vehicle_config_path
+
+    path = Path(args.config) if args.config else vehicle_config_path(sc)
+    ov: dict[str, Override] = {}
+    if args.mavlink:
+        ov["mavlink.enabled"] = Override(True, "--mavlink")
+        ov["mavlink.address"] = Override(args.mavlink, "--mavlink")
+    if args.sysid is not None:
+        ov["mavlink.source_system"] = Override(args.sysid, "--sysid")
+    return load_system_config(path, ov)
 
 
 def _demo_processes(args: argparse.Namespace, out: Path) -> int:
@@ -125,9 +154,16 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
                 print("rov-hil demo: the simulator did not start", file=sys.stderr)
                 return 1
             time.sleep(0.05)
+        extra = ["--config", args.config] if args.config else []
+        if args.mavlink:
+            extra += ["--mavlink", args.mavlink]
+        if args.sysid is not None:
+            extra += ["--sysid", str(args.sysid)]
+        if not args.no_tlog:
+            extra += ["--tlog", str(out / "vehicle.tlog")]
         ctl = subprocess.run([py, "-m", "controller.cli", "run", "--serial", str(link), "--can",
                               args.can, "--record", str(out / "service"), "--can-log", "log",
-                              "--mission", str(mission), "--duration", str(dur)],
+                              "--mission", str(mission), "--duration", str(dur), *extra],
                              check=False)  # fmt: skip
     finally:
         if sim.poll() is None:
@@ -206,6 +242,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     d.add_argument("--no-mavlink", action="store_true", help="no telemetry to a ground station "
                    "(default: udpout 127.0.0.1:14550 in real time)")  # fmt: skip
+    d.add_argument("--mavlink", metavar="ADDR", help="the ground-station link, e.g. "
+                   "udpout:127.0.0.1:14560 or udpin:0.0.0.0:14550 (also in --lockstep)")
+    d.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id (two demos on "
+                   "one machine: different ids and addresses)")  # fmt: skip
+    d.add_argument("--config", metavar="FILE", help="vehicle config (default: the scenario's "
+                   "or the shipped config/ariana-i.toml), e.g. one with a signing key")
+    d.add_argument("--no-tlog", action="store_true", help="no vehicle.tlog (the vehicle's own "
+                   "MAVLink log) in the output folder")  # fmt: skip
     d.set_defaults(func=_cmd_demo)
 
     ls = sub.add_parser("scenarios", help="list the shipped scenarios",

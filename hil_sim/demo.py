@@ -35,7 +35,12 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.config import SystemConfig, load_system_config
+from controller.config import (
+    CONFIG_DIR,
+    DEFAULT_VEHICLE_CONFIG,
+    SystemConfig,
+    load_system_config,
+)
 from controller.dof import DOF_NAMES
 from controller.guidance.mission import make_reference
 from controller.service.logging_bus import LoggingBus
@@ -104,6 +109,13 @@ class Trace:
         return self.t[: self.n]
 
 
+def vehicle_config_path(sc: ScenarioConfig) -> Path:
+    """The vehicle config a scenario runs with: its controller file, or the shipped one."""
+    if sc.controller_file:
+        return CONFIG_DIR / sc.controller_file
+    return DEFAULT_VEHICLE_CONFIG
+
+
 def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
     """The service's config for a run: surface capture only if the vehicle starts there."""
     at_surface = abs(sc.initial_eta[2]) < 0.05
@@ -127,17 +139,22 @@ class HilRun:
         progress: bool = True,
         can_log: bool = True,
         mavlink: bool | None = None,
+        mavlink_tlog: bool = True,
     ) -> None:
+        """``system``: the vehicle config (default: the scenario's controller file or the
+        shipped one); ``mavlink``: the ground-station link on (True) or off (False), or
+        as the config says in real time (None); ``mavlink_tlog``: the bridge writes
+        ``vehicle.tlog`` into ``out_dir`` unless the config names its own."""
         self.sc = scenario
         self.duration = duration_s if duration_s is not None else scenario.duration_s
         self.out = out_dir
         self.lockstep = lockstep
         self.progress = progress
-        base = system or load_system_config()
-        if scenario.controller_file:
-            from controller.config import CONFIG_DIR
-
-            base = load_system_config(CONFIG_DIR / scenario.controller_file)
+        base = system if system is not None else load_system_config(vehicle_config_path(scenario))
+        if mavlink_tlog and base.mavlink.enabled and not base.mavlink.tlog:
+            # the vehicle's own telemetry log, with the run (pymavlink/MAVExplorer read it)
+            tlog = str(out_dir / "vehicle.tlog")
+            base = dataclasses.replace(base, mavlink=dataclasses.replace(base.mavlink, tlog=tlog))
         self.system = service_config(base, scenario)
         self.hil = hil or load_hil_config()
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -184,7 +201,12 @@ class HilRun:
             from controller.gcs.bridge import MavlinkBridge
 
             self.bridge = MavlinkBridge(self.service, self.system.mavlink)
-            self.bridge.start()
+            try:
+                self.bridge.start()
+            except Exception:
+                self.bridge = None
+                self.close()  # what was opened so far
+                raise
         self.service.cycle_hooks.append(self._on_cycle)
         self.service.event_hooks.append(self.events.append)
         self.armed_at = math.nan
@@ -377,11 +399,13 @@ def run_demo(
     plots: bool = True,
     progress: bool = True,
     mavlink: bool | None = None,
+    system: SystemConfig | None = None,
+    mavlink_tlog: bool = True,
 ) -> dict[str, Any]:
     sc = load_scenario(scenario)
     out = out_dir or default_out_dir()
     run = HilRun(sc, out, lockstep=lockstep, duration_s=duration_s, progress=progress,
-                 mavlink=mavlink)  # fmt: skip
+                 mavlink=mavlink, system=system, mavlink_tlog=mavlink_tlog)  # fmt: skip
     summary = run.run()
     if plots:
         from hil_sim.demo_plots import write_demo_plots
@@ -391,4 +415,4 @@ def run_demo(
     return summary
 
 
-__all__ = ["DOF_NAMES", "HilRun", "run_demo"]
+__all__ = ["DOF_NAMES", "HilRun", "run_demo", "vehicle_config_path"]

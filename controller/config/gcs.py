@@ -169,6 +169,32 @@ DEFAULT_BUTTONS: tuple[int, ...] = (
 _BUTTON_VALUES = frozenset(int(b) for b in ButtonFunction)
 
 
+#: Connection kinds (pymavlink's), each followed by HOST:PORT.
+_NET_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
+
+
+def address_problem(address: str) -> str | None:
+    """Why ``address`` is not a connection string we can open, or None.
+
+    ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``udp:HOST:PORT``, ``tcp:HOST:PORT``,
+    ``tcpin:HOST:PORT``, or a serial device path (``/dev/ttyUSB0``, ``/dev/ttyUSB0,57600``).
+    """
+    a = address.strip()
+    expected = ("expected udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT "
+                f"or a serial device path (/dev/...), got {address!r}")  # fmt: skip
+    if not a:
+        return expected
+    kind, sep, rest = a.partition(":")
+    if sep and kind in _NET_KINDS:
+        host, sep2, port = rest.rpartition(":")
+        if not sep2 or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            return expected
+        return None
+    if a.startswith("/") or a.upper().startswith("COM"):
+        return None
+    return expected
+
+
 @dataclass(frozen=True)
 class MavlinkConfig:
     """The ground-station link: address, ids, telemetry rates, GCS failsafe, signing.
@@ -241,10 +267,9 @@ class MavlinkConfig:
     pilot_gain_steps: int = bounded(4, ge=1, le=10)
 
     def __post_init__(self) -> None:
-        if not self.address.strip():
-            raise ConfigValueError(
-                "address", "must name a connection (e.g. udpout:127.0.0.1:14550)"
-            )
+        why = address_problem(self.address)
+        if why is not None:
+            raise ConfigValueError("address", why)
         if self.gcs_system_id == self.source_system:
             raise ConfigValueError("gcs_system_id", "must differ from source_system")
         for i, name in enumerate(self.named_value_dofs):

@@ -42,11 +42,12 @@ from controller.config.gcs import (
 )
 from controller.gcs.channel import BridgeCounters, Ready, StartFailed, StatusBlock
 from controller.gcs.core import CoreSetup, GcsCore, run_core_process, run_core_thread
-from controller.gcs.link import LinkError
+from controller.gcs.link import LinkError as GcsLinkError
 from controller.gcs.params import GainTable, gain_specs
 from controller.gcs.port import HOOK_WINDOW, HookStats, LoopPort
 from controller.gcs.snapshot import LAW_SIGNALS, SharedSnapshot
 from controller.service.loop import ControlService
+from firmware_iface.errors import LinkError
 
 __all__ = [
     "HOOK_WINDOW",
@@ -65,8 +66,9 @@ START_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 3.0
 
 
-class MavlinkLinkError(OSError):
-    """The MAVLink connection named in the config cannot be opened."""
+class MavlinkLinkError(LinkError, OSError):
+    """The MAVLink connection named in the config cannot be opened (a transport error of
+    :mod:`firmware_iface`'s hierarchy, so the command lines report it as one)."""
 
 
 def _version() -> tuple[int, int, int]:
@@ -234,7 +236,7 @@ class MavlinkBridge:
         core = GcsCore(setup, self._shared, there, self._status, self.clock)
         try:
             ready = core.open()
-        except LinkError as exc:
+        except GcsLinkError as exc:
             raise MavlinkLinkError(f"MAVLink: {exc}") from None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=run_core_thread, args=(core, self._stop),

@@ -8,6 +8,7 @@ import socket
 import struct
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -202,3 +203,27 @@ def test_ftp_requests_get_their_nak(opcode: int, reply: int, error: int | None) 
 
 def test_a_short_ftp_payload_is_not_answered() -> None:
     assert ftp_reply(b"\x01\x02") is None
+
+
+# ---------------------------------------------------------------------------- tlog
+
+
+def test_the_tlog_is_what_pymavlink_reads_and_stops_at_its_limit(tmp_path: Path) -> None:
+    from controller.gcs.tlog import TlogWriter
+    from tests.mavlink.gcs import mavutil
+
+    mav = M.MAVLink(None, 1, 1)
+    pkts = [bytes(mav.heartbeat_encode(12, 3, 0, 19, 3).pack(mav)) for _ in range(10)]
+    t = TlogWriter(tmp_path / "v.tlog", max_bytes=5 * (8 + len(pkts[0])))
+    for i, p in enumerate(pkts):
+        t.write(1.8e9 + i, p)
+    t.close()
+    assert t.packets == 5 and t.dropped == 5
+    log = mavutil.mavlink_connection(str(tmp_path / "v.tlog"), dialect="ardupilotmega")
+    got = []
+    while (m := log.recv_match()) is not None:
+        got.append((m.get_type(), round(m._timestamp)))
+    log.close()
+    assert got == [("HEARTBEAT", round(1.8e9 + i)) for i in range(5)]
+    t.write(0.0, pkts[0])  # after close: counted, no error
+    assert t.dropped == 6
