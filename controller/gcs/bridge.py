@@ -26,9 +26,10 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as dist_version
 from types import TracebackType
@@ -69,6 +70,30 @@ STOP_TIMEOUT_S = 3.0
 class MavlinkLinkError(LinkError, OSError):
     """The MAVLink connection named in the config cannot be opened (a transport error of
     :mod:`firmware_iface`'s hierarchy, so the command lines report it as one)."""
+
+
+@contextlib.contextmanager
+def _no_main_module() -> Iterator[None]:
+    """Start a spawned process without it importing the parent's ``__main__``.
+
+    multiprocessing's spawn re-imports the main module in the child (to find what was
+    defined there); the bridge's child needs nothing from it, and a script that starts a
+    bridge without an ``if __name__ == "__main__"`` guard would start a second one there.
+    With neither ``__spec__`` nor ``__file__`` on ``__main__`` the child skips that step.
+    """
+    main = sys.modules["__main__"]
+    spec = getattr(main, "__spec__", None)
+    has_file = hasattr(main, "__file__")
+    path = getattr(main, "__file__", None)
+    try:
+        main.__spec__ = None
+        if has_file:
+            del main.__file__
+        yield
+    finally:
+        main.__spec__ = spec
+        if has_file:
+            main.__file__ = path
 
 
 def _version() -> tuple[int, int, int]:
@@ -211,7 +236,8 @@ class MavlinkBridge:
             target=run_core_process, name="rov-mavlink", daemon=True,
             args=(setup, self._shared.handle(), there, self._status.name, self._stop),
         )  # fmt: skip
-        self._proc.start()
+        with _no_main_module():
+            self._proc.start()
         there.close()
         t_end = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < t_end:

@@ -238,7 +238,7 @@ def gain_specs(table: GainTable) -> tuple[ParamSpec, ...]:
 
 
 #: ArduSub's parameters for the joystick (JS_*), the buttons (BTNn_*) and the ids.
-INT8, INT16 = 2, 4
+INT8, INT16, INT32 = 2, 4, 6
 
 
 def vehicle_params(cfg: MavlinkConfig, gains: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
@@ -246,6 +246,8 @@ def vehicle_params(cfg: MavlinkConfig, gains: tuple[ParamSpec, ...]) -> tuple[Pa
     station uses with this vehicle (their defaults from ``[mavlink]``).
 
     * ``SYSID_THISMAV``, ``SYSID_MYGCS``: read-only (the config sets them);
+    * ``ARMING_CHECK``: read-only 1 (ArduPilot's "all checks"): the service's pre-arm
+      checks always apply (MAVProxy says "Arming checks disabled" without it);
     * ``JS_GAIN_DEFAULT``, ``JS_GAIN_MAX``, ``JS_GAIN_MIN``, ``JS_GAIN_STEPS``: the pilot
       gain (live, the bridge's own);
     * ``BTN0_FUNCTION`` … ``BTN15_FUNCTION`` and ``BTNn_SFUNCTION``: ArduSub's button
@@ -257,6 +259,7 @@ def vehicle_params(cfg: MavlinkConfig, gains: tuple[ParamSpec, ...]) -> tuple[Pa
         *gains,
         ParamSpec("SYSID_THISMAV", INT16, ro, cfg.source_system, 1, 255),
         ParamSpec("SYSID_MYGCS", INT16, ro, cfg.gcs_system_id, 1, 255),
+        ParamSpec("ARMING_CHECK", INT32, ro, 1, 0, 2**31 - 1),
         ParamSpec("JS_GAIN_DEFAULT", REAL32, loc, cfg.pilot_gain, 0.1, 1.0),
         ParamSpec("JS_GAIN_MAX", REAL32, loc, cfg.pilot_gain_max, 0.2, 1.0),
         ParamSpec("JS_GAIN_MIN", REAL32, loc, cfg.pilot_gain_min, 0.1, 0.8),

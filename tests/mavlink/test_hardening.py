@@ -104,7 +104,7 @@ def test_a_flood_is_bounded_and_the_gcs_still_commands(rig: Rig) -> None:
     rig.run(1.0)
     c = rig.bridge.counters
     assert c.rx_dropped > 1000, c
-    n = len(rig.bridge.gains) + 38
+    n = len(rig.bridge.gains) + 39
     values = len(rig.gcs.messages("PARAM_VALUE", since))
     assert values <= 4 * n, values  # merged lists, paced
     inj.close()

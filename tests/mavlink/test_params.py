@@ -28,7 +28,7 @@ def param_set(rig: Rig, name: str, value: float) -> Any:
 def test_the_list_has_every_live_gain_of_the_law(rig: Rig) -> None:
     since = time.monotonic()
     rig.gcs.send(rig.gcs.mav.param_request_list_encode(1, 1))
-    n = len(rig.bridge.gains) + 38  # the gains, SYSID_* (2), JS_GAIN_* (4), BTNn_* (32)
+    n = len(rig.bridge.gains) + 39  # gains, SYSID_* 2, ARMING_CHECK, JS_GAIN_* 4, BTNn_* 32
     rig.until(lambda: len(param_values(rig, since)) >= n, 3.0, f"{n} PARAM_VALUE")
     got = param_values(rig, since)
     assert len(got) == n and {m.param_count for m in got} == {n}

@@ -125,7 +125,7 @@ def test_a_repeated_list_request_is_not_sent_twice(rig: Rig) -> None:
     since = time.monotonic()
     for _ in range(20):
         rig.gcs.send(rig.gcs.mav.param_request_list_encode(1, 1))
-    n = len(rig.bridge.gains) + 38
+    n = len(rig.bridge.gains) + 39
     rig.until(lambda: len(rig.gcs.messages("PARAM_VALUE", since)) >= n, 3.0, "the list")
     rig.run(0.5)
     got = len(rig.gcs.messages("PARAM_VALUE", since))
