@@ -402,6 +402,10 @@ KEYS: list[tuple[str, str, str, str]] = [
     )],
     ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
      "≥ 20"),
+    ("mavproxy_connect_to_params_s_median", "MAVProxy: connect → all parameters (median)",
+     "s", "≤ 2"),
+    ("mavproxy_connect_to_params_s_max", "MAVProxy: connect → all parameters (max)", "s",
+     "≤ 2"),
     ("peak_rss_MiB", "the service process's peak RSS (real-time runs)", "MiB", "report"),
 ]  # fmt: skip
 
@@ -413,10 +417,10 @@ def _counts(quick: bool) -> Counts:
     if quick:
         return {"plant": 2000, "controller": 2000, "controller_warmup": 500, "cycle": 300,
                 "cycle_warmup": 100, "frame": 200, "frame_warmup": 50, "serial_s": 0.2,
-                "rt_s": 1.0, "lockstep_s": 4.0}  # fmt: skip
+                "rt_s": 1.0, "lockstep_s": 4.0, "gcs_s": 2.0, "mavproxy_runs": 1}  # fmt: skip
     return {"plant": 50000, "controller": 50000, "controller_warmup": 5000, "cycle": 6000,
             "cycle_warmup": 400, "frame": 3000, "frame_warmup": 200, "serial_s": 2.0,
-            "rt_s": 10.0, "lockstep_s": 30.0}  # fmt: skip
+            "rt_s": 10.0, "lockstep_s": 30.0, "gcs_s": 10.0, "mavproxy_runs": 5}  # fmt: skip
 
 
 def _rt_text(c: Counts) -> str:
@@ -445,7 +449,31 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
      (*(k for k, *_ in KEYS if k.startswith("loop_")), "peak_rss_MiB")),
     ("lockstep", lambda c: lockstep_factor(c["lockstep_s"]),
      lambda c: f"{c['lockstep_s']:g} s simulated, one run", ("lockstep_realtime_factor",)),
+    ("gcs", lambda c: _gcs(c["gcs_s"]),
+     lambda c: f"{c['gcs_s']:g} s per condition ({len(_gcs_conditions())} conditions)",
+     ("gcs_baseline_lateness_us_p99",)),
+    ("mavproxy", lambda c: _mavproxy(c["mavproxy_runs"]),
+     lambda c: f"{c['mavproxy_runs']} MAVProxy connections",
+     ("mavproxy_connect_to_params_s_median", "mavproxy_connect_to_params_s_max")),
 ]  # fmt: skip
+
+
+def _gcs(seconds: float) -> dict[str, Any]:
+    from hil_sim.bench_gcs import gcs_figures
+
+    return gcs_figures(seconds)
+
+
+def _gcs_conditions() -> tuple[str, ...]:
+    from hil_sim.bench_gcs import CONDITIONS
+
+    return CONDITIONS
+
+
+def _mavproxy(runs: int) -> dict[str, float]:
+    from hil_sim.bench_gcs import mavproxy_params
+
+    return mavproxy_params(runs)
 
 
 def run(quick: bool, only: set[str] | None = None) -> dict[str, Any]:
@@ -504,6 +532,11 @@ def format_table(res: dict[str, Any]) -> str:
     for key, what, unit, target in KEYS:
         if key in res:
             lines.append(f"{key:<28} {res[key]:>10.3f} {unit:<5} {target:<8} {what}")
+    from hil_sim.bench_gcs import format_gcs_table
+
+    gcs = format_gcs_table(res)
+    if gcs:
+        lines.append(gcs)
     lines.append("\nrepetitions (each after a warm-up):")
     lines += [f"  {k}: {v}" for k, v in res["repetitions"].items()]
     if "realtime_simulator" in res:

@@ -47,7 +47,7 @@ from controller.gcs.channel import (
 from controller.gcs.codec import Origin, TelemetryEncoder, autopilot_version
 from controller.gcs.commands import CommandHandler
 from controller.gcs.context import LoopRequests, Outbox
-from controller.gcs.ftp import ftp_reply
+from controller.gcs.ftp import asks_for_parameters, ftp_reply
 from controller.gcs.joystick import Joystick, JoystickGain
 from controller.gcs.link import LinkError, StreamLink, UdpLink, open_link
 from controller.gcs.missions import MissionHandler
@@ -475,6 +475,8 @@ class GcsCore:
             return
         self.out.send(self.mav.file_transfer_protocol_encode(
             0, m.get_srcSystem(), m.get_srcComponent(), list(reply)))  # fmt: skip
+        if asks_for_parameters(m.payload):  # what it wanted: the list, without FTP
+            self.param_server.send_list()
 
     # ------------------------------------------------------------------ telemetry
 

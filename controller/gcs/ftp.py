@@ -14,13 +14,19 @@ answers whoever asks anyway, as the protocol says (https://mavlink.io/en/service
 
 The reply is the request's header with ``seq`` + 1, opcode NAK (129) or ACK (128),
 ``req_opcode`` = the request's, ``size`` 1 and the error code as data.
+
+A request to open the parameter file (``@PARAM/param.pck``) is a ground station asking
+for the parameters: the bridge NAKs it and sends the list as PARAM_VALUEs at once, as
+for PARAM_REQUEST_LIST (our choice, not ArduPilot's, which serves the file): MAVProxy
+takes unsolicited PARAM_VALUEs, so its list is complete without waiting for its next
+one-second check to fall back to PARAM_REQUEST_LIST.
 """
 
 from __future__ import annotations
 
 import struct
 
-__all__ = ["ftp_reply"]
+__all__ = ["asks_for_parameters", "ftp_reply"]
 
 ACK, NAK = 128, 129
 ERR_FAIL, ERR_INVALID_SESSION, ERR_UNKNOWN_COMMAND = 1, 4, 7
@@ -52,3 +58,14 @@ def ftp_reply(payload: bytes | list[int]) -> bytes | None:
         reply, body = NAK, bytes([ERR_UNKNOWN_COMMAND])
     head = _HEADER.pack((seq + 1) & 0xFFFF, session, reply, len(body), opcode, 0, 0, offset)
     return (head + body).ljust(PAYLOAD_LEN, b"\0")
+
+
+def asks_for_parameters(payload: bytes | list[int]) -> bool:
+    """The request opens ArduPilot's parameter file (``@PARAM/param.pck``, MAVProxy's
+    first way to fetch the parameters)."""
+    data = bytes(payload)
+    if len(data) < _HEADER.size:
+        return False
+    _seq, _session, opcode, size, *_ = _HEADER.unpack_from(data)
+    path = data[_HEADER.size : _HEADER.size + size]
+    return opcode == 4 and path.startswith(b"@PARAM/")

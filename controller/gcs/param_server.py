@@ -87,6 +87,10 @@ class ParamServer:
     def on_request_list(self, m: Any) -> None:
         if not self.for_us(m.target_system, m.target_component):
             return
+        self.send_list()
+
+    def send_list(self) -> None:
+        """Queue every parameter (paced by :meth:`tick`; one already queued is not twice)."""
         for i in range(len(self.table)):
             if i not in self._queued:
                 self._queued.add(i)

@@ -63,6 +63,9 @@ def test_ftp_gets_a_nak_at_once(rig: Rig) -> None:
     seq, _s, opcode, size, req, *_ = HDR.unpack_from(bytes(r.payload))
     assert (seq, opcode, size, req, r.payload[12]) == (8, 129, 1, 4, 10)  # NAK FileNotFound
     assert (r.target_system, r.target_component) == rig.gcs.ids
+    # and what it asked for, the parameters, follow as PARAM_VALUE without a second request
+    n = len(rig.bridge.gains) + 39
+    rig.until(lambda: len(rig.gcs.messages("PARAM_VALUE", since)) >= n, 3.0, "the list")
 
 
 # ---------------------------------------------------------------------------- parameters
