@@ -355,6 +355,11 @@ class MavlinkBridge:
         return self._port is not None and self._port.hooked
 
     @property
+    def pid(self) -> int | None:
+        """The bridge process's id (None in a thread, or not started)."""
+        return None if self._proc is None else int(self._proc.pid)
+
+    @property
     def alive(self) -> bool:
         """The bridge (process or thread) and the port are running."""
         core = (self._proc is not None and self._proc.is_alive()) or (

@@ -72,7 +72,7 @@ PORT_PER_WAKE = 256
 #: Security notices (rejected packets) at most this often, s.
 SECURITY_NOTICE_PERIOD_S = 5.0
 #: Silent peers are looked for this often, s.
-STATUS_PERIOD_S = 0.02
+PEER_EXPIRY_PERIOD_S = 0.02
 #: The tlog is flushed this often, s.
 TLOG_FLUSH_S = 1.0
 
@@ -377,7 +377,7 @@ class GcsCore:
             for msg in self._senders[msg_id](now):
                 self.out.send(msg)
         self.param_server.tick(now)
-        if now - self._status_t >= STATUS_PERIOD_S:
+        if now - self._status_t >= PEER_EXPIRY_PERIOD_S:
             self._status_t = now
             self.link.expire(now)
         self.publish_status(now)  # every wake-up: a reader sees the counters of what it saw

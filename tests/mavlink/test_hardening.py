@@ -226,3 +226,35 @@ def test_the_bridge_in_its_own_process(tmp_path: Path) -> None:
         h.close()
     assert not b.alive and not b.hooked
     assert segments() <= before  # shared memory released
+
+
+def test_a_bridge_process_that_dies_is_the_gcs_link_failsafe() -> None:
+    """Killed (or crashed), the bridge can no longer hear the ground station: while a GCS
+    was connected, the port reports the gcs_link failsafe and its action runs."""
+    import os
+    import signal as sig
+
+    from controller.supervision.failsafes import Failsafe
+
+    h = Harness()
+    h.truth.depth_m = 2.0
+    h.settle(0.5)
+    gcs = GcsClient()
+    b = MavlinkBridge(h.service, MavlinkConfig(enabled=True, address=gcs.address, **TEST_RATES))
+    b.start()
+    try:
+        pacer = Pacer(h)
+        pacer.until(lambda: b.gcs_connected, 30.0, "connected")
+        h.arm("manual")
+        pacer.run(0.3)
+        pid = b.pid
+        assert pid is not None
+        os.kill(pid, sig.SIGKILL)
+        pacer.until(lambda: Failsafe.GCS_LINK in h.service.failsafes.active, 5.0,
+                    "gcs_link failsafe after the bridge died")  # fmt: skip
+        pacer.run(0.2)
+        assert h.service.modes.mode is VehicleMode.DEPTH_HOLD  # the default action: hold
+    finally:
+        b.close()
+        gcs.close()
+        h.close()
