@@ -47,6 +47,7 @@ from controller.gcs.link import LinkError as GcsLinkError
 from controller.gcs.params import GainTable, gain_specs
 from controller.gcs.port import HOOK_WINDOW, HookStats, LoopPort
 from controller.gcs.snapshot import LAW_SIGNALS, SharedSnapshot
+from controller.gcs.telemetry import PERIODIC
 from controller.service.loop import ControlService
 from firmware_iface.errors import LinkError
 
@@ -210,14 +211,10 @@ class MavlinkBridge:
         except MavlinkLinkError:
             self._release()
             raise
-        rates = [getattr(cfg, k) for k in ("attitude_hz", "scaled_pressure_hz",
-                 "local_position_hz", "vfr_hud_hz", "sys_status_hz", "servo_output_hz",
-                 "position_target_hz", "named_value_hz", "heartbeat_hz",
-                 "global_position_hz", "altitude_hz")]  # fmt: skip
-        # the hook copies at twice the fastest default rate (a GCS asking for more gets
-        # the freshest copy at its own rate)
+        # the hook copies at the fastest rate a ground station may ask for (50 Hz): every
+        # message carries a cycle at most 20 ms old, and a 20 Hz ATTITUDE a new one each time
         self._port = LoopPort(self.service, self._shared, here, self.gains,
-                              0.5 / max(max(rates), 1.0), self.clock)  # fmt: skip
+                              1.0 / max(p.max_hz for p in PERIODIC), self.clock)  # fmt: skip
         self._port.attach()
         self._started = True
         log.info(

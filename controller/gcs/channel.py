@@ -261,10 +261,8 @@ class StatusBlock:
         return self._read()[slot]
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(BufferError):
             self.shm.close()
-        except BufferError:
-            return
         if self.owner:
             with contextlib.suppress(FileNotFoundError):
                 self.shm.unlink()

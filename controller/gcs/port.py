@@ -224,7 +224,8 @@ class LoopPort:
         """The cycle hook (loop thread): copy the cycle; never waits."""
         t_ns = time.perf_counter_ns()
         self._hook_calls += 1
-        if t - self._last_copy_t >= self.copy_period_s or t < self._last_copy_t:
+        # (1 µs of slack: cycle times are floats, 0.01 − 0.005 − 0.005 need not be ≥ 0)
+        if t - self._last_copy_t >= self.copy_period_s - 1e-6 or t < self._last_copy_t:
             lock = self.shared.lock
             if lock.acquire(False):
                 try:

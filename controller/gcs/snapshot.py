@@ -244,10 +244,10 @@ class SharedSnapshot:
         """Release the mapping (and the segment, on the creating side); idempotent."""
         # the numpy views into shm.buf must go before the buffer can be released
         self.snap = Snapshot(self.snap.n)
-        try:
+        # a view still alive (a hook mid-call) keeps the mapping until it goes: the name
+        # is removed all the same, so nothing is left in /dev/shm
+        with contextlib.suppress(BufferError):
             self.shm.close()
-        except BufferError:
-            return
         if self.owner:
             with contextlib.suppress(FileNotFoundError):
                 self.shm.unlink()
