@@ -456,7 +456,7 @@ class GcsCore:
             return
         if typ == "TIMESYNC":
             if int(m.tc1) == 0:  # a request: answer with our time (ns), echo theirs
-                self.out.send(self.mav.timesync_encode(time.monotonic_ns(), int(m.ts1)))
+                self.out.send(self.mav.timesync_encode(int(now * 1e9), int(m.ts1)))
             return
         handler = self._dispatch.get(typ)
         if handler is None:
