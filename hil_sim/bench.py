@@ -452,16 +452,19 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
     ("gcs", lambda c: _gcs(c["gcs_s"]),
      lambda c: f"{c['gcs_s']:g} s per condition ({len(_gcs_conditions())} conditions)",
      ("gcs_baseline_lateness_us_p99",)),
+    ("gcs_fifo", lambda c: _gcs(c["gcs_s"], 50, "gcsfifo"),
+     lambda c: f"{c['gcs_s']:g} s per condition, the loop at SCHED_FIFO 50 if permitted",
+     ("gcsfifo_baseline_lateness_us_p99",)),
     ("mavproxy", lambda c: _mavproxy(c["mavproxy_runs"]),
      lambda c: f"{c['mavproxy_runs']} MAVProxy connections",
      ("mavproxy_connect_to_params_s_median", "mavproxy_connect_to_params_s_max")),
 ]  # fmt: skip
 
 
-def _gcs(seconds: float) -> dict[str, Any]:
+def _gcs(seconds: float, fifo: int = 0, prefix: str = "gcs") -> dict[str, Any]:
     from hil_sim.bench_gcs import gcs_figures
 
-    return gcs_figures(seconds)
+    return gcs_figures(seconds, fifo, prefix)
 
 
 def _gcs_conditions() -> tuple[str, ...]:
@@ -534,9 +537,10 @@ def format_table(res: dict[str, Any]) -> str:
             lines.append(f"{key:<28} {res[key]:>10.3f} {unit:<5} {target:<8} {what}")
     from hil_sim.bench_gcs import format_gcs_table
 
-    gcs = format_gcs_table(res)
-    if gcs:
-        lines.append(gcs)
+    for prefix in ("gcs", "gcsfifo"):
+        gcs = format_gcs_table(res, prefix)
+        if gcs:
+            lines.append(gcs)
     lines.append("\nrepetitions (each after a warm-up):")
     lines += [f"  {k}: {v}" for k, v in res["repetitions"].items()]
     if "realtime_simulator" in res:

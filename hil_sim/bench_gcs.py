@@ -172,7 +172,7 @@ def _attack_proc(port: int, kind: str, seconds: float, results: Any) -> None:
 # --------------------------------------------------------------------------- the child
 
 
-def _child(seconds: float, mode: str) -> dict[str, Any]:
+def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
     """In the child (its own network namespace when possible): simulator, service,
     bridge, ground station; the conditions one after the other."""
     import can
@@ -316,7 +316,8 @@ def _child(seconds: float, mode: str) -> dict[str, Any]:
             stop.set()
 
     threading.Thread(target=conditions, daemon=True).start()
-    tune_process()
+    rep = tune_process(fifo)
+    out["gcs_sched_fifo"] = float(rep.sched_fifo_priority or 0)
     try:
         svc.run(stop, duration_s=total)
     finally:
@@ -346,11 +347,12 @@ def _child(seconds: float, mode: str) -> dict[str, Any]:
     return out
 
 
-def gcs_figures(seconds: float) -> dict[str, Any]:
-    """The conditions in a child process (its own loopback namespace with root)."""
+def gcs_figures(seconds: float, fifo: int = 0, prefix: str = "gcs") -> dict[str, Any]:
+    """The conditions in a child process (its own loopback namespace with root); the
+    loop at SCHED_FIFO ``fifo`` when > 0 (and permitted). Keys start with ``prefix``."""
     from hil_sim.bench import NETNS_SETUP
 
-    args = json.dumps({"seconds": seconds})
+    args = json.dumps({"seconds": seconds, "fifo": fifo})
     child = f"{shlex.quote(sys.executable)} -m hil_sim.bench_gcs --child {shlex.quote(args)}"
     if shutil.which("unshare") and shutil.which("ip") and os.geteuid() == 0:
         cmd = ["unshare", "-n", "sh", "-c", NETNS_SETUP + child + " --mode process"]
@@ -361,6 +363,8 @@ def gcs_figures(seconds: float) -> dict[str, Any]:
     if r.returncode != 0:
         raise RuntimeError(f"gcs child failed: {r.stderr[-2000:]}")
     res: dict[str, Any] = json.loads(r.stdout.strip().splitlines()[-1])
+    if prefix != "gcs":
+        res = {prefix + k.removeprefix("gcs"): v for k, v in res.items()}
     return res
 
 
@@ -440,18 +444,21 @@ def mavproxy_params(runs: int = 3) -> dict[str, float]:
 # --------------------------------------------------------------------------- table
 
 
-def format_gcs_table(res: dict[str, Any]) -> str:
-    """The conditions side by side with the baseline."""
-    if "gcs_baseline_lateness_us_p99" not in res:
+def format_gcs_table(res: dict[str, Any], prefix: str = "gcs") -> str:
+    """The conditions side by side with the baseline (the keys of ``prefix``)."""
+    if f"{prefix}_baseline_lateness_us_p99" not in res:
         return ""
     head = (f"{'condition':<14} {'p50 µs':>8} {'p99 µs':>8} {'max µs':>8} {'missed':>6} "
             f"{'ATT %':>6} {'DISARM ms':>9} {'attack/s':>9}  what")  # fmt: skip
-    lines = [f"\nloop and link under attack (window {res.get('gcs_window_s', 0):g} s each, "
-             f"bridge in its own process, simulator as a {res.get('gcs_mode', '?')}; targets: "
-             "p99 and missed as the baseline, DISARM acked ≤ 1000 ms, ATTITUDE ≥ 80 %)",
-             head, "-" * len(head)]  # fmt: skip
+    fifo = int(res.get(f"{prefix}_sched_fifo", 0))
+    sched = f"the loop at SCHED_FIFO {fifo}" if fifo else "the loop at SCHED_OTHER"
+    lines = [f"\nloop and link under attack (window {res.get(prefix + '_window_s', 0):g} s "
+             f"each, bridge in its own process, simulator as a {res.get(prefix + '_mode', '?')}, "
+             f"{sched}; "
+             "targets: p99 and missed as the baseline, DISARM acked ≤ 1000 ms, ATTITUDE "
+             "≥ 80 %)", head, "-" * len(head)]  # fmt: skip
     for cond in CONDITIONS:
-        k = f"gcs_{cond}_"
+        k = f"{prefix}_{cond}_"
         if k + "lateness_us_p99" not in res:
             continue
         if cond.endswith("_thread"):
@@ -462,7 +469,7 @@ def format_gcs_table(res: dict[str, Any]) -> str:
             f"{res[k + 'attitude_pct']:>6.0f} {res[k + 'disarm_ack_ms']:>9.0f} "
             f"{res.get(k + 'attack_pkts_per_s', 0.0):>9.0f}  {WHAT[cond]}"
         )
-    if "mavproxy_connect_to_params_s_median" in res:
+    if prefix == "gcs" and "mavproxy_connect_to_params_s_median" in res:
         lines.append(f"MAVProxy connect → all parameters: median "
                      f"{res['mavproxy_connect_to_params_s_median']:.2f} s, max "
                      f"{res['mavproxy_connect_to_params_s_max']:.2f} s (target ≤ 2 s)")
@@ -475,6 +482,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil_sim.bench_gcs", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("seconds", nargs="?", type=float, default=8.0)
+    p.add_argument("--fifo", type=int, default=0, metavar="PRIO",
+                   help="the loop at SCHED_FIFO PRIO ([service] fifo_priority; root)")
+    p.add_argument("--no-mavproxy", action="store_true", help="skip the MAVProxy figure")
     p.add_argument("--child", help=argparse.SUPPRESS)
     p.add_argument("--mode", default="thread", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -482,10 +492,12 @@ def main(argv: list[str] | None = None) -> int:
         import logging
 
         logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
-        print(json.dumps(_child(json.loads(args.child)["seconds"], args.mode)))
+        a = json.loads(args.child)
+        print(json.dumps(_child(a["seconds"], args.mode, int(a.get("fifo", 0)))))
         return 0
-    res = gcs_figures(args.seconds)
-    res.update(mavproxy_params())
+    res = gcs_figures(args.seconds, args.fifo)
+    if not args.no_mavproxy:
+        res.update(mavproxy_params())
     print(format_gcs_table(res))
     return 0
 
