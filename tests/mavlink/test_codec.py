@@ -114,6 +114,13 @@ def test_config_defaults_and_enum() -> None:
         ({"named_value_dofs": ["z", "heave"]}, "mavlink.named_value_dofs[1]"),
         ({"gcs_system_id": 1}, "mavlink.gcs_system_id"),
         ({"rate": 1.0}, "mavlink.rate"),
+        ({"address": "nonsense"}, "mavlink.address"),
+        ({"address": "udpout:127.0.0.1:99999"}, "mavlink.address"),
+        ({"buttons": [0] * 15 + [200]}, "mavlink.buttons[15]"),
+        ({"buttons": [0] * 15}, "mavlink.buttons"),
+        ({"pilot_gain_min": 0.8, "pilot_gain_max": 0.5}, "mavlink.pilot_gain_min"),
+        ({"peer_rate_per_s": 0.0}, "mavlink.peer_rate_per_s"),
+        ({"process_nice": 30}, "mavlink.process_nice"),
     ],
 )
 def test_bad_config_names_the_key(table: dict[str, object], key: str) -> None:
