@@ -28,6 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from controller.config.gcs import DEFAULT_BUTTONS, ButtonFunction
+from controller.gcs.codec import manual_control_to_pilot
 
 __all__ = [
     "BUTTONS",
@@ -84,13 +85,6 @@ class JoystickGain:
             return min(max(self.default, lo), hi)
         d = (hi - lo) / (n - 1)
         return min(max(gain + (d if up else -d), lo), hi)
-
-
-def _axis(v: int, scale: float = 1000.0, offset: float = 0.0) -> float:
-    if v == INT16_MAX:
-        return 0.0
-    x = (float(v) - offset) / scale
-    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
 
 
 @dataclass(frozen=True)
@@ -208,9 +202,7 @@ class Joystick:
         else:
             xi, yi, zi = xi + tx, yi + ty, zi + tz
         g = self.gain
-        pitch = _axis(s) if extensions & 1 else 0.0
-        roll = _axis(t) if extensions & 2 else 0.0
-        out = (_axis(xi), _axis(yi), -_axis(zi, 500.0, 500.0), roll, pitch, _axis(r))
+        out = manual_control_to_pilot(xi, yi, zi, r, s, t, extensions)
         return tuple(max(-1.0, min(1.0, v * g)) for v in out)
 
 
