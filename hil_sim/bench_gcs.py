@@ -216,7 +216,7 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
     port = _free_port()
     cfg = dataclasses.replace(
         base,
-        service=dataclasses.replace(base.service, rate_hz=200.0),
+        service=dataclasses.replace(base.service, rate_hz=200.0, fifo_priority=fifo),
         can=dataclasses.replace(base.can, interface=iface, channel=channel),
         mavlink=dataclasses.replace(base.mavlink, enabled=True, tlog="",
                                     address=f"udpin:127.0.0.1:{port}"),
@@ -231,7 +231,11 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
     stamp = np.full(cap, np.nan)
     n = [0]
 
+    sched: list[int] = []
+
     def hook(t: float) -> None:
+        if not sched:  # what the loop's thread got (the service or tune_process asks)
+            sched.append(os.sched_getscheduler(0))
         i = n[0]
         if i < cap and svc.modes.armed:
             lateness[i] = svc.last_lateness_us
@@ -316,8 +320,12 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
             stop.set()
 
     threading.Thread(target=conditions, daemon=True).start()
-    rep = tune_process(fifo)
-    out["gcs_sched_fifo"] = float(rep.sched_fifo_priority or 0)
+    import inspect
+
+    if "fifo_priority" in inspect.signature(tune_process).parameters:
+        tune_process(fifo_priority=fifo)  # this thread runs the loop
+    else:  # a service that asks for [service] fifo_priority itself when it runs
+        tune_process()
     try:
         svc.run(stop, duration_s=total)
     finally:
@@ -339,6 +347,7 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
             proc.wait(10.0)
     if errors:
         raise RuntimeError("; ".join(errors))
+    out["gcs_sched_fifo"] = float(fifo if sched and sched[0] == os.SCHED_FIFO else 0)
     arr = np.array(att)
     for cond in CONDITIONS:
         t0, t1 = out.pop(f"gcs_{cond}_window")
