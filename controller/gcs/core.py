@@ -342,6 +342,7 @@ class GcsCore:
                 now = self.clock()
                 if link_fd in readable:
                     self._receive(now)
+                    self.publish_status(now)  # the counts of what was just handled
                 if self.conn.fileno() in readable:
                     self._drain_port()
                 self.tick(self.clock())

@@ -84,7 +84,7 @@ def test_a_nan_target_is_refused(rig: Rig) -> None:
         0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, math.nan, 0, 0, 0, 0, 0, 0, 0, 0))
     rig.wait_text("target refused: z is nan", since)
     assert (rig.svc.reference.target == target).all()
-    assert rig.bridge.counters.commands_invalid == 1
+    rig.until(lambda: rig.bridge.counters.commands_invalid == 1, 3.0, "the refusal counted")
 
 
 def test_a_flood_is_bounded_and_the_gcs_still_commands(rig: Rig) -> None:
