@@ -18,22 +18,29 @@ from controller.config.gcs import (
 from controller.config.loader import ConfigError, parse_config
 from controller.gcs.codec import (
     ARDUSUB_MODE,
-    Snapshot,
+    ARDUSUB_MODE_NAMES,
+    ARDUSUB_REFUSED,
     heartbeat_fields,
     manual_control_to_pilot,
     mode_from_custom,
     speeds_to_pwm,
     statustext_chunks,
 )
+from controller.gcs.snapshot import Snapshot
+from controller.service.pipeline import CycleStatus
 from controller.supervision.modes import VehicleMode
 from tests.mavlink.gcs import M
 
 
 def test_mode_mapping_is_ardusub() -> None:
     assert ARDUSUB_MODE == {VehicleMode.MANUAL: 19, VehicleMode.DEPTH_HOLD: 2,
-                            VehicleMode.TRACK: 4}  # fmt: skip
+                            VehicleMode.TRACK: 4, VehicleMode.STABILIZE: 0,
+                            VehicleMode.POSHOLD: 16, VehicleMode.SURFACE: 9}  # fmt: skip
     assert mode_from_custom(2) is VehicleMode.DEPTH_HOLD
-    assert mode_from_custom(0) is None and mode_from_custom(9) is None  # STABILIZE, SURFACE
+    assert mode_from_custom(0) is VehicleMode.STABILIZE
+    assert mode_from_custom(1) is None and mode_from_custom(21) is None  # ACRO, SURFTRAK
+    # every ArduSub mode QGC offers is ours or refused with a reason
+    assert set(ARDUSUB_MODE_NAMES) == set(ARDUSUB_MODE.values()) | set(ARDUSUB_REFUSED)
 
 
 def test_manual_control_axes() -> None:
@@ -81,9 +88,7 @@ def test_heartbeat_fields() -> None:
     assert heartbeat_fields(None, False, VehicleMode.MANUAL) == (
         M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, 19,
         M.MAV_STATE_BOOT)  # fmt: skip
-    snap.head[1] = 1.0  # filled
-    snap.head[2] = VehicleMode.TRACK
-    snap.head[3] = True
+    snap.set_header(0.0, 1.0, VehicleMode.TRACK, True, CycleStatus.OK)  # filled, armed
     base, custom, state = heartbeat_fields(snap, True, VehicleMode.MANUAL)
     assert custom == 4 and base & M.MAV_MODE_FLAG_SAFETY_ARMED and state == M.MAV_STATE_ACTIVE
     assert heartbeat_fields(snap, False, VehicleMode.MANUAL)[2] == M.MAV_STATE_EMERGENCY
@@ -109,6 +114,13 @@ def test_config_defaults_and_enum() -> None:
         ({"named_value_dofs": ["z", "heave"]}, "mavlink.named_value_dofs[1]"),
         ({"gcs_system_id": 1}, "mavlink.gcs_system_id"),
         ({"rate": 1.0}, "mavlink.rate"),
+        ({"address": "nonsense"}, "mavlink.address"),
+        ({"address": "udpout:127.0.0.1:99999"}, "mavlink.address"),
+        ({"buttons": [0] * 15 + [200]}, "mavlink.buttons[15]"),
+        ({"buttons": [0] * 15}, "mavlink.buttons"),
+        ({"pilot_gain_min": 0.8, "pilot_gain_max": 0.5}, "mavlink.pilot_gain_min"),
+        ({"peer_rate_per_s": 0.0}, "mavlink.peer_rate_per_s"),
+        ({"process_nice": 30}, "mavlink.process_nice"),
     ],
 )
 def test_bad_config_names_the_key(table: dict[str, object], key: str) -> None:
