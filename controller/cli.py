@@ -34,6 +34,9 @@ from firmware_iface.errors import LinkError
 
 log = logging.getLogger("rov.cli")
 
+#: A mission's refused arm is asked again this often (s).
+MISSION_ARM_RETRY_S = 1.0
+
 EXAMPLES = """examples:
   rov-controller run --config /etc/ariana-rov/ariana-i.toml --serial /dev/ttyUSB0 \\
       --can socketcan:can0 --record /var/lib/ariana-rov/records --can-log asc
@@ -205,12 +208,26 @@ def _fly_mission(service: Any, mission: Any, path: str, stop: threading.Event) -
         if stop.wait(mission.arm_at_s):
             return
         mode = VehicleMode(mission.mode.value)
-        t_arm = service.clock.now()
-        res = service.request_arm(mode).result(timeout=5.0)
-        log.info("mission %s: arm into %s: %s", path, mode.name, res.reason)
-        ref = make_reference(mission, t_arm)
-        if res.accepted and ref is not None and mode is VehicleMode.TRACK:
-            service.set_reference(ref)
+        last_reason = ""
+        while not stop.is_set():  # a refused arm is asked again every second, as a pilot would
+            t_arm = service.clock.now()
+            try:
+                res = service.request_arm(mode).result(timeout=5.0)
+            except Exception as exc:  # the loop stopped, or its queue is full
+                log.warning("mission %s: arm into %s not taken: %s", path, mode.name, exc)
+                return
+            if res.accepted:
+                log.info("mission %s: arm into %s: %s", path, mode.name, res.reason)
+                ref = make_reference(mission, t_arm)
+                if ref is not None and mode is VehicleMode.TRACK:
+                    service.set_reference(ref)
+                return
+            if res.reason != last_reason:
+                last_reason = res.reason
+                log.warning("mission %s: %s; asking again every %g s", path, res.reason,
+                            MISSION_ARM_RETRY_S)  # fmt: skip
+            if stop.wait(MISSION_ARM_RETRY_S):
+                return
 
     threading.Thread(target=fly, name="mission", daemon=True).start()
 
