@@ -284,7 +284,9 @@ def test_a_cycle_matches_the_pure_pipeline_offline(h: Harness) -> None:
             svc.eta_d, svc.eta_d_dot, svc.eta_d_ddot, svc.pilot, False, ~est.valid, False, False,
         )  # fmt: skip
         assert offline_status is CycleStatus.OK
-        np.testing.assert_allclose(offline.speeds, svc.pipeline.speeds, rtol=0, atol=1e-12)
+        # the same speeds to round-off: the service's B⁺ may have been recomputed when its
+        # drivers joined the allocation (issue #12), the offline one once at start
+        np.testing.assert_allclose(offline.speeds, svc.pipeline.speeds, rtol=1e-9, atol=1e-9)
         bus, _ = h.last_speeds()
         np.testing.assert_allclose(bus, offline.speeds, atol=0.025 + 1e-9)  # 0.05 rev/s LSB
 
