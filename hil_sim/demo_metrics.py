@@ -77,6 +77,9 @@ def supervision_figures(run: HilRun) -> dict[str, Any]:
 HOLD_AFTER_STILL_S = 5.0
 #: ... and no scripted fault started within this long before (s) or is under way.
 HOLD_AFTER_FAULT_S = 10.0
+#: ... for at least this long in one stretch (s): a few cycles of stillness at the end of a
+#: manoeuvre are no hold (their std about their own mean would read as 0 N).
+HOLD_MIN_SEGMENT_S = 2.0
 #: A commanded force this close to a limit (N) counts as at the limit.
 AT_LIMIT_TOL_N = 1e-6
 #: Before a step of the sea, f̂ and the truth are averaged over this long (s).
@@ -117,7 +120,8 @@ def sea_steps(sc: ScenarioConfig) -> list[float]:
 def hold_mask(run: HilRun) -> np.ndarray:
     """Service cycles at hold: armed, the reference still in every DOF for
     :data:`HOLD_AFTER_STILL_S`, no fault under way or ended within
-    :data:`HOLD_AFTER_FAULT_S`, no step of the sea within :data:`HOLD_AFTER_FAULT_S`."""
+    :data:`HOLD_AFTER_FAULT_S`, no step of the sea within :data:`HOLD_AFTER_FAULT_S`, in
+    stretches of at least :data:`HOLD_MIN_SEGMENT_S`."""
     st = run.svc_trace
     t = st.times
     if t.size == 0:
@@ -133,6 +137,10 @@ def hold_mask(run: HilRun) -> np.ndarray:
         hold &= ~((t >= start) & (t < end + HOLD_AFTER_FAULT_S))
     for step in sea_steps(run.sc):
         hold &= ~((t >= step) & (t < step + HOLD_AFTER_FAULT_S))
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], hold.astype(np.int8), [0]))))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if t[b - 1] - t[a] < HOLD_MIN_SEGMENT_S:
+            hold[a:b] = False
     return hold
 
 
