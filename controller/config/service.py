@@ -75,7 +75,7 @@ class FailsafeAction(enum.Enum):
     NEUTRAL = "neutral"  # every thruster at zero while it lasts; the vehicle stays armed
     ASCEND = "ascend"  # an upward heave force while it lasts, the pilot cannot dive
     HOLD = "hold"  # DEPTH_HOLD at the current depth (ArduSub's "depth hold")
-    SURFACE = "surface"  # ascend to the surface at the setpoint speed (TRACK, z target 0)
+    SURFACE = "surface"  # enter SURFACE: ascend to 0 m at the setpoint speed, level
     DISARM = "disarm"
 
 

@@ -609,24 +609,23 @@ class ControlService:
 
     def _failsafe_actions(self, now: float, raised: list[Failsafe]) -> None:
         """The mode changes the newly raised failsafes ask for (armed only): HOLD enters
-        DEPTH_HOLD, SURFACE heads for the surface in TRACK, DISARM disarms; a mode change
-        that is refused disarms (as ArduSub does). WARN, NEUTRAL and ASCEND act each cycle."""
+        DEPTH_HOLD, SURFACE enters SURFACE (needs depth and attitude only, as ArduSub's),
+        DISARM disarms; a mode change that is refused disarms (as ArduSub does). WARN,
+        NEUTRAL and ASCEND act each cycle."""
         for f in raised:
             action = action_in(f, self.modes.mode, self._actions)
             if action is FailsafeAction.DISARM:
                 self.modes.request_disarm(now)
             elif action in (FailsafeAction.HOLD, FailsafeAction.SURFACE):
                 target = (VehicleMode.DEPTH_HOLD if action is FailsafeAction.HOLD
-                          else VehicleMode.TRACK)  # fmt: skip
+                          else VehicleMode.SURFACE)  # fmt: skip
                 res = self.modes.failsafe_mode(now, target, self._checks(now, False))
                 if not res.accepted:
                     log.error("FAILSAFE %s: %s; disarming", f.value, res.reason)
                     self.modes.request_disarm(now)
                     continue
                 if res.code is ResultCode.ACCEPTED:
-                    self._enter_mode(now, target)
-                if action is FailsafeAction.SURFACE:
-                    self._surface(now)
+                    self._enter_mode(now, target)  # SURFACE's reference: up to 0 m from here
             if not self.modes.armed:
                 return
 

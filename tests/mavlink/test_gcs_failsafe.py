@@ -35,7 +35,7 @@ def lose_gcs(rig: Rig) -> float:
     ("action", "mode_after"),
     [
         (FailsafeAction.HOLD, VehicleMode.DEPTH_HOLD),
-        (FailsafeAction.SURFACE, VehicleMode.TRACK),
+        (FailsafeAction.SURFACE, VehicleMode.SURFACE),  # as ArduSub's
         (FailsafeAction.DISARM, VehicleMode.DISARMED),
         (FailsafeAction.WARN, VehicleMode.MANUAL),
         (FailsafeAction.NEUTRAL, VehicleMode.MANUAL),
