@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from controller.config import Afsmc2Config, ControllerKind, VehicleConfig
-from controller.control.base import FloatArray, N, SlidingModeLaw, vec
+from controller.control import kernels as kn
+from controller.control.base import FloatArray, SlidingModeLaw, vec
 from controller.control.fuzzy import FuzzyPartition
-from controller.kinematics import STATUS_OK, nominal_accel_nb
 
 
 class Afsmc2(SlidingModeLaw):
@@ -15,10 +15,12 @@ class Afsmc2(SlidingModeLaw):
 
     As RAFSMC's vehicle default (off in the paper's case): a dead zone of half-width δ on
     s for the adaptation, leakage ``−ℓ_f Ω (Θ̂_f − Θ_f0)``, and the nominal prior
-    ``f̂ = f_nom(η, η̇) + Ω(s)ᵀΘ̂_f``.
+    ``f̂ = f_nom(η, η̇) + Ω(s)ᵀΘ̂_f``. The arithmetic is the kernel
+    :func:`controller.control.kernels.afsmc2_nb`.
     """
 
     kind = ControllerKind.AFSMC2
+    KERNEL = kn.KIND_AFSMC2
 
     def __init__(
         self,
@@ -27,64 +29,42 @@ class Afsmc2(SlidingModeLaw):
         output_limit: FloatArray,
         vehicle: VehicleConfig | None = None,
     ) -> None:
-        super().__init__(vec(cfg.k), vec(cfg.lam), vec(cfg.phi), output_limit)
-        self.cfg = cfg
         if cfg.nominal_model and vehicle is None:
             raise ValueError("AFSMC2 nominal_model needs the vehicle's model")
-        self._mass = np.asarray(mass_diag, dtype=float).copy()
-        self._d_lin = vec(vehicle.damping_linear) if vehicle is not None else np.zeros(N)
-        self._d_quad = vec(vehicle.damping_quadratic) if vehicle is not None else np.zeros(N)
-        self.f_prior = np.zeros(N)
-        self._zero = np.zeros(N)
-        self._J = np.zeros((N, N))
-        self._nu = np.zeros(N)
-        self._dz = vec(cfg.dead_zone)
-        self._leak = vec(cfg.leakage_f)
-        self._tmp = np.zeros(N)
+        super().__init__(vec(cfg.k), vec(cfg.lam), vec(cfg.phi), output_limit,
+                         cfg.fuzzy.n_sets, vehicle)  # fmt: skip
+        self.cfg = cfg
+        g, c = self.gains, self.scalars
+        g[kn.G_MASS] = np.asarray(mass_diag, dtype=float)  # the mass the law is told
         self.fuzzy = FuzzyPartition(cfg.fuzzy.s_range, cfg.fuzzy.n_sets)
-        self.theta_f = np.full((N, cfg.fuzzy.n_sets), cfg.theta_f0)
-        self.g_fixed = (1.0 + vec(cfg.g_model_error)) / mass_diag
-        self.inv_g = 1.0 / self.g_fixed
-        self.gamma_f = vec(cfg.gamma_f)
-        self.f_hat = np.zeros(N)
-        self._k = np.zeros(N, dtype=np.intp)
-        self._a = np.zeros(N)
-        self._sa = np.zeros(N)
+        g[kn.G_S_RANGE] = self.fuzzy.s_range
+        g[kn.G_INV_STEP] = self.fuzzy._inv_step
+        g[kn.G_GAMMA_F] = cfg.gamma_f
+        g[kn.G_DEAD_ZONE] = cfg.dead_zone
+        g[kn.G_LEAK_F] = cfg.leakage_f
+        g[kn.G_G_FIXED] = (1.0 + vec(cfg.g_model_error)) / mass_diag
+        g[kn.G_INV_G] = 1.0 / g[kn.G_G_FIXED]
+        c[kn.C_THETA_F_MAX] = cfg.theta_f_max
+        c[kn.C_THETA_F0] = cfg.theta_f0
+        c[kn.C_ADAPT_BL] = float(cfg.adapt_in_boundary_layer)
+        c[kn.C_NOMINAL] = float(cfg.nominal_model)
+        c[kn.C_N_SETS] = cfg.fuzzy.n_sets
+        c[kn.C_HAS_DZ] = float(any(cfg.dead_zone))
+        c[kn.C_HAS_LEAK] = float(any(cfg.leakage_f))
+        self.theta_f[:] = cfg.theta_f0
+
+    def _bind(self) -> None:
+        super()._bind()
+        g, v = self.gains, self.vectors
+        self._mass = g[kn.G_MASS]
+        self.f_prior = v[kn.V_FPRIOR]
+        self.theta_f = self.rules[0]
+        self.g_fixed = g[kn.G_G_FIXED]
+        self.inv_g = g[kn.G_INV_G]
+        self.gamma_f = g[kn.G_GAMMA_F]
+        self.f_hat = v[kn.V_FHAT]
         self._signals.update(f_hat=self.f_hat, g_hat=self.g_fixed)
 
     def reset(self) -> None:
         super().reset()
         self.theta_f[:] = self.cfg.theta_f0
-
-    def _control(
-        self, dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: FloatArray
-    ) -> None:
-        k, a, fz = self._k, self._a, self.fuzzy
-        fz.locate(self.s, k, a)
-        fz.evaluate(self.theta_f, k, a, self.f_hat)
-        if self.cfg.nominal_model:
-            if nominal_accel_nb(
-                eta, eta_dot, self._zero, self._mass, self._d_lin, self._d_quad, self._J,
-                self._nu, self.f_prior,
-            ) != STATUS_OK:  # fmt: skip
-                self.f_prior[:] = 0.0
-            self.f_hat += self.f_prior
-        self._sat_and_u(eta_d_ddot, self.f_hat)
-        np.multiply(self.u, self.inv_g, out=self.tau)
-        if dt > 0.0:
-            sa = self._sa
-            self._adapt_variable(self.cfg.adapt_in_boundary_layer, sa)
-            if self._dz.any():  # s_Δ = s − δ sat(s/δ)
-                np.clip(sa, -self._dz, self._dz, out=self._tmp)
-                sa -= self._tmp
-            sa *= self.gamma_f
-            sa *= -dt
-            fz.update(self.theta_f, k, a, sa)
-            if self._leak.any():  # Ω-weighted leakage towards Θ_f0
-                r = fz._rows
-                for j, w in ((k, 1.0 - a), (k + 1, a)):
-                    th = self.theta_f[r, j]
-                    self.theta_f[r, j] = th - self._leak * dt * w * (th - self.cfg.theta_f0)
-            np.clip(self.theta_f, -self.cfg.theta_f_max, self.cfg.theta_f_max, out=self.theta_f)
-
-

@@ -1,8 +1,12 @@
-"""What every control law shares: the interface, the sliding errors, the output clamp.
+"""What every control law shares: the interface, the state layout, the compiled step.
 
 ``step(t, dt, η, η̇, η_d, η̇_d, η̈_d, active) -> τ̄`` on the earth-frame, per-DOF model
 η̈_i = f_i + g_i τ̄_i (paper eq. 10). Laws are pure (no I/O, no clock: ``t`` and ``dt`` are
-passed in) and keep their state in preallocated arrays. Any non-finite input makes a law
+passed in) and keep their whole state in the preallocated arrays of
+:mod:`controller.control.kernels` (gains ``g``, scalars ``c``, rule tables ``th``, signals
+``v``, counters ``n``); the attributes (``k``, ``lam``, ``tau``, ``s``, ``theta_f`` …) are
+views of them. A step is one call of the compiled :func:`~controller.control.kernels.
+law_step_nb`, which the pipeline's own kernel also calls. Any non-finite input makes a law
 output zero for that cycle, count it in ``input_faults`` and leave its adaptive state
 untouched: a NaN never leaves a law.
 """
@@ -10,86 +14,96 @@ untouched: a NaN never leaves a law.
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from abc import ABC
 from collections.abc import Mapping
 from types import MappingProxyType
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
-from controller.config import ControllerKind
+from controller.config import ControllerKind, VehicleConfig
+from controller.control import kernels as kn
+from controller.control.kernels import ERROR_CLIP, N, clip_nb, law_step_nb
+
+__all__ = ["ERROR_CLIP", "ControlLaw", "N", "SlidingModeLaw", "clip_nb", "vec"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-N = 6
-#: |η̃|, |dη̃/dt| and |s| are clipped to this before use (m, m/s, rad, rad/s): far beyond any
-#: physical error, small enough that squares and products stay finite.
-ERROR_CLIP = 1.0e3
-_ANGLES = slice(3, 6)
 
 
 def vec(v: tuple[float, ...]) -> FloatArray:
     return np.array(v, dtype=float)
 
 
-@njit(cache=True)
-def clip_nb(x: float, lim: float) -> float:
-    return -lim if x < -lim else (lim if x > lim else x)
-
-
-@njit(cache=True)
-def _sliding_errors_nb(
-    eta: FloatArray,
-    eta_dot: FloatArray,
-    eta_d: FloatArray,
-    eta_d_dot: FloatArray,
-    eta_d_ddot: FloatArray,
-    lam: FloatArray,
-    e: FloatArray,
-    edot: FloatArray,
-    s: FloatArray,
-) -> bool:
-    """η̃ = η_d − η (angles the short way), dη̃/dt, s = dη̃/dt + Λη̃ (eq. 11, 13), clipped."""
-    for i in range(N):
-        if not (
-            math.isfinite(eta[i])
-            and math.isfinite(eta_dot[i])
-            and math.isfinite(eta_d[i])
-            and math.isfinite(eta_d_dot[i])
-            and math.isfinite(eta_d_ddot[i])
-        ):
-            return False
-    for i in range(N):
-        d = eta_d[i] - eta[i]
-        if i >= 3 and abs(d) < 1.0e6:
-            d = (d + math.pi) % (2.0 * math.pi) - math.pi
-        e[i] = clip_nb(d, ERROR_CLIP)
-        edot[i] = clip_nb(eta_d_dot[i] - eta_dot[i], ERROR_CLIP)
-        s[i] = clip_nb(edot[i] + lam[i] * e[i], ERROR_CLIP)
-    return True
-
-
 class ControlLaw(ABC):
-    """Common interface: ``step(t, dt, η, η̇, η_d, η̇_d, η̈_d, active) -> τ̄``."""
+    """Common interface: ``step(t, dt, η, η̇, η_d, η̇_d, η̈_d, active) -> τ̄``.
+
+    Subclasses set :attr:`kind` and :attr:`KERNEL` (a ``kernels.KIND_*`` code) and fill the
+    rows of :attr:`gains` their kernel reads.
+    """
 
     kind: ControllerKind
+    KERNEL: int
 
-    def __init__(self, lam: FloatArray, output_limit: FloatArray) -> None:
-        self.lam = lam
-        self.output_limit = output_limit
-        self.tau = np.zeros(N)  # earth-frame output, N | N·m
-        self.e = np.zeros(N)  # η̃ = η_d − η
-        self.edot = np.zeros(N)  # dη̃/dt
-        self.s = np.zeros(N)  # s = dη̃/dt + Λ η̃ (eq. 13)
-        self.input_faults = 0  # cycles refused for a non-finite input
-        self.output_faults = 0  # cycles whose output was not finite (zeroed)
-        self._activef = np.zeros(N)
-        self._signals: dict[str, FloatArray] = {"s": self.s, "tau_bar": self.tau}
+    def __init__(self, lam: FloatArray, output_limit: FloatArray, n_sets: int = 1,
+                 vehicle: VehicleConfig | None = None) -> None:  # fmt: skip
+        #: the kernel's arrays (controller.control.kernels): gains, scalars, rules, signals
+        self.gains = np.zeros((kn.NG, N))
+        self.scalars = np.zeros(kn.NC)
+        self.rules = np.zeros((2, N, n_sets))
+        self.vectors = np.zeros((kn.NV, N))
+        self.counts = np.zeros(2, dtype=np.int64)
+        g = self.gains
+        g[kn.G_LAM] = lam
+        g[kn.G_LIMIT] = output_limit
+        g[kn.G_MASS] = 1.0
+        if vehicle is not None:
+            g[kn.G_MASS] = vehicle.mass_diag
+            g[kn.G_DLIN] = vehicle.damping_linear
+            g[kn.G_DQUAD] = vehicle.damping_quadratic
+        self._signals: dict[str, FloatArray] = {}
+        self._bind()
+
+    _ARRAYS = ("gains", "scalars", "rules", "vectors", "counts")
+
+    def _bind(self) -> None:
+        """The named views of the kernel's arrays (again after a copy or an unpickling)."""
+        g, v = self.gains, self.vectors
+        self.lam = g[kn.G_LAM]
+        self.output_limit = g[kn.G_LIMIT]
+        self.tau = v[kn.V_TAU]  # earth-frame output, N | N·m
+        self.e = v[kn.V_E]  # η̃ = η_d − η
+        self.edot = v[kn.V_EDOT]  # dη̃/dt
+        self.s = v[kn.V_S]  # s = dη̃/dt + Λ η̃ (eq. 13)
+        self._signals = {"s": self.s, "tau_bar": self.tau}
+
+    def __getstate__(self) -> dict[str, object]:
+        """The state without the views (``copy.deepcopy``, pickle): :meth:`_bind` remakes
+        them on the copy's own arrays."""
+        owned = [getattr(self, a) for a in self._ARRAYS]
+        return {k: x for k, x in self.__dict__.items() if k != "_signals" and not (
+            isinstance(x, np.ndarray) and any(x.base is o for o in owned))}  # fmt: skip
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     #: The gains a ground station may trim live: (attribute, unit). Each is a (6,) array.
     TUNABLE: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def input_faults(self) -> int:
+        """Cycles refused for a non-finite input."""
+        return int(self.counts[kn.N_INPUT_FAULTS])
+
+    @input_faults.setter
+    def input_faults(self, value: int) -> None:
+        self.counts[kn.N_INPUT_FAULTS] = value
+
+    @property
+    def output_faults(self) -> int:
+        """Cycles whose output was not finite (zeroed)."""
+        return int(self.counts[kn.N_OUTPUT_FAULTS])
 
     def gain(self, name: str) -> FloatArray:
         """A copy of the gain vector ``name`` (one of :attr:`TUNABLE`)."""
@@ -129,35 +143,7 @@ class ControlLaw(ABC):
         """Back to the initial adaptive state."""
         self.tau[:] = 0.0
         self.s[:] = 0.0
-        self.input_faults = 0
-
-    def _errors(
-        self,
-        eta: FloatArray,
-        eta_dot: FloatArray,
-        eta_d: FloatArray,
-        eta_d_dot: FloatArray,
-        eta_d_ddot: FloatArray,
-        active: BoolArray,
-    ) -> bool:
-        """Fill e, ė, s; False (and τ̄ = 0) if any input is not finite."""
-        if not _sliding_errors_nb(
-            eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, self.lam, self.e, self.edot, self.s
-        ):
-            self.input_faults += 1
-            self.tau[:] = 0.0
-            return False
-        self._activef[:] = active
-        return True
-
-    def _finish(self) -> FloatArray:
-        tau = self.tau
-        tau *= self._activef
-        np.clip(tau, -self.output_limit, self.output_limit, out=tau)
-        if not np.isfinite(tau).all():  # cannot happen on finite inputs; never pass one on
-            self.output_faults += 1
-            tau[:] = 0.0
-        return tau
+        self.counts[kn.N_INPUT_FAULTS] = 0
 
     def step(
         self,
@@ -170,23 +156,16 @@ class ControlLaw(ABC):
         eta_d_ddot: FloatArray,
         active: BoolArray,
     ) -> FloatArray:
-        """One control cycle; returns τ̄ (6,), earth frame, N | N·m.
+        """One control cycle; returns τ̄ (6,), earth frame, N | N·m (a view of the law's
+        own buffer).
 
         ``t`` (s) and ``dt`` (s, ≥ 0; 0 means "no adaptation this call") are passed in.
-        DOF where ``active`` is False get zero output and no adaptation. The errors and s
-        are computed here, the law's own part in :meth:`_control`, the output clamp in
-        :meth:`_finish`.
+        DOF where ``active`` is False get zero output and no adaptation. The errors and s,
+        the law's own part and the output clamp are one compiled call.
         """
-        if not self._errors(eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active):
-            return self.tau
-        self._control(dt, eta, eta_dot, eta_d_ddot)
-        return self._finish()
-
-    @abstractmethod
-    def _control(
-        self, dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: FloatArray
-    ) -> None:
-        """Fill :attr:`tau` from e, ė, s (already computed), and adapt when ``dt > 0``."""
+        law_step_nb(self.KERNEL, dt, eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, active,
+                    self.gains, self.scalars, self.rules, self.vectors, self.counts)  # fmt: skip
+        return self.tau
 
 
 class SlidingModeLaw(ControlLaw):
@@ -194,36 +173,23 @@ class SlidingModeLaw(ControlLaw):
 
     TUNABLE = (("k", "m/s² | rad/s²"), ("lam", "1/s"), ("phi", "m/s | rad/s"))
 
-    def __init__(
-        self, k: FloatArray, lam: FloatArray, phi: FloatArray, output_limit: FloatArray
-    ) -> None:
-        super().__init__(lam, output_limit)
-        self.k = k
-        self.inv_phi = 1.0 / phi
-        self.phi = phi
-        self.sat = np.zeros(N)  # sat(s/φ)
-        self.u = np.zeros(N)  # bracket of eq. 24/25, m/s² | rad/s²
+    def __init__(self, k: FloatArray, lam: FloatArray, phi: FloatArray, output_limit: FloatArray,
+                 n_sets: int = 1, vehicle: VehicleConfig | None = None) -> None:  # fmt: skip
+        super().__init__(lam, output_limit, n_sets, vehicle)
+        g = self.gains
+        g[kn.G_K] = k
+        g[kn.G_PHI] = phi
+        g[kn.G_INV_PHI] = 1.0 / np.asarray(phi, dtype=float)
+
+    def _bind(self) -> None:
+        super()._bind()
+        g, v = self.gains, self.vectors
+        self.k = g[kn.G_K]
+        self.phi = g[kn.G_PHI]
+        self.inv_phi = g[kn.G_INV_PHI]
+        self.sat = v[kn.V_SAT]  # sat(s/φ)
+        self.u = v[kn.V_U]  # bracket of eq. 24/25, m/s² | rad/s²
 
     def _gain_changed(self, name: str, dof: int, value: float) -> None:
         if name == "phi":
             self.inv_phi[dof] = 1.0 / value
-
-    def _sat_and_u(self, eta_d_ddot: FloatArray, f_hat: FloatArray) -> None:
-        np.multiply(self.s, self.inv_phi, out=self.sat)
-        np.clip(self.sat, -1.0, 1.0, out=self.sat)
-        u = self.u
-        np.multiply(self.lam, self.edot, out=u)
-        u += eta_d_ddot
-        u -= f_hat
-        u += self.k * self.sat
-
-    def _adapt_variable(self, dead_zone: bool, out: FloatArray) -> None:
-        """s, or s_Δ = s − φ sat(s/φ) (eq. 42), masked by the active DOF."""
-        if dead_zone:
-            np.multiply(self.phi, self.sat, out=out)
-            np.subtract(self.s, out, out=out)
-        else:
-            out[:] = self.s
-        out *= self._activef
-
-
