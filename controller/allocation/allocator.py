@@ -22,6 +22,7 @@ recomputes B⁺ on the remaining columns (not on the hot path).
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 from numba import njit
@@ -78,6 +79,62 @@ def _allocate_nb(
             v = f[j] + alpha * d[j]
             # rounding can leave f a hair outside the box
             f[j] = f_min[j] if v < f_min[j] else (f_max[j] if v > f_max[j] else v)
+
+
+@njit(cache=True)
+def _achieved_nb(B: FloatArray, f: FloatArray, out: FloatArray) -> None:
+    """``out = B f`` (6,): the body wrench (N, N·m) the forces f (N) make."""
+    for r in range(6):
+        acc = 0.0
+        for j in range(f.shape[0]):
+            acc += B[r, j] * f[j]
+        out[r] = acc
+
+
+@njit(cache=True)
+def _speeds_nb(f: FloatArray, ct_fwd: FloatArray, ct_rev: FloatArray, available: BoolArray,
+               out: FloatArray) -> None:  # fmt: skip
+    """n = sign(f) sqrt(|f| / C_T) (rev/s) per thruster, 0 where not available (eq. 7)."""
+    for j in range(f.shape[0]):
+        x = f[j]
+        ct = ct_fwd[j] if x >= 0.0 else ct_rev[j]
+        n = math.sqrt(abs(x) / ct)
+        n *= 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
+        out[j] = n if available[j] else 0.0 * n
+
+
+@njit(cache=True)
+def allocate_nb(
+    level_pinv: FloatArray,
+    B: FloatArray,
+    tau: FloatArray,
+    f_min: FloatArray,
+    f_max: FloatArray,
+    ct_fwd: FloatArray,
+    ct_rev: FloatArray,
+    available: BoolArray,
+    d: FloatArray,
+    f: FloatArray,
+    scales: FloatArray,
+    achieved: FloatArray,
+    speeds: FloatArray,
+) -> None:
+    """Forces (N) for the body wrench ``tau`` (:func:`_allocate_nb`; a non-finite τ gives
+    zero forces), the wrench they make (``achieved``) and the propeller speeds (rev/s):
+    what :meth:`ThrustAllocator.allocate` and :meth:`ThrustAllocator.forces_to_speeds` do,
+    in one call (the pipeline's compiled step and the batch simulator use it)."""
+    finite = True
+    for c in range(6):
+        if not math.isfinite(tau[c]):
+            finite = False
+    if finite:
+        _allocate_nb(level_pinv, tau, f_min, f_max, d, f, scales)
+        _achieved_nb(B, f, achieved)
+    else:
+        f[:] = 0.0
+        scales[:] = 0.0
+        achieved[:] = 0.0
+    _speeds_nb(f, ct_fwd, ct_rev, available, speeds)
 
 
 class ThrustAllocator:
@@ -167,19 +224,14 @@ class ThrustAllocator:
             self.achieved[:] = 0.0
             return f
         _allocate_nb(self._level_pinv, tau_body, self.f_min, self.f_max, self._dir, f, self.scales)
-        np.dot(self.B, f, out=self.achieved)
+        _achieved_nb(self.B, f, self.achieved)
         return f
 
     def forces_to_speeds(self, forces: FloatArray | None = None) -> FloatArray:
-        """Propeller speeds (rev/s) from T = C_T n|n|; returns :attr:`speeds`."""
-        f = self.forces if forces is None else forces
-        n = self.speeds
-        ct = np.where(f >= 0.0, self.ct_fwd, self.ct_rev)
-        np.divide(np.abs(f), ct, out=n)
-        np.sqrt(n, out=n)
-        n *= np.sign(f)
-        n *= self.available
-        return n
+        """Propeller speeds (rev/s) from T = C_T n|n|; returns :attr:`speeds` (no allocation)."""
+        f = self.forces if forces is None else np.asarray(forces, dtype=float)
+        _speeds_nb(f, self.ct_fwd, self.ct_rev, self.available, self.speeds)
+        return self.speeds
 
     @staticmethod
     def speeds_to_forces(

@@ -135,3 +135,41 @@ def test_a_copied_law_steps_on_its_own_arrays(kind: str) -> None:
         np.testing.assert_array_equal(law.tau, before)  # the original untouched
         for g, _ in dup.TUNABLE:
             assert getattr(dup, g).base is dup.gains
+
+
+def test_allocation_kernels_equal_the_previous_allocator() -> None:
+    """allocate, forces_to_speeds and the one-call allocate_nb against the allocator that
+    converted with numpy temporaries; feasible, infeasible and non-finite wrenches, a
+    thruster lost and back."""
+    from controller.allocation import ThrustAllocator
+    from controller.allocation.allocator import allocate_nb
+    from tests.reference.allocator import ThrustAllocator as RefAllocator
+
+    cfg = load_system_config()
+    new = ThrustAllocator.from_config(cfg.vehicle, cfg.allocation)
+    ref = RefAllocator.from_config(cfg.vehicle, cfg.allocation)
+    one = ThrustAllocator.from_config(cfg.vehicle, cfg.allocation)
+    rng = np.random.default_rng(5)
+    for k in range(4000):
+        if k % 1000 == 300:
+            avail = np.ones(8, dtype=bool)
+            avail[rng.integers(8)] = k % 2000 != 300
+            for a in (new, ref, one):
+                a.set_available(avail)
+        tau = rng.normal(scale=[40, 40, 60, 10, 10, 10]) * (4.0 if k % 7 == 0 else 1.0)
+        if k % 501 == 3:
+            tau[rng.integers(6)] = np.nan
+        f = new.allocate(tau).copy()
+        f_ref = ref.allocate(tau).copy()
+        np.testing.assert_array_equal(f, f_ref)
+        np.testing.assert_array_equal(new.scales, ref.scales)
+        np.testing.assert_allclose(new.achieved, ref.achieved, rtol=1e-13, atol=1e-12)
+        np.testing.assert_array_equal(new.forces_to_speeds(), ref.forces_to_speeds())
+        other = rng.normal(scale=20.0, size=8)
+        np.testing.assert_array_equal(new.forces_to_speeds(other), ref.forces_to_speeds(other))
+        allocate_nb(one._level_pinv, one.B, tau, one.f_min, one.f_max, one.ct_fwd, one.ct_rev,
+                    one.available, one._dir, one.forces, one.scales, one.achieved,
+                    one.speeds)  # fmt: skip
+        np.testing.assert_array_equal(one.forces, f_ref)
+        np.testing.assert_array_equal(one.speeds, ref.forces_to_speeds(f_ref))
+        np.testing.assert_allclose(one.achieved, ref.achieved, rtol=1e-13, atol=1e-12)
