@@ -81,6 +81,11 @@ def _allocate_nb(
             f[j] = f_min[j] if v < f_min[j] else (f_max[j] if v > f_max[j] else v)
 
 
+# rows of ThrustAllocator.work
+W_F_MIN, W_F_MAX, W_CT_FWD, W_CT_REV, W_DIR, W_FORCES, W_SPEEDS = range(7)
+W_ROWS = 7
+
+
 @njit(cache=True)
 def _achieved_nb(B: FloatArray, f: FloatArray, out: FloatArray) -> None:
     """``out = B f`` (6,): the body wrench (N, N·m) the forces f (N) make."""
@@ -104,37 +109,26 @@ def _speeds_nb(f: FloatArray, ct_fwd: FloatArray, ct_rev: FloatArray, available:
 
 
 @njit(cache=True)
-def allocate_nb(
-    level_pinv: FloatArray,
-    B: FloatArray,
-    tau: FloatArray,
-    f_min: FloatArray,
-    f_max: FloatArray,
-    ct_fwd: FloatArray,
-    ct_rev: FloatArray,
-    available: BoolArray,
-    d: FloatArray,
-    f: FloatArray,
-    scales: FloatArray,
-    achieved: FloatArray,
-    speeds: FloatArray,
-) -> None:
+def allocate_nb(level_pinv: FloatArray, B: FloatArray, tau: FloatArray, work: FloatArray,
+                available: BoolArray, scales: FloatArray, achieved: FloatArray) -> None:
     """Forces (N) for the body wrench ``tau`` (:func:`_allocate_nb`; a non-finite τ gives
     zero forces), the wrench they make (``achieved``) and the propeller speeds (rev/s):
     what :meth:`ThrustAllocator.allocate` and :meth:`ThrustAllocator.forces_to_speeds` do,
-    in one call (the pipeline's compiled step and the batch simulator use it)."""
+    in one call on :attr:`ThrustAllocator.work` (the pipeline's compiled step and the batch
+    simulator use it)."""
+    f = work[W_FORCES]
     finite = True
     for c in range(6):
         if not math.isfinite(tau[c]):
             finite = False
     if finite:
-        _allocate_nb(level_pinv, tau, f_min, f_max, d, f, scales)
+        _allocate_nb(level_pinv, tau, work[W_F_MIN], work[W_F_MAX], work[W_DIR], f, scales)
         _achieved_nb(B, f, achieved)
     else:
         f[:] = 0.0
         scales[:] = 0.0
         achieved[:] = 0.0
-    _speeds_nb(f, ct_fwd, ct_rev, available, speeds)
+    _speeds_nb(f, work[W_CT_FWD], work[W_CT_REV], available, work[W_SPEEDS])
 
 
 class ThrustAllocator:
@@ -157,19 +151,24 @@ class ThrustAllocator:
         if self.B.shape[0] != 6:
             raise ValueError("B must be 6×n")
         self.n = self.B.shape[1]
-        self.f_min = np.asarray(f_min_N, dtype=float).copy()
-        self.f_max = np.asarray(f_max_N, dtype=float).copy()
+        #: the per-thruster vectors in one array (rows W_*), for the compiled pipeline
+        self.work = np.zeros((W_ROWS, self.n))
+        w = self.work
+        w[W_F_MIN] = f_min_N
+        w[W_F_MAX] = f_max_N
+        w[W_CT_FWD] = ct_forward
+        w[W_CT_REV] = ct_reverse
+        self.f_min, self.f_max = w[W_F_MIN], w[W_F_MAX]  # N
         if np.any(self.f_min >= 0.0) or np.any(self.f_max <= 0.0):
             raise ValueError("every thruster needs f_min < 0 < f_max")
-        self.ct_fwd = np.asarray(ct_forward, dtype=float).copy()
-        self.ct_rev = np.asarray(ct_reverse, dtype=float).copy()
+        self.ct_fwd, self.ct_rev = w[W_CT_FWD], w[W_CT_REV]  # N/(rev/s)²
         self.levels = [PRIORITY_DOF[p] for p in priorities]
         self.available = np.ones(self.n, dtype=bool)
-        self.forces = np.zeros(self.n)  # N, last allocation
-        self.speeds = np.zeros(self.n)  # rev/s, last conversion
+        self.forces = w[W_FORCES]  # N, last allocation
+        self.speeds = w[W_SPEEDS]  # rev/s, last conversion
         self.scales = np.ones(len(self.levels))  # α per level, last allocation
         self.achieved = np.zeros(6)  # B f, body wrench actually commanded
-        self._dir = np.zeros(self.n)
+        self._dir = w[W_DIR]
         self._level_tau = np.zeros(6)
         self._masks = [np.isin(np.arange(6), lv) for lv in self.levels]
         self._pinv = np.zeros((self.n, 6))

@@ -8,24 +8,32 @@
 
 The service calls :meth:`ControlPipeline.compute` every cycle; a test can call it
 offline with the same inputs and must get the same speeds the service put on the bus.
-No I/O, no clock; buffers are preallocated and reused.
+No I/O, no clock. The whole chain is one compiled call, :func:`pipeline_nb`, on
+preallocated arrays (the law's own, the allocator's and the pipeline's :attr:`work`):
+no Python object is made on the way. The batch simulator (``hil_sim.batch``) calls the
+same kernel from its own compiled episode loop.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.allocation import ThrustAllocator
+from controller.allocation.allocator import W_SPEEDS, allocate_nb
 from controller.config import SystemConfig
+from controller.control.kernels import V_TAU, law_step_nb
 from controller.control.laws import make_control_law
-from controller.kinematics import EulerSingularityError, jacobian_transpose_into
-from controller.supervision.modes import VehicleMode, controlled_dofs_into, pilot_dofs
+from controller.kinematics import STATUS_OK, jacobian_transpose_into_nb
+from controller.supervision.modes import MODES, VehicleMode, pilot_dofs
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 
 HEAVE = 2
 
@@ -40,6 +48,149 @@ class CycleStatus(enum.Enum):
     SINGULAR = "singular"  # J(η) singular (pitch ±90°)
 
 
+# pipeline_nb's return codes, in CycleStatus order
+S_OK, S_DISARMED, S_NEUTRAL, S_NON_FINITE, S_SINGULAR = range(5)
+_STATUSES = (CycleStatus.OK, CycleStatus.DISARMED, CycleStatus.NEUTRAL, CycleStatus.NON_FINITE,
+             CycleStatus.SINGULAR)  # fmt: skip
+
+# rows of ControlPipeline.work (each (6,))
+P_TAU_BAR = 0  # τ̄ after the filter and overrides, earth frame, N | N·m
+P_TAU_BODY = 1  # τ = Jᵀ τ̄ + pilot, body frame, N | N·m
+P_PILOT = 2  # the pilot's wrench, N | N·m
+P_WRENCH = 3  # B f, the wrench the speeds command (0 when forced to zero), N | N·m
+P_FILTER_HZ = 4  # the command filter's cut-off per DOF, Hz (0: none)
+P_ALPHA = 5  # its discrete gain for P_MISC[M_ALPHA_DT]
+P_FILTER = 6  # its state, N | N·m
+P_MAX_WRENCH = 7  # the pilot's full-stick wrench, N | N·m
+P_MISC = 8  # [the dt of P_ALPHA (s), the ascend force (N), …]
+P_ROWS = 9
+M_ALPHA_DT = 0
+M_ASCEND_N = 1
+
+
+@njit(cache=True)
+def _filter_nb(tau_bar: FloatArray, dt: float, closed: BoolArray, w: FloatArray) -> None:
+    """τ̄ ← the low-passed τ̄ on the filtered DOF; a DOF out of closed loop restarts at 0."""
+    hz = w[P_FILTER_HZ]
+    alpha = w[P_ALPHA]
+    f = w[P_FILTER]
+    if dt != w[P_MISC, M_ALPHA_DT] and dt > 0.0:
+        w[P_MISC, M_ALPHA_DT] = dt
+        for i in range(6):
+            alpha[i] = 1.0 - math.exp(hz[i] * (-2.0 * math.pi * dt))
+    for i in range(6):
+        if hz[i] > 0.0:
+            if dt > 0.0:
+                f[i] += alpha[i] * (tau_bar[i] - f[i]) if closed[i] else -f[i]
+                tau_bar[i] = f[i]
+            else:
+                tau_bar[i] = f[i] if closed[i] else 0.0
+
+
+@njit(cache=True)
+def pipeline_nb(
+    kind: int,
+    dt: float,
+    disarmed: bool,
+    neutral_all: bool,
+    ascend: bool,
+    pilot_fresh: bool,
+    mode_closed: BoolArray,
+    pilot_mask: BoolArray,
+    eta: FloatArray,
+    eta_dot: FloatArray,
+    valid: BoolArray,
+    eta_d: FloatArray,
+    eta_d_dot: FloatArray,
+    eta_d_ddot: FloatArray,
+    pilot: FloatArray,
+    neutral_dof: BoolArray,
+    g: FloatArray,
+    c: FloatArray,
+    th: FloatArray,
+    v: FloatArray,
+    n: IntArray,
+    w: FloatArray,
+    JT: FloatArray,
+    closed: BoolArray,
+    speeds: FloatArray,
+    level_pinv: FloatArray,
+    B: FloatArray,
+    aw: FloatArray,
+    available: BoolArray,
+    scales: FloatArray,
+    achieved: FloatArray,
+) -> int:
+    """law → filter → Jᵀ → pilot → allocation → speeds, one cycle; returns an ``S_*`` code.
+
+    ``kind``, ``g`` … ``n``: the law (:mod:`controller.control.kernels`); ``w`` the
+    pipeline's :attr:`ControlPipeline.work`; ``level_pinv`` … ``achieved`` the allocator's
+    (:func:`controller.allocation.allocator.allocate_nb`). ``speeds`` (rev/s) is filled.
+    """
+    tau_bar = w[P_TAU_BAR]
+    tau_body = w[P_TAU_BODY]
+    wrench = w[P_WRENCH]
+    tau_bar[:] = 0.0
+    tau_body[:] = 0.0
+    wrench[:] = 0.0
+    if disarmed or neutral_all:
+        speeds[:] = 0.0
+        closed[:] = False
+        return S_DISARMED if disarmed else S_NEUTRAL
+    any_closed = False
+    for i in range(6):
+        closed[i] = mode_closed[i] and valid[i] and not neutral_dof[i]
+        any_closed = any_closed or closed[i]
+    if any_closed:
+        law_step_nb(kind, dt, eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, closed, g, c, th, v, n)
+        tau = v[V_TAU]
+        for i in range(6):
+            tau_bar[i] = tau[i]
+    filtered = False
+    for i in range(6):
+        if w[P_FILTER_HZ, i] > 0.0:
+            filtered = True
+    if filtered:
+        _filter_nb(tau_bar, dt, closed, w)
+    if ascend:
+        tau_bar[HEAVE] = -w[P_MISC, M_ASCEND_N]  # NED: negative z is up
+    if any_closed or ascend:
+        if jacobian_transpose_into_nb(eta[3], eta[4], eta[5], JT) != STATUS_OK:
+            speeds[:] = 0.0
+            return S_SINGULAR
+        for r in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += JT[r, k] * tau_bar[k]
+            tau_body[r] = acc
+    if pilot_fresh:
+        pb = w[P_PILOT]
+        for i in range(6):
+            x = pilot[i]
+            x = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+            x *= w[P_MAX_WRENCH, i]
+            pb[i] = x if pilot_mask[i] else 0.0 * x
+        if ascend and pb[HEAVE] > 0.0:
+            pb[HEAVE] = 0.0  # no diving while too deep
+        for i in range(6):
+            tau_body[i] += pb[i]
+    for i in range(6):
+        if not math.isfinite(tau_body[i]):
+            speeds[:] = 0.0
+            return S_NON_FINITE
+    allocate_nb(level_pinv, B, tau_body, aw, available, scales, achieved)
+    nt = speeds.shape[0]
+    for j in range(nt):
+        speeds[j] = aw[W_SPEEDS, j]
+    for j in range(nt):
+        if not math.isfinite(speeds[j]):
+            speeds[:] = 0.0
+            return S_NON_FINITE
+    for i in range(6):
+        wrench[i] = achieved[i]
+    return S_OK
+
+
 class ControlPipeline:
     """The law, the allocator and their buffers."""
 
@@ -47,46 +198,32 @@ class ControlPipeline:
         self.cfg = cfg
         self.law = make_control_law(cfg.controller, cfg.vehicle)
         self.alloc = ThrustAllocator.from_config(cfg.vehicle, cfg.allocation)
-        self.max_wrench = np.array(cfg.pilot.max_wrench)
+        #: the pipeline's vectors in one array (rows P_*), for the compiled step
+        self.work = np.zeros((P_ROWS, 6))
+        w = self.work
+        w[P_MAX_WRENCH] = cfg.pilot.max_wrench
+        w[P_FILTER_HZ] = cfg.controller.command_filter_hz
+        w[P_ALPHA] = 1.0
+        w[P_MISC, M_ALPHA_DT] = -1.0
+        w[P_MISC, M_ASCEND_N] = cfg.failsafe.ascend_force_N
+        self.max_wrench = w[P_MAX_WRENCH]
         self.ascend_force_N = cfg.failsafe.ascend_force_N
-        self.tau_bar = np.zeros(6)  # N, N·m (earth frame), after overrides
-        self.tau_body = np.zeros(6)  # N, N·m (body frame)
-        self.pilot_body = np.zeros(6)
+        self.tau_bar = w[P_TAU_BAR]  # N, N·m (earth frame), after overrides
+        self.tau_body = w[P_TAU_BODY]  # N, N·m (body frame)
+        self.pilot_body = w[P_PILOT]
         self.speeds = np.zeros(self.alloc.n)  # rev/s, the command
         #: the body wrench the speeds command (B f; zero when the speeds are forced to zero),
         #: N, N·m: the estimator's process model input
-        self.wrench = np.zeros(6)
+        self.wrench = w[P_WRENCH]
         self.closed = np.zeros(6, dtype=bool)  # DOF closed-loop this cycle
         self._JT = np.zeros((6, 6))
-        self._zero6 = np.zeros(6)
-        # the command filter: first-order low-pass of τ̄ per DOF (``[controller]``)
-        self._filter_hz = np.array(cfg.controller.command_filter_hz, dtype=float)
-        self._filtered = self._filter_hz > 0.0
-        self._tau_f = np.zeros(6)  # filter state, N | N·m
-        self._alpha = np.ones(6)
-        self._alpha_dt = -1.0
+        self._filter_hz = w[P_FILTER_HZ]
+        self._tau_f = w[P_FILTER]  # filter state, N | N·m
+        self._mode_closed = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
 
     def reset(self) -> None:
         self.law.reset()
         self._tau_f[:] = 0.0
-
-    def _filter(self, tau_bar: FloatArray, dt: float, closed: BoolArray) -> None:
-        """τ̄ ← the low-passed τ̄ on the filtered DOF; a DOF out of closed loop restarts at 0."""
-        if dt != self._alpha_dt and dt > 0.0:
-            self._alpha_dt = dt
-            np.multiply(self._filter_hz, -2.0 * np.pi * dt, out=self._alpha)
-            np.exp(self._alpha, out=self._alpha)
-            np.subtract(1.0, self._alpha, out=self._alpha)
-        f = self._tau_f
-        if dt > 0.0:
-            for i in range(6):
-                if self._filtered[i]:
-                    f[i] += self._alpha[i] * (tau_bar[i] - f[i]) if closed[i] else -f[i]
-                    tau_bar[i] = f[i]
-        else:
-            for i in range(6):
-                if self._filtered[i]:
-                    tau_bar[i] = f[i] if closed[i] else 0.0
 
     def set_available(self, available: BoolArray) -> None:
         """Thrusters the allocation may use (recomputes B⁺; call on change only)."""
@@ -114,52 +251,19 @@ class ControlPipeline:
         ``pilot`` holds the pilot's inputs in [-1, 1] per body DOF (surge … yaw);
         ``neutral_dof`` masks DOF a failsafe took out of closed loop; ``ascend`` (max-depth
         failsafe) overrides heave with an upward force and ignores a pilot's dive input.
+        One compiled call (:func:`pipeline_nb`).
         """
-        speeds = self.speeds
-        self.tau_bar[:] = 0.0
-        self.tau_body[:] = 0.0
-        self.wrench[:] = 0.0
-        if mode is VehicleMode.DISARMED:
-            speeds[:] = 0.0
-            self.closed[:] = False
-            return CycleStatus.DISARMED
-        if neutral_all:
-            speeds[:] = 0.0
-            self.closed[:] = False
-            return CycleStatus.NEUTRAL
-        closed = self.closed
-        controlled_dofs_into(mode, valid, closed)
-        closed &= ~neutral_dof
-        tau_bar = self.tau_bar
-        if closed.any():
-            tau_bar[:] = self.law.step(t, dt, eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, closed)
-        if self._filtered.any():
-            self._filter(tau_bar, dt, closed)
-        if ascend:
-            tau_bar[HEAVE] = -self.ascend_force_N  # NED: negative z is up
-        if closed.any() or ascend:
-            try:
-                jacobian_transpose_into(eta, self._JT)
-            except (EulerSingularityError, ValueError):
-                speeds[:] = 0.0
-                return CycleStatus.SINGULAR
-            np.dot(self._JT, tau_bar, out=self.tau_body)
-        if pilot_fresh:
-            pb = self.pilot_body
-            np.clip(pilot, -1.0, 1.0, out=pb)
-            pb *= self.max_wrench
-            pb *= pilot_dofs(mode)
-            if ascend and pb[HEAVE] > 0.0:
-                pb[HEAVE] = 0.0  # no diving while too deep
-            self.tau_body += pb
-        if not np.isfinite(self.tau_body).all():
-            speeds[:] = 0.0
-            return CycleStatus.NON_FINITE
-        self.alloc.allocate(self.tau_body)
-        self.alloc.forces_to_speeds()
-        speeds[:] = self.alloc.speeds
-        if not np.isfinite(speeds).all():
-            speeds[:] = 0.0
-            return CycleStatus.NON_FINITE
-        self.wrench[:] = self.alloc.achieved
-        return CycleStatus.OK
+        law, a, w = self.law, self.alloc, self.work
+        if dt != w[P_MISC, M_ALPHA_DT] and dt > 0.0:
+            # the filter's gain on a change of dt (not per cycle), with numpy's exp as
+            # before; the kernel does the same with libm's when called alone (batch runs)
+            w[P_MISC, M_ALPHA_DT] = dt
+            np.subtract(1.0, np.exp(w[P_FILTER_HZ] * (-2.0 * np.pi * dt)), out=w[P_ALPHA])
+        code = pipeline_nb(
+            law.KERNEL, dt, mode is VehicleMode.DISARMED, neutral_all, ascend, pilot_fresh,
+            self._mode_closed[mode], pilot_dofs(mode), eta, eta_dot, valid, eta_d, eta_d_dot,
+            eta_d_ddot, pilot, neutral_dof, law.gains, law.scalars, law.rules, law.vectors,
+            law.counts, self.work, self._JT, self.closed, self.speeds, a._level_pinv, a.B,
+            a.work, a.available, a.scales, a.achieved,
+        )  # fmt: skip
+        return _STATUSES[code]

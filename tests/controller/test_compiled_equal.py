@@ -167,9 +167,8 @@ def test_allocation_kernels_equal_the_previous_allocator() -> None:
         np.testing.assert_array_equal(new.forces_to_speeds(), ref.forces_to_speeds())
         other = rng.normal(scale=20.0, size=8)
         np.testing.assert_array_equal(new.forces_to_speeds(other), ref.forces_to_speeds(other))
-        allocate_nb(one._level_pinv, one.B, tau, one.f_min, one.f_max, one.ct_fwd, one.ct_rev,
-                    one.available, one._dir, one.forces, one.scales, one.achieved,
-                    one.speeds)  # fmt: skip
+        allocate_nb(one._level_pinv, one.B, tau, one.work, one.available, one.scales,
+                    one.achieved)
         np.testing.assert_array_equal(one.forces, f_ref)
         np.testing.assert_array_equal(one.speeds, ref.forces_to_speeds(f_ref))
         np.testing.assert_allclose(one.achieved, ref.achieved, rtol=1e-13, atol=1e-12)

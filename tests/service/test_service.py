@@ -11,6 +11,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from controller.allocation.allocator import W_CT_FWD, W_CT_REV
 from controller.service.pipeline import ControlPipeline, CycleStatus
 from controller.supervision.failsafes import Failsafe
 from controller.supervision.modes import VehicleMode
@@ -180,15 +181,12 @@ def test_nan_on_the_path_never_reaches_the_bus(h: Harness, monkeypatch: pytest.M
     h.truth.depth_m = 2.0
     h.settle(0.5)
     h.arm("depth_hold")
-    law = h.service.pipeline.law
-    real = law.step
-
-    def poisoned(*a: object, **k: object) -> np.ndarray:
-        out = real(*a, **k)  # type: ignore[arg-type]
-        out[2] = math.nan
-        return out
-
-    monkeypatch.setattr(law, "step", poisoned)
+    # the law refuses a non-finite output itself (its kernel zeroes and counts it), so the
+    # poison goes in after it: thruster 1's thrust coefficient (the one compiled step)
+    alloc = h.service.pipeline.alloc
+    poisoned = alloc.work.copy()
+    poisoned[W_CT_FWD, 0] = poisoned[W_CT_REV, 0] = math.nan
+    monkeypatch.setattr(alloc, "work", poisoned)
     n0 = len(h.commands)
     h.step(20)
     for _, c in h.commands[n0:]:
