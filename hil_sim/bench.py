@@ -32,6 +32,7 @@ from controller.allocation import ThrustAllocator
 from controller.config import load_system_config
 from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_transpose_into
+from hil_sim.batch.bench import BATCH_GROUP, BATCH_KEY
 from hil_sim.harness import Harness
 from hil_sim.progress import Progress
 
@@ -459,6 +460,10 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
      lambda c: f"{c['mavproxy_runs']} MAVProxy connections",
      ("mavproxy_connect_to_params_s_median", "mavproxy_connect_to_params_s_max")),
 ]  # fmt: skip
+
+
+KEYS.append(BATCH_KEY)  # the batch simulator's campaign rate (hil_sim/batch/bench.py)
+GROUPS.append(BATCH_GROUP)
 
 
 def _gcs(seconds: float, fifo: int = 0, prefix: str = "gcs") -> dict[str, Any]:

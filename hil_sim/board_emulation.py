@@ -122,6 +122,9 @@ class BoardEmulation:
         self.clock_origin_s = 0.0  # simulated time at which the board's clock read 0 (s)
         self.clock_jump_s = 0.0  # the board's clock reads this much ahead (s)
         self.resets = 0
+        #: when set, each frame due goes to ``direct(seq, board_time_us, message)`` instead of
+        #: being encoded into the sink (the batch simulator: no serial encoding)
+        self.direct: Callable[[int, int, BoardMessage], object] | None = None
 
     def _noise(self, model: StreamModel, n: int) -> FloatArray:
         if model.noise_std <= 0.0:
@@ -209,9 +212,13 @@ class BoardEmulation:
             self._enqueue(t, st, t)
             self.sent["status"] += 1
         out = bytearray()
+        direct = self.direct
         while self._queue and self._queue[0][0] <= t + 1e-12:
             _, _, msg, us = heapq.heappop(self._queue)
-            out += encode(msg, self.seq, us)
+            if direct is None:
+                out += encode(msg, self.seq, us)
+            else:
+                direct(self.seq, us, msg)
             self.seq = (self.seq + 1) & 0xFFFF
         if out:
             self.sink(bytes(out))

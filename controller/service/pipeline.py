@@ -220,6 +220,14 @@ class ControlPipeline:
         self._filter_hz = w[P_FILTER_HZ]
         self._tau_f = w[P_FILTER]  # filter state, N | N·m
         self._mode_closed = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Load (or compile) :func:`pipeline_nb` now, not in the first cycle: one disarmed
+        call, which leaves every state as it was (zero speeds, nothing closed)."""
+        z = np.zeros(6)
+        self.compute(0.0, 0.0, VehicleMode.DISARMED, z, z, np.ones(6, dtype=bool), z, z, z, z,
+                     False, np.zeros(6, dtype=bool), False, False)  # fmt: skip
 
     def reset(self) -> None:
         self.law.reset()

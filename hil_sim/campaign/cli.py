@@ -12,7 +12,7 @@ from controller.config import ConfigError
 
 __all__ = ["add_campaign_arguments", "cmd_campaign", "replay_episode"]
 
-DEFAULT_RUNNER = "hil"
+DEFAULT_RUNNER = "batch"
 
 
 def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,8 +31,10 @@ def add_campaign_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", metavar="DIR", help="finish an interrupted campaign")
     p.add_argument("--address", metavar="ADDR", help="a Ray cluster: auto, ray://HOST:10001 or "
                    "HOST:6379 (default: a local Ray on this machine's cores)")  # fmt: skip
-    p.add_argument("--runner", default=DEFAULT_RUNNER, choices=["hil"],
-                   help="the simulator: hil (the full lockstep HIL, serial and CAN included)")
+    p.add_argument("--runner", default=DEFAULT_RUNNER, choices=["batch", "hil"],
+                   help="the simulator: batch (default; no serial or CAN encoding, "
+                   "docs/campaigns.md) or hil (the full lockstep HIL, serial and CAN "
+                   "included)")  # fmt: skip
     p.add_argument("--chunk", type=int, default=4, metavar="N", help="episodes per Ray task")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--crash-once", metavar="FILE", help=argparse.SUPPRESS)  # fault injection

@@ -6,6 +6,12 @@
     --lockstep`` runs. Slow (a few times real time) and exact: the reference the batch
     simulator is checked against, and what ``rov-hil demo --replay`` shows.
 
+``batch``
+    The batch simulator (:mod:`hil_sim.batch`): the same plant, sea, sensor models, rotor
+    kernel, estimator, reference and compiled control pipeline in one process, without the
+    serial line, the CAN bus and the service's supervision around them. The default: its
+    mean per-DOF RMS agrees with ``hil``'s within 10 % (tests/campaign/test_batch.py).
+
 Every runner returns one row per episode, never raises for an episode: an episode whose
 files do not parse, or whose simulation raises, is a row with status ``error`` and the
 message, and the chunk goes on.
@@ -108,9 +114,18 @@ def hil_row(run: Any) -> dict[str, Any]:
     return {"status": status, "message": "", **metrics}
 
 
+def run_batch_episode(ep: EpisodeSpec, spec: CampaignSpec) -> dict[str, Any]:
+    """One episode on the batch simulator (no serial or CAN encoding)."""
+    from hil_sim.batch.episode import batch_row
+
+    sc, hil = build_episode(ep, spec)
+    return batch_row(episode_system(ep), hil, sc)
+
+
 #: runner name → function (episode, spec) → row fields
 RUNNERS: dict[str, Callable[[EpisodeSpec, CampaignSpec], dict[str, Any]]] = {
     "hil": run_hil_episode,
+    "batch": run_batch_episode,
 }
 
 

@@ -81,6 +81,8 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", metavar="ADDR", help="a Ray cluster (default: local)")
     p.add_argument("--out", metavar="DIR", help="a new folder (default: runs/tune-<UTC time>/)")
     p.add_argument("--chunk", type=int, default=2, metavar="N", help="episodes per Ray task")
+    p.add_argument("--runner", default="batch", choices=["batch", "hil"],
+                   help="the simulator of each trial's episodes (default: batch)")
 
 
 def _gains_toml(law: str, gains: dict[str, list[float]], header: str) -> str:
@@ -139,8 +141,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         eps = draw_episodes(spec, args.runs, (law,), args.seed,
                             gains={law: {k: tuple(v) for k, v in gains.items()}})  # fmt: skip
         store = CampaignStore(out / "trials" / f"trial-{trial.number:04d}")
-        store.create({"trial": trial.number, "gains": gains})
-        run_episodes(eps, spec, store, chunk_size=args.chunk)
+        store.create({"trial": trial.number, "gains": gains, "runner": args.runner})
+        run_episodes(eps, spec, store, runner=args.runner, chunk_size=args.chunk)
         j = objective(store.rows(), args.tv_weight)
         trials.append({"number": trial.number, "objective": j, "gains": gains})
         print(f"rov-hil tune: trial {trial.number + 1}/{args.trials}: J = {j:.3f} "

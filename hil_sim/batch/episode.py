@@ -1,0 +1,285 @@
+"""One campaign episode without the serial line and the CAN bus: the batch simulator.
+
+What runs is what the lockstep HIL runs, in the same order, minus the wire:
+
+* the vehicle: the same :class:`~hil_sim.plant.Plant` (RK4 kernel) with the episode's
+  true parameters (``[plant_error]``), the same disturbance generator (random wrench,
+  current, tether) and the same rotor kernel (``_rotors_nb``: first-order lag,
+  T = C_T n|n| clipped), at ``hil.toml``'s physics step (1 ms);
+* the sensors: the same :class:`~hil_sim.board_emulation.BoardEmulation` (rates, noise,
+  bias, latency, the board clock), whose frames are handed over as decoded
+  ``BoardFrame`` tuples instead of COBS bytes on a pseudo-terminal;
+* the service's side: the same :class:`~controller.estimation.board_input.BoardInput`
+  (board clock mapping) and :class:`~controller.estimation.StateEstimator`, the mission's
+  reference, and :class:`~controller.service.pipeline.ControlPipeline` (one compiled call:
+  law → filter → Jᵀ → allocation → speeds) at the service's rate (200 Hz); the speeds
+  reach the rotors at the next physics step, as the CAN frames do in lockstep.
+
+Left out, with the wire: the protocol encoders and decoders, the drivers' arming sequence
+and status frames (the drivers run from the arming on), the service's failsafes and mode
+manager (an episode arms once into its mission's mode), and the faults that act on the
+wire. A scenario with a fault the batch runner cannot model is refused with its name
+(run it with ``--runner hil``). docs/campaigns.md says the same.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from controller.config import ControllerKind, SystemConfig
+from controller.estimation import NominalModel, StateEstimator
+from controller.estimation.board_input import BoardInput
+from controller.guidance.mission import make_reference
+from controller.guidance.references import Hold, Reference, SetpointFollower
+from controller.kinematics import rzyx, thruster_matrix
+from controller.service.pipeline import ControlPipeline
+from controller.supervision.modes import MODES, ModeReference, VehicleMode
+from firmware_iface.board_protocol import BoardFrame, BoardMessage
+from hil_sim.board_emulation import BoardEmulation
+from hil_sim.campaign.metrics import episode_metrics
+from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
+from hil_sim.driver_emulation import _rotors_nb
+from hil_sim.plant import Plant
+from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig
+from hil_sim.simulator import simulated_vehicle
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = ["BATCH_FAULTS", "BatchEpisode", "BatchUnsupportedError", "EpisodeResult"]
+
+#: The scenario faults the batch simulator models (the others act on the serial line, the
+#: CAN bus or the drivers' protocol, which it leaves out).
+BATCH_FAULTS = frozenset({FaultKind.THRUSTER_FAIL, FaultKind.CURRENT_STEP,
+                          FaultKind.BUOYANCY_CHANGE})  # fmt: skip
+
+
+class BatchUnsupportedError(ValueError):
+    """The scenario needs what the batch simulator leaves out (the wire)."""
+
+
+@dataclass
+class EpisodeResult:
+    """An episode's series at the service's cycles (armed or not)."""
+
+    t: FloatArray  # (n,) s
+    error: FloatArray  # (n, 6) truth − η_d, m | rad
+    closed: npt.NDArray[np.bool_]  # (n, 6)
+    armed: npt.NDArray[np.bool_]  # (n,)
+    forces: FloatArray  # (n, k) the allocation's thruster forces, N
+    g_hat: FloatArray  # (n, 6) (NaN: the law has none)
+    sigma: FloatArray  # (n, 6)
+    f_hat: FloatArray  # the last f̂ (RAFSMC, AFSMC2)
+    armed_at: float  # s
+    finite: bool  # the plant's state stayed finite
+
+
+class BatchEpisode:
+    """One episode: ``run()`` steps it to the end and returns its series."""
+
+    def __init__(self, system: SystemConfig, hil: HilConfig, scenario: ScenarioConfig) -> None:
+        bad = sorted({f.kind.value for f in scenario.faults if f.kind not in BATCH_FAULTS})
+        if bad:
+            raise BatchUnsupportedError(
+                f"scenario {scenario.name!r}: fault(s) {', '.join(bad)} act on the wire, which "
+                "the batch simulator leaves out (use the hil runner)")  # fmt: skip
+        self.system, self.hil, self.sc = system, hil, scenario
+        vehicle = simulated_vehicle(system, hil, scenario)
+        th = vehicle.thrusters
+        self.B = thruster_matrix(np.array([t.position_m for t in th]),
+                                 np.array([t.direction for t in th]))  # fmt: skip
+        self.x0 = np.zeros(12)
+        self.x0[:6] = scenario.initial_eta
+        self.plant = Plant(vehicle.params, self.x0)
+        self.dist = DisturbanceGenerator(
+            DisturbanceSettings(random_wrench=scenario.random_wrench, current=scenario.current),
+            scenario.seed,
+        )
+        self.board = BoardEmulation(hil.board, lambda b: None, scenario.seed + 1)
+        self.board.direct = self._frame
+        self._frames: list[tuple[int, int, BoardMessage]] = []
+        self.nodes = [t.node_id for t in th]
+        self.tau_s = np.array([t.time_constant_s for t in th])  # rotor time constants, s
+        self.ct_fwd = np.array([t.ct_forward_N_per_rps2 for t in th])  # N/(rev/s)²
+        self.ct_rev = np.array([t.ct_reverse_N_per_rps2 for t in th])
+        self.f_min = np.array([t.force_min_N for t in th])  # N
+        self.f_max = np.array([t.force_max_N for t in th])
+        # the service's side
+        cfg = system
+        self.estimator = StateEstimator(cfg.estimator, NominalModel.from_vehicle(cfg.vehicle))
+        self.board_input = BoardInput(self.estimator, cfg.serial.board_clock_jump_s,
+                                      cfg.estimator.magnetic_declination_rad)  # fmt: skip
+        self.pipeline = ControlPipeline(cfg)
+        self.rate_hz = cfg.service.rate_hz
+
+    def _frame(self, seq: int, board_us: int, msg: BoardMessage) -> None:
+        self._frames.append((seq, board_us, msg))
+
+    def _reference(self, t: float, mode: VehicleMode) -> Reference:
+        """What the service follows after arming into ``mode`` at ``t`` (s)."""
+        est = self.estimator.output
+        kind = MODES[mode].reference
+        if kind is ModeReference.HOLD:
+            hold = np.zeros(6)
+            hold[2], hold[5] = est.eta[2], est.eta[5]
+            if MODES[mode].closed_loop[0]:
+                hold[:2] = est.eta[:2]
+            return Hold(hold)
+        ref = make_reference(self.sc.mission, t) if mode is VehicleMode.TRACK else None
+        if ref is not None:
+            return ref
+        start = est.eta.copy()
+        start[3:5] = 0.0
+        return SetpointFollower(self.system.setpoint, start, t)
+
+    def run(self) -> EpisodeResult:
+        sc, hil = self.sc, self.hil
+        dt_c = 1.0 / self.rate_hz  # control period, s
+        n_sub = max(1, round(dt_c / hil.physics_dt_s))
+        dt_p = dt_c / n_sub  # physics step, s
+        n = round(sc.duration_s / dt_c)
+        nt = len(self.nodes)
+        # preallocated series
+        t_s = np.zeros(n)
+        err = np.zeros((n, 6))
+        closed = np.zeros((n, 6), dtype=bool)
+        armed_s = np.zeros(n, dtype=bool)
+        forces = np.zeros((n, nt))
+        g_hat = np.full((n, 6), math.nan)
+        sigma = np.full((n, 6), math.nan)
+        law = self.pipeline.law
+        sig = law.signals
+        has_g, has_sigma = "g_hat" in sig, "sigma" in sig
+        # the vehicle's state
+        plant, dist, board = self.plant, self.dist, self.board
+        x = plant.state
+        nu_dot = np.zeros(6)
+        tau = np.zeros(6)
+        speed = np.zeros(nt)
+        setpoint = np.zeros(nt)
+        thrust = np.zeros(nt)
+        alpha = 1.0 - np.exp(-dt_p / self.tau_s)
+        node_index = {node: i for i, node in enumerate(self.nodes)}
+        faults = list(sc.faults)
+        dead = np.zeros(nt, dtype=bool)
+        current_extra = np.zeros(3)
+        buoy_extra = 0.0
+        # the service's state
+        est, bi, pipe = self.estimator, self.board_input, self.pipeline
+        eta_d, eta_d_dot, eta_d_ddot = np.zeros(6), np.zeros(6), np.zeros(6)
+        pilot = np.zeros(6)
+        no_neutral = np.zeros(6, dtype=bool)
+        mode = VehicleMode.DISARMED
+        mission_mode = VehicleMode(sc.mission.mode.value)
+        reference: Reference | None = None
+        armed_at = math.nan
+        release = sc.mission.arm_at_s if sc.held_until_armed else -math.inf
+        t = 0.0
+        last_cycle = math.nan
+        finite = True
+        for k in range(n):
+            for _ in range(n_sub):
+                if faults:
+                    dead[:] = False
+                    current_extra[:] = 0.0
+                    buoy_extra = 0.0
+                    for f in faults:
+                        if f.active(t):
+                            if f.kind is FaultKind.THRUSTER_FAIL:
+                                dead[node_index[f.node]] = True
+                            elif f.kind is FaultKind.CURRENT_STEP:
+                                current_extra += np.array(f.current_ned_mps)
+                            else:
+                                buoy_extra += f.buoyancy_N
+                _rotors_nb(speed, setpoint, alpha, self.ct_fwd, self.ct_rev, self.f_min,
+                           self.f_max, thrust)  # fmt: skip
+                if faults:
+                    thrust[dead] = 0.0  # the propeller turns, gives nothing
+                np.dot(self.B, thrust, out=tau)
+                eta = x[:6]
+                p = dist.sample(t, dt_p, eta[3:])
+                if buoy_extra:
+                    R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
+                    p[:3] -= R.T @ np.array([0.0, 0.0, -buoy_extra])
+                current = dist.current_ned(t) + current_extra
+                nu_old = x[6:].copy()
+                if t < release:
+                    plant.reset(self.x0, t + dt_p)
+                    x = plant.state
+                else:
+                    try:
+                        x = plant.step(t, dt_p, tau, p, current)
+                    except ValueError:
+                        finite = False
+                        break
+                np.subtract(x[6:], nu_old, out=nu_dot)
+                nu_dot /= dt_p
+                t = t + dt_p
+                board.step(t, x[:6], x[6:], nu_dot)
+            if not finite:
+                break
+            # the service's cycle at t: the frames in, the estimate, the reference, the law
+            for seq, us, msg in self._frames:
+                bi.on_frame(t, BoardFrame(seq, us, msg))
+            self._frames.clear()
+            dt = min(max(t - last_cycle, 0.0), 5.0 * dt_c) if math.isfinite(last_cycle) else 0.0
+            last_cycle = t
+            out = est.estimate(t)
+            if mode is VehicleMode.DISARMED and t >= sc.mission.arm_at_s:
+                est.capture_surface_pressure(t)
+                mode = mission_mode
+                armed_at = t
+                release = min(release, t)
+                reference = self._reference(t, mode)
+            if reference is not None:
+                reference.sample(t, eta_d, eta_d_dot, eta_d_ddot)
+            else:
+                eta_d[:] = out.eta
+                eta_d_dot[:] = 0.0
+                eta_d_ddot[:] = 0.0
+            pipe.compute(t, dt, mode, out.eta, out.eta_dot, out.valid, eta_d, eta_d_dot,
+                         eta_d_ddot, pilot, False, no_neutral, False, False)  # fmt: skip
+            np.copyto(setpoint, pipe.speeds)
+            est.on_command(t, pipe.wrench if mode is not VehicleMode.DISARMED else np.zeros(6))
+            t_s[k] = t
+            np.subtract(x[:6], eta_d, out=err[k])
+            closed[k] = pipe.closed
+            armed_s[k] = mode is not VehicleMode.DISARMED
+            forces[k] = pipe.alloc.forces
+            if has_g:
+                g_hat[k] = sig["g_hat"]
+            if has_sigma:
+                sigma[k] = sig["sigma"]
+        else:
+            k = n
+        f_hat = np.asarray(sig["f_hat"]).copy() if "f_hat" in sig else np.zeros(0)
+        if law.kind not in (ControllerKind.RAFSMC, ControllerKind.AFSMC2):
+            f_hat = np.zeros(0)
+        m = k
+        return EpisodeResult(t_s[:m], err[:m], closed[:m], armed_s[:m], forces[:m],
+                             g_hat[:m], sigma[:m], f_hat, armed_at,
+                             finite and bool(np.isfinite(x).all()))  # fmt: skip
+
+
+def batch_row(system: SystemConfig, hil: HilConfig, sc: ScenarioConfig) -> dict[str, Any]:
+    """An episode's row fields (metrics and status), as the HIL runner's."""
+    ep = BatchEpisode(system, hil, sc)
+    r = ep.run()
+    start = r.armed_at + sc.expect.settle_s
+    sel = r.armed & (r.t >= start) if math.isfinite(start) else np.zeros(r.t.size, dtype=bool)
+    adaptive: dict[str, Any] = {}
+    kind = ep.pipeline.law.kind
+    if kind in (ControllerKind.RAFSMC, ControllerKind.AFSMC2):
+        adaptive["g_hat"] = r.g_hat[r.armed]
+        adaptive["f_hat"] = r.f_hat
+    if kind is ControllerKind.RAFSMC:
+        adaptive["sigma"] = r.sigma[r.armed]
+    metrics, status = episode_metrics(r.t[sel], r.error[sel], r.closed[sel], r.forces[r.armed],
+                                      ep.f_min, ep.f_max, adaptive)  # fmt: skip
+    if not r.finite:
+        status = "diverged"
+    return {"status": status, "message": "", **metrics}

@@ -1,0 +1,63 @@
+"""The batch simulator against the lockstep HIL it leaves the wire out of: over the same 20
+seeds of a scenario, its mean per-DOF RMS within 10 % of the HIL's (the table is in
+docs/campaigns.md); a scenario with a fault on the wire is refused by name; the runner is
+the campaign's default."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.dof import DOF_NAMES
+from hil_sim.batch.episode import BatchEpisode, BatchUnsupportedError
+from hil_sim.campaign.cli import DEFAULT_RUNNER
+from hil_sim.campaign.episodes import build_episode, draw_episodes
+from hil_sim.campaign.runners import RUNNERS, episode_system
+from hil_sim.campaign.spec import parse_campaign
+from hil_sim.scenario import load_hil_config, load_scenario
+
+SEEDS = 20
+DURATION_S = 15.0  # armed at 3 s, errors counted from 8 s: the dive and the first turn
+
+
+def _mean_rms(runner: str) -> dict[str, float]:
+    spec = parse_campaign({"campaign": {"duration_s": DURATION_S}}, "(test)")
+    eps = draw_episodes(spec, SEEDS, ("rafsmc",), 3, scenario="default")
+    assert len({e.seed for e in eps}) == SEEDS
+    rows = [RUNNERS[runner](e, spec) for e in eps]
+    assert [r["status"] for r in rows] == ["ok"] * SEEDS, [r["message"] for r in rows]
+    return {d: float(np.mean([r[f"rms_{d}"] for r in rows])) for d in DOF_NAMES}
+
+
+def test_batch_agrees_with_the_lockstep_hil_within_10_percent() -> None:
+    batch, hil = _mean_rms("batch"), _mean_rms("hil")
+    for d in DOF_NAMES:
+        assert math.isfinite(batch[d]) and hil[d] > 0.0
+        assert abs(batch[d] - hil[d]) <= 0.10 * hil[d], (d, batch[d], hil[d])
+
+
+def test_a_fault_on_the_wire_is_refused_by_name() -> None:
+    sc = load_scenario("sensor_loss")
+    system = episode_system(draw_episodes(parse_campaign({}, "(t)"), 1, ("rafsmc",), 1)[0])
+    with pytest.raises(BatchUnsupportedError, match="sensor_stop"):
+        BatchEpisode(system, load_hil_config(), sc)
+
+
+def test_a_dead_thruster_costs_tracking_on_the_batch_runner() -> None:
+    base = {"campaign": {"duration_s": 15.0}}
+    fail = {**base, "thruster_failure": {"probability": 1.0,
+                                          "at_s": {"dist": "fixed", "value": 5.0}}}  # fmt: skip
+    rows = []
+    for tables in (base, fail):
+        spec = parse_campaign(tables, "(test)")
+        ep = draw_episodes(spec, 1, ("rafsmc",), 5, scenario="default")[0]
+        build_episode(ep, spec)
+        rows.append(RUNNERS["batch"](ep, spec))
+    worse = sum(rows[1][f"rms_{d}"] > rows[0][f"rms_{d}"] for d in DOF_NAMES)
+    assert worse >= 3, rows
+
+
+def test_batch_is_the_default_runner() -> None:
+    assert DEFAULT_RUNNER == "batch" and "batch" in RUNNERS and "hil" in RUNNERS
