@@ -149,8 +149,9 @@ class BoardEmulation:
             return Heading(psi_m % (2.0 * math.pi))
         if stream == "accel":
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
-            v, w = nu[:3], nu[3:]
-            a_body = nu_dot[:3] + np.cross(w, v)
+            u, v, w, p, q, r = (float(c) for c in nu)
+            # ν̇ + ω × v, the cross product written out (np.cross costs 20 µs a call)
+            a_body = nu_dot[:3] + np.array((q * w - r * v, r * u - p * w, p * v - q * u))
             f = a_body - R.T @ np.array([0.0, 0.0, self.cfg.gravity_m_s2]) + self._noise(m, 3)
             return Accel(float(f[0]), float(f[1]), float(f[2]))
         if stream == "rates":

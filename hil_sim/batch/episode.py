@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.config import ControllerKind, SystemConfig
-from controller.estimation import NominalModel, StateEstimator
+from controller.estimation import NominalModel, StateEstimator, SurfaceCaptureError
 from controller.estimation.board_input import BoardInput
 from controller.guidance.mission import make_reference
 from controller.guidance.references import Hold, Reference, SetpointFollower
@@ -40,6 +40,7 @@ from controller.kinematics import rzyx, thruster_matrix
 from controller.service.pipeline import ControlPipeline
 from controller.supervision.modes import MODES, ModeReference, VehicleMode
 from firmware_iface.board_protocol import BoardFrame, BoardMessage
+from hil_sim.batch.physics import physics_nb, random_wrench_series
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.campaign.metrics import episode_metrics
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
@@ -136,7 +137,37 @@ class BatchEpisode:
         start[3:5] = 0.0
         return SetpointFollower(self.system.setpoint, start, t)
 
-    def run(self) -> EpisodeResult:
+    def _sea_series(self, t_grid: FloatArray, dt: float
+                    ) -> tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+        """Per physics step: the random wrench P (n, 6), the current (n, 3, NED, m/s), the
+        buoyancy change (n,, N) and the dead thrusters (n, k), as the HIL's step makes them
+        from the generator and the faults at each step's start time."""
+        t = t_grid[:-1]
+        n, nt = t.size, len(self.nodes)
+        P = random_wrench_series(self.dist, n, dt)
+        c = self.sc.current
+        cur = np.tile(np.array(c.velocity_ned_mps, dtype=np.float64), (n, 1))
+        cur[t >= c.step_time_s] += np.array(c.step_delta_ned_mps, dtype=np.float64)
+        if math.isfinite(c.sine_period_s):
+            cur += np.outer(np.sin(2.0 * math.pi * t / c.sine_period_s),
+                            np.array(c.sine_amplitude_ned_mps))  # fmt: skip
+        buoy = np.zeros(n)
+        dead: npt.NDArray[np.bool_] = np.zeros((n, nt), dtype=bool)
+        node_index = {node: i for i, node in enumerate(self.nodes)}
+        for f in self.sc.faults:
+            on = (f.start_s <= t) & (t < f.end_s)
+            if f.kind is FaultKind.THRUSTER_FAIL:
+                dead[on, node_index[f.node]] = True
+            elif f.kind is FaultKind.CURRENT_STEP:
+                cur[on] += np.array(f.current_ned_mps)
+            else:
+                buoy[on] += f.buoyancy_N
+        return P, cur, buoy, dead
+
+    def run(self, compiled: bool = True) -> EpisodeResult:
+        """Step the episode to its end. ``compiled``: the physics in :func:`physics_nb`
+        chunks between the board's samples; False: one Python call per step, as
+        ``HilSimulator.step`` does (the reference the compiled path is checked against)."""
         sc, hil = self.sc, self.hil
         dt_c = 1.0 / self.rate_hz  # control period, s
         n_sub = max(1, round(dt_c / hil.physics_dt_s))
@@ -181,8 +212,45 @@ class BatchEpisode:
         t = 0.0
         last_cycle = math.nan
         finite = True
+        # the surface pressure: captured before arming when the vehicle starts at the surface
+        # (hil_sim.demo.service_config), else the configured one
+        capture = self.system.service.capture_surface_pressure and abs(sc.initial_eta[2]) < 0.05
+        window = self.system.estimator.surface_capture_window_s  # s
+        next_capture = window
+        n_steps = n * n_sub
+        steps = np.full(n_steps + 1, dt_p)
+        steps[0] = 0.0
+        t_grid = np.add.accumulate(steps)  # step k from t_grid[k], Σ dt as the HIL adds them, s
+        if compiled:
+            if sc.random_wrench is not None and self.dist.settings.tether is not None:
+                raise BatchUnsupportedError("a tether (not in any scenario) is not compiled")
+            P, cur, buoy, dead_k = self._sea_series(t_grid, dt_p)
+            x = self.x0.copy()
+            x_next = np.zeros(12)
+            u = np.zeros(15)
+            work = np.zeros((6, 12))
+            prm = plant.params.packed
         for k in range(n):
-            for _ in range(n_sub):
+            if compiled:
+                s0, s1 = k * n_sub, (k + 1) * n_sub
+                while s0 < s1:
+                    due = board._next_due
+                    j = int(np.searchsorted(t_grid, due)) - 1  # the step that reaches it
+                    m = min(max(j, s0), s1 - 1) - s0 + 1
+                    status = physics_nb(s0, m, dt_p, t_grid, release, x, self.x0, speed,
+                                        setpoint, alpha, self.ct_fwd, self.ct_rev, self.f_min,
+                                        self.f_max, thrust, dead_k, self.B, P, cur, buoy, prm,
+                                        u, work, x_next, nu_dot)  # fmt: skip
+                    if status != 0:
+                        finite = False
+                        break
+                    s0 += m
+                    t = float(t_grid[s0])
+                    if t >= due:
+                        board.step(t, x[:6], x[6:], nu_dot)
+                if not finite:
+                    break
+            for _ in range(n_sub if not compiled else 0):
                 if faults:
                     dead[:] = False
                     current_extra[:] = 0.0
@@ -229,8 +297,14 @@ class BatchEpisode:
             dt = min(max(t - last_cycle, 0.0), 5.0 * dt_c) if math.isfinite(last_cycle) else 0.0
             last_cycle = t
             out = est.estimate(t)
+            if capture and t >= next_capture:  # as the service: one try per window
+                next_capture = t + window
+                try:
+                    est.capture_surface_pressure(t)
+                    capture = False
+                except SurfaceCaptureError:
+                    pass
             if mode is VehicleMode.DISARMED and t >= sc.mission.arm_at_s:
-                est.capture_surface_pressure(t)
                 mode = mission_mode
                 armed_at = t
                 release = min(release, t)

@@ -61,3 +61,24 @@ def test_a_dead_thruster_costs_tracking_on_the_batch_runner() -> None:
 
 def test_batch_is_the_default_runner() -> None:
     assert DEFAULT_RUNNER == "batch" and "batch" in RUNNERS and "hil" in RUNNERS
+
+
+def test_compiled_physics_equals_the_step_by_step_loop() -> None:
+    """physics_nb chunks (between the board's samples) against one Python call per step as
+    HilSimulator.step makes them, with a dead thruster, a current and a buoyancy change."""
+    spec = parse_campaign({"campaign": {"duration_s": 34.0},
+                           "current": {"speed_mps": {"dist": "fixed", "value": 0.15}},
+                           "thruster_failure": {"probability": 1.0,
+                                                "at_s": {"dist": "fixed", "value": 20.0}}},
+                          "(test)")  # fmt: skip
+    ep = draw_episodes(spec, 1, ("rafsmc",), 2, scenario="buoyancy_step")[0]
+    sc, hil = build_episode(ep, spec)
+    assert {f.kind.value for f in sc.faults} >= {"thruster_fail", "buoyancy_change"}
+    ref = BatchEpisode(episode_system(ep), hil, sc).run(compiled=False)
+    new = BatchEpisode(episode_system(ep), hil, sc).run(compiled=True)
+    assert ref.t.size == new.t.size == 34 * 200 and ref.finite and new.finite
+    np.testing.assert_array_equal(ref.armed, new.armed)
+    # B·thrust is a loop in the kernel and numpy's dot in the loop: the last bits differ
+    np.testing.assert_allclose(new.error, ref.error, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(new.forces, ref.forces, rtol=0.0, atol=1e-6)
+    assert np.abs(ref.error).max() > 1e-3  # the episode did something
