@@ -3,6 +3,7 @@ that dies, a kill and a resume, an unreachable cluster."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -89,6 +90,26 @@ def test_a_worker_that_dies_has_its_chunk_retried(ray_local: None, tmp_path: Pat
     assert res.errors == 0 and row["status"] == "ok"
 
 
+def _descendants(root: int) -> list[int]:
+    """Every process below ``root`` (from /proc), so that only those are killed: never
+    another campaign's Ray on the same machine."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [root]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
 def test_a_killed_campaign_resumes_without_losing_or_repeating_an_episode(tmp_path: Path) -> None:
     out = tmp_path / "c"
     args = ["campaign", "--runs", "6", "--controllers", "rafsmc,pid", "--perturb", str(SMOKE),
@@ -102,12 +123,15 @@ def test_a_killed_campaign_resumes_without_losing_or_repeating_an_episode(tmp_pa
                 break
             assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
             time.sleep(0.5)
-        os.killpg(proc.pid, signal.SIGKILL)  # the driver and the Ray it started
+        family = _descendants(proc.pid)  # the driver and the Ray it started, by their ids
+        os.killpg(proc.pid, signal.SIGKILL)
+        for pid in family:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
         proc.wait(30)
     finally:
         if proc.poll() is None:
             proc.kill()
-        subprocess.run(["pkill", "-9", "-f", "ray::"], check=False)  # orphaned Ray agents
     before = {x["episode_id"]: x["wall_s"] for x in _table(out / "episodes.parquet")}
     assert 3 <= len(before) < 12
     r = subprocess.run([*CLI, "campaign", "--resume", str(out), "--no-plots"],
