@@ -6,16 +6,20 @@ the campaign's default."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from rov_config import shipped
 
 from controller.dof import DOF_NAMES
 from hil_sim.batch.episode import BatchEpisode, BatchUnsupportedError
-from hil_sim.campaign.cli import DEFAULT_RUNNER
+from hil_sim.campaign.cli import DEFAULT_RUNNER, replay_episode
+from hil_sim.campaign.engine import campaign_meta
 from hil_sim.campaign.episodes import build_episode, draw_episodes
 from hil_sim.campaign.runners import RUNNERS, episode_system
-from hil_sim.campaign.spec import parse_campaign
+from hil_sim.campaign.spec import load_campaign, parse_campaign
+from hil_sim.campaign.store import CampaignStore
 from hil_sim.scenario import load_hil_config, load_scenario
 
 SEEDS = 20
@@ -82,3 +86,20 @@ def test_compiled_physics_equals_the_step_by_step_loop() -> None:
     np.testing.assert_allclose(new.error, ref.error, rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(new.forces, ref.forces, rtol=0.0, atol=1e-6)
     assert np.abs(ref.error).max() > 1e-3  # the episode did something
+
+
+def test_a_batch_campaign_episode_replays_in_the_lockstep_hil(tmp_path: Path) -> None:
+    """``rov-hil demo --replay DIR:EPISODE_ID`` on a campaign the batch runner made: the same
+    draws again, in the full HIL, with figures close to the batch row's."""
+    src = shipped("campaigns", "smoke.toml")
+    spec = load_campaign(src)
+    store = CampaignStore(tmp_path / "c")
+    store.create(campaign_meta(spec, 2, ("rafsmc",), 4, "batch", None))
+    ep = draw_episodes(spec, 2, ("rafsmc",), 4)[1]
+    row = RUNNERS["batch"](ep, spec)
+    got = replay_episode(f"{tmp_path / 'c'}:{ep.episode_id}", tmp_path / "replay", plots=False)
+    assert got["episode_id"] == ep.episode_id and got["seed"] == ep.seed
+    assert got["status"] == row["status"] == "ok"
+    assert (tmp_path / "replay" / "summary.json").exists()
+    for d in ("x", "y", "z", "yaw"):
+        assert abs(got[f"rms_{d}"] - row[f"rms_{d}"]) <= 0.2 * got[f"rms_{d}"], d
