@@ -22,7 +22,7 @@ def _worker(args: tuple[int, int, float]) -> float:
     from hil_sim.campaign.spec import parse_campaign
 
     first, n, duration = args
-    warm = parse_campaign({"campaign": {"duration_s": 6.0}}, "(bench)")
+    warm = parse_campaign({"campaign": {"duration_s": 10.0}}, "(bench)")
     RUNNERS["batch"](draw_episodes(warm, 1, ("rafsmc",), 99, scenario="default")[0], warm)
     spec = parse_campaign({"campaign": {"duration_s": duration}}, "(bench)")
     eps = draw_episodes(spec, first + n, ("rafsmc",), 1, scenario="default")[first:]
