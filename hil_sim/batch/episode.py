@@ -2,10 +2,11 @@
 
 What runs is what the lockstep HIL runs, in the same order, minus the wire:
 
-* the vehicle: the same :class:`~hil_sim.plant.Plant` (RK4 kernel) with the episode's
-  true parameters (``[plant_error]``), the same disturbance generator (random wrench,
-  current, tether) and the same rotor kernel (``_rotors_nb``: first-order lag,
-  T = C_T n|n| clipped), at ``hil.toml``'s physics step (1 ms);
+* the vehicle: the plant's RK4 kernel with the episode's true parameters
+  (``[plant_error]``), the same disturbance generator (random wrench, current; the HIL
+  passes no tether either) and the same rotor kernel (``_rotors_nb``: first-order lag,
+  T = C_T n|n| clipped), at ``hil.toml``'s physics step (1 ms), compiled in one call per
+  stretch between two board samples (:mod:`hil_sim.batch.physics`);
 * the sensors: the same :class:`~hil_sim.board_emulation.BoardEmulation` (rates, noise,
   bias, latency, the board clock), whose frames are handed over as decoded
   ``BoardFrame`` tuples instead of COBS bytes on a pseudo-terminal;
@@ -203,7 +204,8 @@ class BatchEpisode:
         est, bi, pipe = self.estimator, self.board_input, self.pipeline
         eta_d, eta_d_dot, eta_d_ddot = np.zeros(6), np.zeros(6), np.zeros(6)
         pilot = np.zeros(6)
-        no_neutral = np.zeros(6, dtype=bool)
+        no_neutral = np.zeros(6, dtype=bool)  # (the pipeline closes only valid DOF)
+        zero6 = np.zeros(6)
         mode = VehicleMode.DISARMED
         mission_mode = VehicleMode(sc.mission.mode.value)
         reference: Reference | None = None
@@ -222,8 +224,6 @@ class BatchEpisode:
         steps[0] = 0.0
         t_grid = np.add.accumulate(steps)  # step k from t_grid[k], Σ dt as the HIL adds them, s
         if compiled:
-            if sc.random_wrench is not None and self.dist.settings.tether is not None:
-                raise BatchUnsupportedError("a tether (not in any scenario) is not compiled")
             P, cur, buoy, dead_k = self._sea_series(t_grid, dt_p)
             x = self.x0.copy()
             x_next = np.zeros(12)
@@ -318,7 +318,7 @@ class BatchEpisode:
             pipe.compute(t, dt, mode, out.eta, out.eta_dot, out.valid, eta_d, eta_d_dot,
                          eta_d_ddot, pilot, False, no_neutral, False, False)  # fmt: skip
             np.copyto(setpoint, pipe.speeds)
-            est.on_command(t, pipe.wrench if mode is not VehicleMode.DISARMED else np.zeros(6))
+            est.on_command(t, pipe.wrench if mode is not VehicleMode.DISARMED else zero6)
             t_s[k] = t
             np.subtract(x[:6], eta_d, out=err[k])
             closed[k] = pipe.closed

@@ -40,8 +40,10 @@ def _ou_nb(state: FloatArray, mean: FloatArray, a: FloatArray, c: FloatArray,
 
 
 def random_wrench_series(dist: DisturbanceGenerator, n: int, dt: float) -> FloatArray:
-    """The ``P`` (n, 6) (N, N·m) that ``n`` calls ``dist.sample(t, dt)`` would return (no
-    tether), advancing ``dist`` as they would."""
+    """The ``P`` (n, 6) (N, N·m) that ``n`` calls ``dist.sample(t, dt)`` would return,
+    advancing ``dist`` as they would. A tether (which no HIL run sets) is refused."""
+    if dist.settings.tether is not None:
+        raise ValueError("random_wrench_series: a tether is not compiled")
     out = np.zeros((n, 6))
     if dist.settings.random_wrench is None:
         return out
