@@ -122,6 +122,9 @@ class BoardEmulation:
         self.clock_origin_s = 0.0  # simulated time at which the board's clock read 0 (s)
         self.clock_jump_s = 0.0  # the board's clock reads this much ahead (s)
         self.resets = 0
+        #: when set, each frame due goes to ``direct(seq, board_time_us, message)`` instead of
+        #: being encoded into the sink (the batch simulator: no serial encoding)
+        self.direct: Callable[[int, int, BoardMessage], object] | None = None
 
     def _noise(self, model: StreamModel, n: int) -> FloatArray:
         if model.noise_std <= 0.0:
@@ -146,8 +149,9 @@ class BoardEmulation:
             return Heading(psi_m % (2.0 * math.pi))
         if stream == "accel":
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
-            v, w = nu[:3], nu[3:]
-            a_body = nu_dot[:3] + np.cross(w, v)
+            u, v, w, p, q, r = (float(c) for c in nu)
+            # ν̇ + ω × v, the cross product written out (np.cross costs 20 µs a call)
+            a_body = nu_dot[:3] + np.array((q * w - r * v, r * u - p * w, p * v - q * u))
             f = a_body - R.T @ np.array([0.0, 0.0, self.cfg.gravity_m_s2]) + self._noise(m, 3)
             return Accel(float(f[0]), float(f[1]), float(f[2]))
         if stream == "rates":
@@ -209,9 +213,13 @@ class BoardEmulation:
             self._enqueue(t, st, t)
             self.sent["status"] += 1
         out = bytearray()
+        direct = self.direct
         while self._queue and self._queue[0][0] <= t + 1e-12:
             _, _, msg, us = heapq.heappop(self._queue)
-            out += encode(msg, self.seq, us)
+            if direct is None:
+                out += encode(msg, self.seq, us)
+            else:
+                direct(self.seq, us, msg)
             self.seq = (self.seq + 1) & 0xFFFF
         if out:
             self.sink(bytes(out))
