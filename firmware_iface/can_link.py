@@ -32,6 +32,8 @@ from cantools.database.can import Database
 
 from firmware_iface.errors import LinkClosedError, LinkError
 from firmware_iface.thruster_protocol import (
+    CMD_A_ID,
+    CMD_B_ID,
     BusMessage,
     CanFrame,
     DriverStatus,
@@ -149,9 +151,13 @@ class CanLink:
             except (can.CanError, OSError, ValueError, ImportError) as exc:
                 raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._bus: can.BusABC = bus
-        # the last frames sent (CanFrame objects, not copies), for the echo check
-        self._sent: list[CanFrame | None] = [None] * ECHO_MEMORY
+        # the last frames sent (identifier, payload), for the echo check (-1: matched)
+        self._sent_ids: list[int] = [-1] * ECHO_MEMORY
+        self._sent: list[bytes] = [b""] * ECHO_MEMORY
         self._sent_i = 0
+        self._cmd_msgs = tuple(
+            can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False, dlc=8)
+            for i in (CMD_A_ID, CMD_B_ID))
 
     @property
     def fault(self) -> CanFault:
@@ -175,6 +181,9 @@ class CanLink:
         self._check_open()
         msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
                           is_extended_id=False, dlc=len(frame.data))
+        return self._send_msg(msg, frame.arbitration_id, frame.data)
+
+    def _send_msg(self, msg: can.Message, arbitration_id: int, data: bytes) -> SendResult:
         try:
             self._bus.send(msg, timeout=self.send_timeout_s)
         except can.CanTimeoutError as exc:
@@ -182,12 +191,15 @@ class CanLink:
         except (can.CanError, OSError) as exc:
             return self._send_failed(SendResult.ERROR, CanFault.SEND_ERROR, exc)
         self.stats.tx_frames += 1
-        self._sent[self._sent_i] = frame
-        self._sent_i = (self._sent_i + 1) % ECHO_MEMORY
+        i = self._sent_i
+        self._sent_ids[i] = arbitration_id
+        self._sent[i] = data
+        self._sent_i = (i + 1) % ECHO_MEMORY
         if self.consecutive_send_failures:
             _log.info("CAN send recovered after %d failures", self.consecutive_send_failures)
-        self.consecutive_send_failures = 0
-        self._send_fault = CanFault.NONE
+            self.consecutive_send_failures = 0
+        if self._send_fault is not CanFault.NONE:
+            self._send_fault = CanFault.NONE
         return SendResult.OK
 
     def _send_failed(self, result: SendResult, fault: CanFault, exc: BaseException) -> SendResult:
@@ -212,9 +224,17 @@ class CanLink:
         drivers' 250 ms watchdog then stops the motors). Returns the worst result of the
         two sends; the second frame is attempted even if the first failed.
         """
-        a, b = self.encoder.encode(speeds_rps, armed)
-        ra = self.send_frame(a)
-        rb = self.send_frame(b)
+        self._check_open()
+        a, b = self.encoder.encode_payloads(speeds_rps, armed)
+        # two preallocated messages, their data replaced (python-can's backends copy or
+        # pack a message on send; none keeps it)
+        msg_a, msg_b = self._cmd_msgs
+        msg_a.data[:] = a
+        msg_b.data[:] = b
+        ra = self._send_msg(msg_a, CMD_A_ID, a)
+        rb = self._send_msg(msg_b, CMD_B_ID, b)
+        if ra is SendResult.OK and rb is SendResult.OK:
+            return SendResult.OK
         for r in (SendResult.ERROR, SendResult.TIMEOUT):
             if r is ra or r is rb:
                 return r
@@ -223,10 +243,10 @@ class CanLink:
     def _own_echo(self, arbitration_id: int, data: bytes) -> bool:
         """A frame this link sent, handed back by the bus (matched once)."""
         sent = self._sent
+        ids = self._sent_ids
         for i in range(ECHO_MEMORY):
-            f = sent[i]
-            if f is not None and f.arbitration_id == arbitration_id and f.data == data:
-                sent[i] = None
+            if ids[i] == arbitration_id and sent[i] == data:
+                ids[i] = -1
                 return True
         return False
 

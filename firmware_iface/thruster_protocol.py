@@ -46,6 +46,7 @@ __all__ = [
     "BusDecoderStats",
     "BusMessage",
     "CanFrame",
+    "CommandFramePacker",
     "CommandValidator",
     "CommandVerdict",
     "DriverCommandGate",
@@ -53,6 +54,7 @@ __all__ = [
     "DriverState",
     "DriverStatus",
     "DriverStatusEncoder",
+    "IntelLayout",
     "StatusValidator",
     "Thruster",
     "ThrusterBusDecoder",
@@ -362,6 +364,140 @@ def _with_checksum(msg: Message, values: dict[str, Any]) -> bytes:
 # --------------------------------------------------------------------------------------------
 
 
+class IntelLayout:
+    """One frame's signals as (name, start bit, length, signed, scale, offset), read from the
+    DBC once: the payload is one 64-bit little-endian word, each signal its bit field.
+
+    Only little-endian (Intel) integer signals are supported; :func:`load_database` frames
+    are all of that kind (a DBC with another kind is refused with :class:`DatabaseError`).
+    The conversions are cantools' own, so packing and unpacking give cantools' bytes and
+    values (``tests/firmware/test_command_packer.py`` checks both over random frames).
+    """
+
+    __slots__ = ("fields", "frame_id", "index", "length_bytes", "name")
+
+    def __init__(self, msg: Message) -> None:
+        self.frame_id = int(msg.frame_id)
+        self.name = msg.name
+        self.length_bytes = int(msg.length)
+        fields: list[tuple[str, int, int, bool, float, float, bool]] = []
+        for sig in msg.signals:
+            if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer \
+                    or sig.multiplexer_ids:
+                raise DatabaseError(f"{msg.name}.{sig.name}: the precompiled codec packs "
+                                    "little-endian integer signals only")
+            scale, offset = sig.scale, sig.offset
+            # cantools: an integer scale and offset keep integer values (LinearIntegerConversion)
+            integer = isinstance(scale, int) and isinstance(offset, int)
+            fields.append((sig.name, int(sig.start), int(sig.length), bool(sig.is_signed),
+                           scale, offset, integer))
+        self.fields = tuple(fields)
+        self.index = {f[0]: i for i, f in enumerate(fields)}
+
+    def raw(self, name: str, value: float) -> int:
+        """cantools' scaled → raw conversion of one signal (an int, not yet masked)."""
+        _, _, _, _, scale, offset, integer = self.fields[self.index[name]]
+        if integer:
+            q, r = divmod(value - offset, scale)
+            return round(q if r == 0 else (value - offset) / scale)
+        return round((value - offset) / scale)
+
+    def unpack(self, word: int) -> dict[str, float]:
+        """Every signal of the 64-bit payload ``word`` (as cantools decodes with scaling)."""
+        out: dict[str, float] = {}
+        for name, start, length, signed, scale, offset, _ in self.fields:
+            raw = (word >> start) & ((1 << length) - 1)
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = raw * scale + offset
+        return out
+
+
+class CommandFramePacker:
+    """THR_CMD_A and THR_CMD_B packed by a codec precompiled from the DBC at start-up.
+
+    For each frame the speed, ARM and COUNTER fields' bit positions, widths and scales are
+    read from ``config/ariana-i.dbc`` once (:class:`IntelLayout`); :meth:`pack` then builds
+    each payload as one integer (scaled, rounded as cantools rounds, masked, shifted) and
+    appends the CRC-8 (§2.4), whose state after the identifier bytes is precomputed. The
+    constructor checks the packer against cantools on a few commands and refuses a DBC it
+    cannot reproduce (:class:`DatabaseError`), so a changed DBC can never put other bytes
+    on the wire than cantools would.
+    """
+
+    def __init__(self, db: Database) -> None:
+        self._frames: list[tuple[int, int, tuple[tuple[int, int, float], ...],
+                                 tuple[int, ...], int, int]] = []
+        for frame_id in (CMD_A_ID, CMD_B_ID):
+            msg = db.get_message_by_frame_id(frame_id)
+            lay = IntelLayout(msg)
+            speeds = []
+            for name in _SPEED_SIGNALS[frame_id]:
+                _, start, length, _, scale, offset, integer = lay.fields[lay.index[name]]
+                if offset != 0 or integer:
+                    raise DatabaseError(f"{msg.name}.{name}: a speed needs a float scale "
+                                        "and offset 0 for the precompiled packer")
+                speeds.append((start, (1 << length) - 1, float(scale)))
+            arms = []
+            for name in _ARM_SIGNALS[frame_id]:
+                _, start, length, _, scale, offset, _ = lay.fields[lay.index[name]]
+                if (length, scale, offset) != (1, 1, 0):
+                    raise DatabaseError(f"{msg.name}.{name}: an ARM bit must be 1 bit")
+                arms.append(start)
+            _, c_start, c_len, _, c_scale, c_off, _ = lay.fields[lay.index["COUNTER"]]
+            if (c_scale, c_off) != (1, 0) or c_len != 4:
+                raise DatabaseError(f"{msg.name}.COUNTER must be a raw 4-bit field")
+            crc = 0xFF
+            crc = _CRC8_TABLE[crc ^ (frame_id & 0xFF)]
+            crc = _CRC8_TABLE[crc ^ ((frame_id >> 8) & 0xFF)]
+            self._frames.append((frame_id, crc, tuple(speeds), tuple(arms), c_start,
+                                 (1 << c_len) - 1))
+        self._self_test(db)
+
+    def pack(self, speeds: list[float], arms: list[bool], counter: int) -> tuple[bytes, bytes]:
+        """The payloads of THR_CMD_A (nodes 1-4) and THR_CMD_B (5-8): ``speeds`` (rev/s,
+        eight, already range-checked), ``arms`` (eight ARM bits; a disarmed node's speed
+        is sent as 0), ``counter`` (0..15). Other bits are 0 (cantools' padding=False)."""
+        out = []
+        table = _CRC8_TABLE
+        for k, (_fid, crc0, sp, ab, c_start, c_mask) in enumerate(self._frames):
+            word = (counter & c_mask) << c_start
+            base = 4 * k
+            for j in range(4):
+                if arms[base + j]:
+                    start, mask, scale = sp[j]
+                    word |= (round(speeds[base + j] / scale) & mask) << start
+                    word |= 1 << ab[j]
+            data = bytearray(word.to_bytes(8, "little"))
+            crc = crc0
+            for b in data[:7]:
+                crc = table[crc ^ b]
+            data[7] = crc ^ 0xFF
+            out.append(bytes(data))
+        return out[0], out[1]
+
+    def _self_test(self, db: Database) -> None:
+        """The packer against cantools on a fixed set of commands (at start-up, ~1 ms)."""
+        msgs = [db.get_message_by_frame_id(i) for i in (CMD_A_ID, CMD_B_ID)]
+        cases = (
+            ([0.0] * 8, [False] * 8, 0),
+            ([1.0, -1.0, 2.0, -2.0, 0.05, -0.05, 99.95, -100.0], [True] * 8, 15),
+            ([12.34, -56.78, 0.025, -0.075, 33.3, 0.0, -7.5, 50.0],
+             [True, False, True, True, False, True, True, False], 7),
+        )
+        for speeds, arms, counter in cases:
+            got = self.pack(speeds, arms, counter)
+            for k, msg in enumerate(msgs):
+                values: dict[str, Any] = {"COUNTER": counter, "CHECKSUM": 0}
+                for j, name in enumerate(_SPEED_SIGNALS[msg.frame_id]):
+                    on = arms[4 * k + j]
+                    values[name] = speeds[4 * k + j] if on else 0.0
+                    values[_ARM_SIGNALS[msg.frame_id][j]] = 1 if on else 0
+                if got[k] != _with_checksum(msg, values):
+                    raise DatabaseError(f"{msg.name}: the precompiled packer disagrees with "
+                                        "cantools on this DBC")
+
+
 class ThrusterCommandEncoder:
     """Builds the two propeller-speed command frames of one control cycle.
 
@@ -371,6 +507,8 @@ class ThrusterCommandEncoder:
     ``[CanFrame(0x100, ...), CanFrame(0x101, ...)]`` sharing one rolling counter value that
     advances by 1 (mod 16) per call. ``armed`` is one flag for all eight nodes or eight
     flags (the per-node ARM bits); a disarmed node's speed is validated but sent as 0 rev/s.
+    :meth:`encode_payloads` is the same without the frame objects (the loop's path). The
+    bytes come from :class:`CommandFramePacker`, equal to cantools' for this DBC.
     """
 
     def __init__(
@@ -391,13 +529,9 @@ class ThrusterCommandEncoder:
             raise ValueError(f"max_speed_rps {max_speed_rps} rev/s not in (0, {dbc_max}]")
         self.max_speed_rps = float(max_speed_rps)
         self._counter = int(initial_counter) % COUNTER_MODULUS
-        self._values = [
-            {**dict.fromkeys(_SPEED_SIGNALS[m.frame_id], 0.0),
-             **dict.fromkeys(_ARM_SIGNALS[m.frame_id], 0), "COUNTER": 0, "CHECKSUM": 0}
-            for m in self._msgs
-        ]
-        self._names = [_SPEED_SIGNALS[m.frame_id] for m in self._msgs]
-        self._arm_names = [_ARM_SIGNALS[m.frame_id] for m in self._msgs]
+        self.packer = CommandFramePacker(self._db)
+        self._all_on = [True] * NUM_THRUSTERS
+        self._all_off = [False] * NUM_THRUSTERS
 
     @property
     def counter(self) -> int:
@@ -410,34 +544,37 @@ class ThrusterCommandEncoder:
 
     def encode(self, speeds_rps: npt.ArrayLike, armed: bool | npt.ArrayLike) -> list[CanFrame]:
         """Two command frames for one control cycle (see the class docstring)."""
+        a, b = self.encode_payloads(speeds_rps, armed)
+        return [CanFrame(CMD_A_ID, a), CanFrame(CMD_B_ID, b)]
+
+    def encode_payloads(self, speeds_rps: npt.ArrayLike,
+                        armed: bool | npt.ArrayLike) -> tuple[bytes, bytes]:
+        """The payloads of THR_CMD_A and THR_CMD_B (checked as :meth:`encode` checks)."""
         arr = np.asarray(speeds_rps, dtype=np.float64)
         if arr.shape != (NUM_THRUSTERS,):
             raise CommandRangeError(f"speeds_rps must have shape (8,), got {arr.shape}")
         speeds = arr.tolist()
         lim = self.max_speed_rps
-        for i, v in enumerate(speeds):
+        for v in speeds:
             if not -lim <= v <= lim:  # also false for NaN
-                what = "is not finite" if not math.isfinite(v) else f"exceeds ±{lim:g} rev/s"
-                raise CommandRangeError(f"T{i + 1} speed {v!r} rev/s {what}")
-        if isinstance(armed, bool | np.bool_):
-            arms = [bool(armed)] * NUM_THRUSTERS
+                self._refuse(speeds)
+        if armed is True or armed is False or isinstance(armed, np.bool_):
+            arms = self._all_on if armed else self._all_off
         else:
             arms = np.asarray(armed, dtype=bool).tolist()
             if len(arms) != NUM_THRUSTERS:
                 raise CommandRangeError(f"armed must be one flag or 8, got {len(arms)}")
         counter = self._counter
-        frames = []
-        for k, msg in enumerate(self._msgs):
-            values = self._values[k]
-            arm_names = self._arm_names[k]
-            for j, name in enumerate(self._names[k]):
-                on = arms[4 * k + j]
-                values[name] = speeds[4 * k + j] if on else 0.0
-                values[arm_names[j]] = 1 if on else 0
-            values["COUNTER"] = counter
-            frames.append(CanFrame(msg.frame_id, _with_checksum(msg, values)))
+        out = self.packer.pack(speeds, arms, counter)
         self._counter = (counter + 1) % COUNTER_MODULUS
-        return frames
+        return out
+
+    def _refuse(self, speeds: list[float]) -> None:
+        lim = self.max_speed_rps
+        for i, v in enumerate(speeds):
+            if not -lim <= v <= lim:
+                what = "is not finite" if not math.isfinite(v) else f"exceeds ±{lim:g} rev/s"
+                raise CommandRangeError(f"T{i + 1} speed {v!r} rev/s {what}")
 
 
 class TopsideHeartbeatEncoder:
@@ -503,6 +640,24 @@ class DriverStatusEncoder:
 # --------------------------------------------------------------------------------------------
 
 
+#: one field of a precompiled layout: start bit, mask, sign bit (0: unsigned), scale, offset
+_Field = tuple[int, int, int, float, float]
+
+
+def _field_of(lay: IntelLayout, name: str) -> _Field:
+    _, start, length, signed, scale, offset, _ = lay.fields[lay.index[name]]
+    return start, (1 << length) - 1, (1 << (length - 1)) if signed else 0, scale, offset
+
+
+def _field(word: int, f: _Field) -> float:
+    """The scaled value of field ``f`` of the payload ``word`` (cantools' arithmetic)."""
+    start, mask, sign, scale, offset = f
+    raw = (word >> start) & mask
+    if sign and raw & sign:
+        raw -= mask + 1
+    return raw * scale + offset
+
+
 class BusDecoderStats:
     """Counters of a :class:`ThrusterBusDecoder`."""
 
@@ -540,6 +695,20 @@ class ThrusterBusDecoder:
         self._hb_msg = self._db.get_message_by_frame_id(HEARTBEAT_ID)
         self._status_msgs = {status_id(n): (n, self._db.get_message_by_frame_id(status_id(n)))
                              for n in range(1, NUM_THRUSTERS + 1)}
+        # the status frames' fields, precompiled from the DBC (IntelLayout: cantools' values)
+        self._status_fields: dict[int, tuple[_Field, ...]] = {}
+        fault_bits: set[tuple[int, DriverFault]] = set()
+        for fid, (_n, msg) in self._status_msgs.items():
+            lay = IntelLayout(msg)
+            self._status_fields[fid] = tuple(
+                _field_of(lay, name) for name in ("SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE",
+                                                  "DRV_STATE", "COUNTER"))
+            bits = {(lay.fields[lay.index[sig]][1], flag) for sig, flag in _FAULT_SIGNALS}
+            if fault_bits and bits != fault_bits:
+                raise DatabaseError(f"{msg.name}: fault bits differ between status frames")
+            fault_bits = bits
+        self._fault_bits = tuple(sorted(fault_bits, key=lambda b: b[0]))
+        self._fault_any = sum(1 << b for b, _ in self._fault_bits)
 
     def decode(self, arbitration_id: int, data: bytes, *, is_extended_id: bool = False,
                is_remote_frame: bool = False) -> BusMessage | None:
@@ -561,24 +730,27 @@ class ThrusterBusDecoder:
         return None
 
     def _decode_status(self, arbitration_id: int, data: bytes) -> DriverStatus | None:
-        node, msg = self._status_msgs[arbitration_id]
+        node, _msg = self._status_msgs[arbitration_id]
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        v = _decode(msg, data)
+        word = int.from_bytes(data, "little")
+        speed, current, voltage, temp, state, counter = (
+            _field(word, f) for f in self._status_fields[arbitration_id])
         faults = DriverFault.NONE
-        for sig, flag in _FAULT_SIGNALS:
-            if v[sig]:
-                faults |= flag
+        if word & self._fault_any:
+            for bit, flag in self._fault_bits:
+                if word >> bit & 1:
+                    faults |= flag
         status = DriverStatus(
             node=node,
-            speed_rps=float(v["SPEED"]),
-            current_A=float(v["CURRENT"]),
-            voltage_V=float(v["VOLTAGE"]),
-            temperature_C=float(v["TEMPERATURE"]),
+            speed_rps=float(speed),
+            current_A=float(current),
+            voltage_V=float(voltage),
+            temperature_C=float(temp),
             faults=faults,
-            state=DriverState(int(v["DRV_STATE"])),
-            counter=int(v["COUNTER"]),
+            state=DriverState(int(state)),
+            counter=int(counter),
         )
         self.stats.statuses += 1
         return status
