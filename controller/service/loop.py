@@ -274,6 +274,20 @@ class ControlService:
         self.tuning: TuningReport | None = None  # what the loop's thread got (run())
         #: failsafes other parts of the service watch (report_failsafe), with their text
         self._reported: dict[Failsafe, str] = {}
+        # the failsafes on flags: their texts as bound methods made once (no closure a cycle)
+        self._fs_seen = 0.0
+        self._fs_z = 0.0
+        self._max_depth_m = cfg.failsafe.max_depth_m
+        self._max_depth_hyst_m = cfg.failsafe.max_depth_hysteresis_m
+        self._sensor_texts = tuple(partial(self._sensor_text, k) for k in range(3))
+        self._neutral_dof = np.zeros(6, dtype=bool)
+        # ModeManager.update runs only when what it looks at changed (mode, validity,
+        # drivers answering, neutral) or a command or failsafe action ran (_mode_dirty)
+        self._mode_dirty = True
+        self._upd_mode = VehicleMode.DISARMED
+        self._upd_valid: list[bool] = []
+        self._upd_answering = False
+        self._upd_neutral = False
 
     # ------------------------------------------------------------------ commands (any thread)
 
@@ -423,6 +437,9 @@ class ControlService:
         return start
 
     def _run_commands(self, t: float) -> None:
+        if not self._commands:
+            return
+        self._mode_dirty = True  # a command may have changed what the mode logic sees
         while self._commands:
             fn, fut = self._commands.popleft()
             if not fut.set_running_or_notify_cancel():
@@ -463,59 +480,88 @@ class ControlService:
     # ------------------------------------------------------------------ failsafes
 
     def _evaluate_failsafes(self, now: float) -> None:
-        """Every trigger, every cycle; the texts are built only when a failsafe is raised."""
+        """Every trigger, every cycle, as flags: no text and no closure is built unless a
+        failsafe is raised (the texts are bound methods made once, called on a raise)."""
         est = self.estimator.output
         fs = self.failsafes
-        seen = now - self.last_board_frame_t
+        active = fs.active
+        observe = fs.observe
         up = self.board.link_up
-        fs.observe(
-            now,
-            Failsafe.BOARD_LINK,
-            (not up) or seen > BOARD_LINK_TIMEOUT_S,
-            lambda: "serial port down" if not up else f"no valid board frame for {seen:.2f} s",
-        )
+        self._fs_seen = seen = now - self.last_board_frame_t
+        bad = (not up) or seen > BOARD_LINK_TIMEOUT_S
+        if bad or Failsafe.BOARD_LINK in active:
+            observe(now, Failsafe.BOARD_LINK, bad, self._text_board_link)
         st = est.status
         armed = self.modes.armed
-        for f, src, name in _SENSOR_FAILSAFES:
+        texts = self._sensor_texts
+        for k in range(3):
+            f, src, _name = _SENSOR_FAILSAFES[k]
+            s_ = st[src]
             # a stream never seen is no failsafe while disarmed: arming refuses it anyway
-            bad = st[src] in _LOST or (armed and st[src] is SourceStatus.NEVER_SEEN)
-            fs.observe(now, f, bad, partial(_status_text, name, st[src], ""))
-        accel_text = partial(_status_text, "accelerometer", st[3], ": depth rate from pressure")
-        fs.observe(now, Failsafe.ACCEL, st[3] in _LOST, accel_text)
-        pos_text = partial(_status_text, "position", st[5], "")
-        fs.observe(now, Failsafe.POSITION, st[5] in _LOST, pos_text)
+            bad = s_ in _LOST or (armed and s_ is SourceStatus.NEVER_SEEN)
+            if bad or f in active:
+                observe(now, f, bad, texts[k])
+        bad = st[3] in _LOST
+        if bad or Failsafe.ACCEL in active:
+            observe(now, Failsafe.ACCEL, bad, self._text_accel)
+        bad = st[5] in _LOST
+        if bad or Failsafe.POSITION in active:
+            observe(now, Failsafe.POSITION, bad, self._text_position)
         drivers = self.drivers
         code = drivers.problem_code
-        fs.observe(now, Failsafe.DRIVER, code != 0, drivers.problem_text)
+        if code or Failsafe.DRIVER in active:
+            observe(now, Failsafe.DRIVER, code != 0, drivers.problem_text)
         if code != self._driver_code:
             if code and self._driver_code:  # another driver or another problem
                 fs.restate(now, Failsafe.DRIVER, drivers.problem_text())
             self._driver_code = code
-        fs.observe(now, Failsafe.FOREIGN_COMMANDER, drivers.foreign is not Foreign.NONE,
-                   drivers.foreign_text)
-        fails = self._send_failures
-        fs.observe(
-            now,
-            Failsafe.CAN_SEND,
-            fails >= CAN_FAIL_LIMIT,
-            lambda: f"{fails} consecutive sends failed ({self.can.fault.value})",
-        )
-        for rf, detail in self._reported.items():
-            fs.observe(now, rf, True, detail)
-        for rf in _REPORTED:
-            if rf in fs.active and rf not in self._reported:
-                fs.observe(now, rf, False)
-        limit = self.cfg.failsafe.max_depth_m
-        z = float(est.eta[2])
-        too_deep = bool(est.valid[2]) and (
-            z > limit
-            or (
-                fs.is_active(Failsafe.MAX_DEPTH)
-                and z > limit - self.cfg.failsafe.max_depth_hysteresis_m
-            )
-        )
-        fs.observe(now, Failsafe.MAX_DEPTH, too_deep,
-                   lambda: f"depth {z:.2f} m > {limit:.2f} m")  # fmt: skip
+        bad = drivers.foreign is not Foreign.NONE
+        if bad or Failsafe.FOREIGN_COMMANDER in active:
+            observe(now, Failsafe.FOREIGN_COMMANDER, bad, drivers.foreign_text)
+        bad = self._send_failures >= CAN_FAIL_LIMIT
+        if bad or Failsafe.CAN_SEND in active:
+            observe(now, Failsafe.CAN_SEND, bad, self._text_can_send)
+        if self._reported:
+            for rf, detail in self._reported.items():
+                observe(now, rf, True, detail)
+        if active:
+            for rf in _REPORTED:
+                if rf in active and rf not in self._reported:
+                    observe(now, rf, False)
+        limit = self._max_depth_m
+        z = est.eta[2]
+        if z > limit - self._max_depth_hyst_m and est.valid[2]:
+            self._fs_z = z = float(z)
+            bad = z > limit or (Failsafe.MAX_DEPTH in active and
+                                z > limit - self._max_depth_hyst_m)
+        else:
+            bad = False
+        if bad or Failsafe.MAX_DEPTH in active:
+            observe(now, Failsafe.MAX_DEPTH, bad, self._text_max_depth)
+
+    # the failsafes' texts, built only when one is raised (bound once in __init__)
+
+    def _text_board_link(self) -> str:
+        if not self.board.link_up:
+            return "serial port down"
+        return f"no valid board frame for {self._fs_seen:.2f} s"
+
+    def _sensor_text(self, k: int) -> str:
+        _f, src, name = _SENSOR_FAILSAFES[k]
+        return _status_text(name, self.estimator.output.status[src], "")
+
+    def _text_accel(self) -> str:
+        st = self.estimator.output.status[3]
+        return _status_text("accelerometer", st, ": depth rate from pressure")
+
+    def _text_position(self) -> str:
+        return _status_text("position", self.estimator.output.status[5], "")
+
+    def _text_can_send(self) -> str:
+        return f"{self._send_failures} consecutive sends failed ({self.can.fault.value})"
+
+    def _text_max_depth(self) -> str:
+        return f"depth {self._fs_z:.2f} m > {self._max_depth_m:.2f} m"
 
     # ------------------------------------------------------------------ the cycle
 
@@ -538,12 +584,10 @@ class ControlService:
         self._maybe_capture_surface(now)
         self._evaluate_failsafes(now)
         if self.modes.armed:
-            checks = self._checks(now, False)
-            if self._neutral_now(self.modes.mode):  # every thruster at zero: nothing controlled
-                checks = dataclasses.replace(checks, neutral=True)
-            self.modes.update(now, checks)
+            self._update_mode(now, est.valid)
         raised = self.failsafes.take_raised()
         if raised and self.modes.armed:
+            self._mode_dirty = True
             self._failsafe_actions(now, raised)
         mode = self.modes.mode
         if MODES[mode].reference is not ModeReference.NONE:
@@ -552,13 +596,14 @@ class ControlService:
             self.eta_d[:] = est.eta
             self.eta_d_dot[:] = 0.0
             self.eta_d_ddot[:] = 0.0
-        neutral_all = self._neutral_now(mode)
+        neutral_all = False
         ascend = False
         if self.failsafes.active:
+            neutral_all = self._neutral_now(mode)
             for f in self.failsafes.active:
                 if action_in(f, mode, self._actions) is FailsafeAction.ASCEND:
                     ascend = True
-        neutral_dof = ~est.valid
+        neutral_dof = np.logical_not(est.valid, out=self._neutral_dof)
         pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
         status = self.pipeline.compute(
             now,
@@ -593,6 +638,27 @@ class ControlService:
         self.notifier.watchdog(now)
         self._last_done_mono = time.monotonic()
         return status
+
+    def _update_mode(self, now: float, valid: np.ndarray) -> None:
+        """ModeManager.update (drivers not answering → disarm; TRACK's uncontrolled DOF),
+        called only when one of its inputs changed: the mode, the validity, the drivers
+        answering, the neutral flag, or a command or failsafe action ran since."""
+        mode = self.modes.mode
+        answering = self.drivers.any_answering()
+        neutral = bool(self.failsafes.active) and self._neutral_now(mode)
+        v = valid.tolist()
+        if not (self._mode_dirty or mode is not self._upd_mode or v != self._upd_valid
+                or answering != self._upd_answering or neutral != self._upd_neutral):
+            return
+        self._mode_dirty = False
+        self._upd_valid = v
+        self._upd_answering = answering
+        self._upd_neutral = neutral
+        checks = self._checks(now, False)
+        if neutral:  # every thruster at zero: nothing controlled
+            checks = dataclasses.replace(checks, neutral=True)
+        self.modes.update(now, checks)
+        self._upd_mode = self.modes.mode
 
     def _neutral_now(self, mode: VehicleMode) -> bool:
         """An active failsafe holds every thruster at zero in ``mode``."""
@@ -757,6 +823,8 @@ class ControlService:
         self.recorder.record(r)
 
     def _drain_events(self) -> None:
+        if not (self.failsafes.has_pending or self.modes.has_events):
+            return
         for ev in self.failsafes.drain():
             self.event_log.append(ev)
             (log.warning if ev.active else log.info)("%s", ev.text)

@@ -207,6 +207,11 @@ class FailsafeMonitor:
             for fs in self.active
         )
 
+    @property
+    def has_pending(self) -> bool:
+        """Events wait for :meth:`drain` (the loop asks before draining)."""
+        return bool(self._pending)
+
     def drain(self) -> list[FailsafeEvent]:
         """Events since the last drain (for the log and telemetry)."""
         out = list(self._pending)

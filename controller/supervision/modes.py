@@ -353,6 +353,11 @@ class ModeManager:
         """The events kept so far (oldest first)."""
         return tuple(self._events)
 
+    @property
+    def has_events(self) -> bool:
+        """Events wait for :meth:`drain_events`."""
+        return bool(self._events)
+
     def drain_events(self) -> list[ModeEvent]:
         """Return and forget the events kept so far (oldest first)."""
         out = list(self._events)
