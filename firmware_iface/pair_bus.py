@@ -1,0 +1,225 @@
+"""A python-can bus between two endpoints over a Unix socket pair: CAN across processes
+without root, SocketCAN or a network.
+
+    a, b = SocketPairBus.pair()                    # both ends in this process
+    sa, sb = socket_pair()                         # or: one end for a child process …
+    subprocess.Popen([..., "--can", f"socketpair:{sb.fileno()}"], pass_fds=(sb.fileno(),))
+    bus = can.Bus(interface="socketpair", channel=sa.fileno())   # … through python-can
+
+Each frame is one ``SOCK_SEQPACKET`` datagram (a 16-byte header, then the data bytes), so
+frame boundaries hold and a frame is never torn. What one end sends the other receives, in
+order; nothing else sees it (two nodes, as a point-to-point CAN segment: a simulator that
+stands for several nodes dispatches among them itself). The kernel's socket buffer is the
+bus's transmit queue: bounded, so a peer that stops reading makes :meth:`send` wait up to
+its ``timeout`` and then raise :class:`can.CanTimeoutError` (``timeout=0``: at once),
+never block for ever unless asked to with ``timeout=None``. A peer that is gone makes
+``send`` and ``recv`` raise :class:`can.CanOperationError`. One send is one system call,
+as on SocketCAN; no Python-level copy per receiver (python-can's ``virtual`` deep-copies
+every frame for each receiver and does not cross processes).
+
+Timestamps are the sender's ``time.time()`` (s, the same clock in every process of the
+machine), as python-can's ``virtual`` sets them. Classic and FD frames, standard and
+extended identifiers, remote and error frames all cross; ``receive_own_messages`` hands
+an end its own frames too (marked ``is_rx = False``). Registered with python-can as the
+interface ``socketpair`` (entry point), its channel the file descriptor of one end.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import struct
+import time
+from collections import deque
+from typing import Any
+
+import can
+
+__all__ = ["SocketPairBus", "socket_pair"]
+
+# timestamp (s), arbitration id, flags, dlc, data length, 1 pad byte
+_HEADER = struct.Struct("<dIBBBx")
+_MAX_DATA = 64  # CAN FD
+_DATAGRAM = _HEADER.size + _MAX_DATA
+_EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
+#: the socket buffer of each end (bytes): the kernel doubles it and counts its own overhead
+#: per datagram (≈ 0.7 KiB), so one direction holds ≈ 170 classic frames (measured here):
+#: 85 cycles of the service's two command frames, 0.4 s at 200 Hz
+SOCKET_BUFFER_BYTES = 64 * 1024
+
+
+def socket_pair(buffer_bytes: int = SOCKET_BUFFER_BYTES) -> tuple[socket.socket, socket.socket]:
+    """Two connected ``AF_UNIX`` ``SOCK_SEQPACKET`` sockets, close-on-exec (pass one end to
+    a child with ``pass_fds``), each with ``buffer_bytes`` of send and receive buffer."""
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    for s in (a, b):
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, buffer_bytes)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, buffer_bytes)
+    return a, b
+
+
+class SocketPairBus(can.BusABC):
+    """One end of a socket-pair CAN bus (see the module docstring).
+
+    Args:
+        channel: the end: a connected ``SOCK_SEQPACKET`` socket, or its file descriptor
+            (an int, or its decimal text as given on a command line). The bus owns it and
+            closes it on :meth:`shutdown`.
+        receive_own_messages: this end's own frames come back from :meth:`recv` too.
+    """
+
+    def __init__(
+        self,
+        channel: socket.socket | int | str | None = None,
+        *,
+        receive_own_messages: bool = False,
+        can_filters: can.typechecking.CanFilters | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if channel is None:
+            raise can.CanInitializationError("socketpair: give the socket (or its fd) as channel")
+        try:
+            if isinstance(channel, socket.socket):
+                sock = channel
+            else:
+                fd = int(channel)
+                sock = socket.socket(fileno=fd)
+        except (ValueError, OSError) as exc:
+            raise can.CanInitializationError(f"socketpair: bad channel {channel!r}: {exc}") from exc
+        if sock.family != socket.AF_UNIX or sock.type != socket.SOCK_SEQPACKET:
+            raise can.CanInitializationError(
+                f"socketpair: channel {channel!r} is not an AF_UNIX SOCK_SEQPACKET socket")
+        sock.setblocking(False)
+        self._sock = sock
+        self._fd = sock.fileno()
+        self.channel_info = f"socketpair fd {self._fd}"
+        self._own = receive_own_messages
+        self._own_queue: deque[can.Message] = deque(maxlen=4096)
+        self._tx = bytearray(_DATAGRAM)
+        self._closed = False
+        super().__init__(channel=self._fd, can_filters=can_filters, **kwargs)
+
+    @classmethod
+    def pair(cls, **kwargs: Any) -> tuple[SocketPairBus, SocketPairBus]:
+        """Both ends of a new bus, in this process."""
+        a, b = socket_pair()
+        return cls(a, **kwargs), cls(b, **kwargs)
+
+    def fileno(self) -> int:
+        """The socket's descriptor: readable when a frame waits (python-can's Notifier)."""
+        return self._fd
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send one frame; wait at most ``timeout`` s for room in the queue (None: block)."""
+        if self._closed:
+            raise can.CanOperationError("socketpair: the bus is shut down")
+        n = len(msg.data) if not msg.is_remote_frame else 0
+        if n > _MAX_DATA:
+            raise can.CanOperationError(f"socketpair: {n} data bytes (at most {_MAX_DATA})")
+        flags = ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
+                 | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
+                 | (_BRS if msg.bitrate_switch else 0)
+                 | (_ESI if msg.error_state_indicator else 0))  # fmt: skip
+        buf = self._tx
+        ts = time.time()
+        _HEADER.pack_into(buf, 0, ts, msg.arbitration_id, flags, msg.dlc, n)
+        if n:
+            buf[_HEADER.size:_HEADER.size + n] = msg.data[:n]
+        view = memoryview(buf)[:_HEADER.size + n]
+        try:
+            self._send_datagram(view, timeout)
+        finally:
+            view.release()
+        if self._own:
+            own = can.Message(timestamp=ts, arbitration_id=msg.arbitration_id,
+                              is_extended_id=msg.is_extended_id,
+                              is_remote_frame=msg.is_remote_frame,
+                              is_error_frame=msg.is_error_frame, dlc=msg.dlc,
+                              data=bytes(msg.data[:n]), is_fd=msg.is_fd,
+                              bitrate_switch=msg.bitrate_switch,
+                              error_state_indicator=msg.error_state_indicator,
+                              channel=self._fd, is_rx=False)  # fmt: skip
+            self._own_queue.append(own)
+
+    def _send_datagram(self, view: memoryview, timeout: float | None) -> None:
+        sock = self._sock
+        try:
+            sock.send(view)
+            return
+        except BlockingIOError:
+            pass
+        except OSError as exc:
+            raise can.CanOperationError(f"socketpair: send failed: {exc}") from exc
+        # the queue is full: wait for room
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0.0:
+                raise can.CanTimeoutError("socketpair: transmit queue full (the peer is not "
+                                          "reading)")
+            try:
+                _r, w, _x = select.select([], [self._fd], [], left)
+            except (OSError, ValueError) as exc:
+                raise can.CanOperationError(f"socketpair: {exc}") from exc
+            if not w:
+                continue
+            try:
+                sock.send(view)
+                return
+            except BlockingIOError:
+                continue
+            except OSError as exc:
+                raise can.CanOperationError(f"socketpair: send failed: {exc}") from exc
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._closed:
+            raise can.CanOperationError("socketpair: the bus is shut down")
+        if self._own_queue:
+            return self._own_queue.popleft(), False
+        sock = self._sock
+        try:
+            data = sock.recv(_DATAGRAM)
+        except BlockingIOError:
+            if timeout is not None and timeout <= 0.0:
+                return None, False
+            try:
+                r, _w, _x = select.select([self._fd], [], [], timeout)
+            except (OSError, ValueError) as exc:
+                raise can.CanOperationError(f"socketpair: {exc}") from exc
+            if not r:
+                return None, False
+            try:
+                data = sock.recv(_DATAGRAM)
+            except BlockingIOError:
+                return None, False
+            except OSError as exc:
+                raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
+        except OSError as exc:
+            raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
+        if not data:
+            raise can.CanOperationError("socketpair: the other end is closed")
+        if len(data) < _HEADER.size:
+            raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
+        ts, arb, flags, dlc, n = _HEADER.unpack_from(data)
+        msg = can.Message(timestamp=ts, arbitration_id=arb, is_extended_id=bool(flags & _EXT),
+                          is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
+                          dlc=dlc, data=data[_HEADER.size:_HEADER.size + n] if n else None,
+                          is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
+                          error_state_indicator=bool(flags & _ESI), channel=self._fd,
+                          is_rx=True, check=False)  # fmt: skip
+        return msg, False
+
+    def shutdown(self) -> None:
+        """Close this end (the peer then gets CanOperationError). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._sock.close()
+        finally:
+            super().shutdown()
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        return []  # a socket pair is made, not found
+
