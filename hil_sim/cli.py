@@ -13,7 +13,7 @@ import logging
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from controller import version
 from controller.config import ConfigError
@@ -166,9 +166,23 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
     mission.write_text(dump_mission(sc.mission))
     py = sys.executable
     t0 = time.monotonic()
+    sim_can = ctl_can = args.can
+    sim_fds: tuple[int, ...] = ()
+    ctl_fds: tuple[int, ...] = ()
+    ends: list[Any] = []
+    if args.can in ("socketpair", "socketpair:"):
+        # a socket pair made here, one end for each process (no root, no SocketCAN)
+        from firmware_iface.pair_bus import socket_pair
+
+        ends = list(socket_pair())
+        sim_fds, ctl_fds = (ends[0].fileno(),), (ends[1].fileno(),)
+        sim_can, ctl_can = f"socketpair:{sim_fds[0]}", f"socketpair:{ctl_fds[0]}"
     sim = subprocess.Popen([py, "-m", "hil_sim.cli", "serve", "--scenario", args.scenario,
-                            "--can", args.can, "--pty-link", str(link), "--truth",
-                            str(out / "truth.csv"), "--duration", str(dur + 5.0)])  # fmt: skip
+                            "--can", sim_can, "--pty-link", str(link), "--truth",
+                            str(out / "truth.csv"), "--duration", str(dur + 5.0)],
+                           pass_fds=sim_fds)  # fmt: skip
+    if ends:
+        ends[0].close()  # the simulator holds its end now
     try:
         while not link.is_symlink():
             if sim.poll() is not None or time.monotonic() - t0 > 30.0:
@@ -183,10 +197,12 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
         if not args.no_tlog:
             extra += ["--tlog", str(out / "vehicle.tlog")]
         ctl = subprocess.run([py, "-m", "controller.cli", "run", "--serial", str(link), "--can",
-                              args.can, "--record", str(out / "service"), "--can-log", "log",
+                              ctl_can, "--record", str(out / "service"), "--can-log", "log",
                               "--mission", str(mission), "--duration", str(dur), *extra],
-                             check=False)  # fmt: skip
+                             check=False, pass_fds=ctl_fds)  # fmt: skip
     finally:
+        for end in ends:
+            end.close()
         if sim.poll() is None:
             sim.terminate()
         sim.wait(timeout=20)
@@ -277,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", metavar="DIR", help="output folder, new or empty (default: "
                    "runs/<UTC time>/)")  # fmt: skip
     d.add_argument("--can", metavar="IFACE:CH", help="python-can bus; anything but virtual runs "
-                   "simulator and service as two processes")  # fmt: skip
+                   "simulator and service as two processes (socketpair: over a socket pair "
+                   "made by the demo, no root needed)")  # fmt: skip
     d.add_argument("--controller", metavar="KIND", choices=("rafsmc", "afsmc2", "smc", "pid"),
                    help="fly this law with its gains from the vehicle file (default: its "
                    "[controller] kind)")  # fmt: skip

@@ -106,6 +106,9 @@ def serve(
                 n_rows += 1
             k += 1
             sched.done(deadline, woke)
+    except can.CanOperationError as exc:
+        # a point-to-point bus (socketpair) whose other end closed: the service is gone
+        log.info("simulator: the bus failed (%s); stopping", exc)
     finally:
         bus.shutdown()
         os.close(master)

@@ -41,6 +41,23 @@ def test_two_processes_on_udp_multicast_find_each_other_and_track(tmp_path: Path
     assert truth["z"].max() > 0.5  # it really dived: the commands reached the drivers
 
 
+def test_two_processes_on_a_socket_pair_track_and_end_cleanly(tmp_path: Path) -> None:
+    """--can socketpair: the demo makes the pair, each process gets one end (no root); the
+    simulator stops cleanly when the service's end closes and still writes its truth."""
+    r = subprocess.run([sys.executable, "-m", "hil_sim.cli", "demo", "--can", "socketpair",
+                        "--duration", "15", "--no-mavlink", "--out", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=180)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["armed"] and s["command_all_finite"]
+    assert s["clock"] == "realtime (two processes)"
+    for dof, bound in (("z", 0.10), ("roll", 0.03), ("pitch", 0.03)):
+        assert s["dof"][dof]["rms_error"] < bound, (dof, s["dof"][dof])
+    truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
+    assert truth["z"].max() > 0.5  # the commands crossed the socket pair to the drivers
+
+
 def test_sigkill_of_the_service_stops_the_thrusters_within_the_watchdog(tmp_path: Path) -> None:
     r = in_netns(f"{sys.executable} tests/hil/netns_kill.py {tmp_path}", timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
