@@ -373,20 +373,41 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     }
 
 
+def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
+    """The 200 Hz real-time run again, beside ``burners`` CPU-bound processes at the user's
+    priority (started here, ended by their PIDs afterwards): keys with ``_loaded``."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
+    try:
+        time.sleep(0.5)  # let them take their share before the run starts
+        res = realtime_loop((LOADED_RATE,), seconds)
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(10.0)
+    out: dict[str, Any] = {f"{k}_loaded": v for k, v in res.items() if k.startswith("loop_")}
+    out["loaded_burners"] = float(burners)
+    return out
+
+
 RATES = (200, 500, 1000)
+#: the rate of the loaded run (two CPU burners beside it)
+LOADED_RATE = 200
 
 #: (key, what, unit, target text) of the table, in order
 KEYS: list[tuple[str, str, str, str]] = [
     ("plant_step_us_median", "one RK4 step of the 6-DOF plant", "µs", "≤ 15"),
     ("controller_step_us_median", "RAFSMC 6 DOF + Jᵀ + allocation + force→speed", "µs",
      "≤ 100"),
-    ("cycle_us_median", "ControlService.cycle(), harness, TRACK", "µs", "≤ 150"),
+    ("cycle_us_median", "ControlService.cycle(), harness, TRACK", "µs", "≤ 60"),
     ("cycle_us_p99", "ControlService.cycle(), harness, TRACK", "µs", "≤ 400"),
-    ("serial_decode_MBps", "sans-I/O serial decoder throughput", "MB/s", "≥ 10"),
+    ("serial_decode_MBps", "sans-I/O serial decoder throughput", "MB/s", "≥ 20"),
     ("frame_to_can_us_median", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
      "report"),
     ("frame_to_can_us_p99", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
-     "≤ 1000"),
+     "≤ 300"),
     *[item for r in RATES for item in (
         (f"loop_lateness_us_p50_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
          "report"),
@@ -400,6 +421,15 @@ KEYS: list[tuple[str, str, str, str]] = [
         (f"loop_cycle_us_p99_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
          "report"),
     )],
+    *[(f"{k}_loaded", f"{what}, 2 CPU burners beside it", unit, target)
+      for k, what, unit, target in (
+          (f"loop_lateness_us_p50_{LOADED_RATE}hz", "wake-up lateness", "µs", "report"),
+          (f"loop_lateness_us_p99_{LOADED_RATE}hz", "wake-up lateness", "µs", "≤ 500"),
+          (f"loop_lateness_us_max_{LOADED_RATE}hz", "wake-up lateness", "µs", "report"),
+          (f"loop_missed_cycles_{LOADED_RATE}hz", "deadlines skipped", "", "0"),
+          (f"loop_cycle_us_p50_{LOADED_RATE}hz", "cycle time", "µs", "report"),
+          (f"loop_cycle_us_p99_{LOADED_RATE}hz", "cycle time", "µs", "report"),
+      )],
     ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
      "≥ 20"),
     ("mavproxy_connect_to_params_s_median", "MAVProxy: connect → all parameters (median)",
@@ -420,7 +450,7 @@ def _counts(quick: bool) -> Counts:
                 "rt_s": 1.0, "lockstep_s": 4.0, "gcs_s": 2.0, "mavproxy_runs": 1}  # fmt: skip
     return {"plant": 50000, "controller": 50000, "controller_warmup": 5000, "cycle": 6000,
             "cycle_warmup": 400, "frame": 3000, "frame_warmup": 200, "serial_s": 2.0,
-            "rt_s": 10.0, "lockstep_s": 30.0, "gcs_s": 10.0, "mavproxy_runs": 5}  # fmt: skip
+            "rt_s": 60.0, "lockstep_s": 30.0, "gcs_s": 10.0, "mavproxy_runs": 5}  # fmt: skip
 
 
 def _rt_text(c: Counts) -> str:
@@ -446,7 +476,11 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
      lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
      ("frame_to_can_us_median", "frame_to_can_us_p99")),
     ("realtime", lambda c: realtime_loop(RATES, c["rt_s"]), _rt_text,
-     (*(k for k, *_ in KEYS if k.startswith("loop_")), "peak_rss_MiB")),
+     (*(k for k, *_ in KEYS if k.startswith("loop_") and not k.endswith("_loaded")),
+      "peak_rss_MiB")),
+    ("realtime_loaded", lambda c: realtime_loaded(c["rt_s"]),
+     lambda c: f"{c['rt_s']:g} s armed at {LOADED_RATE} Hz beside 2 CPU burners",
+     tuple(k for k, *_ in KEYS if k.endswith("_loaded"))),
     ("lockstep", lambda c: lockstep_factor(c["lockstep_s"]),
      lambda c: f"{c['lockstep_s']:g} s simulated, one run", ("lockstep_realtime_factor",)),
     ("gcs", lambda c: _gcs(c["gcs_s"]),
