@@ -260,7 +260,7 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
 
     sc = load_scenario("default")
     base = service_config(load_system_config(), sc)
-    total = len(rates) * (seconds + 4.0) + 10.0
+    total = len(rates) * (seconds + 14.0) + 10.0  # each run: up to seconds + 12 s (_rt_one)
     tmp = Path(tempfile.mkdtemp(prefix="rov-bench-rt-"))
     link = tmp / "board"
     proc: subprocess.Popen[str] | None = None
