@@ -149,6 +149,12 @@ def _demo_config(args: argparse.Namespace, sc: ScenarioConfig) -> SystemConfig:
     return load_system_config(path, ov)
 
 
+#: the simulator's SCHED_FIFO priority in the two-process demo (if permitted): it stands for
+#: hardware with its own CPUs, so other work on the machine must not starve it; below the
+#: service's default 20 ([service] fifo_priority), so it never preempts the control loop
+SIM_FIFO_PRIORITY = 10
+
+
 def _demo_processes(args: argparse.Namespace, out: Path) -> int:
     """Simulator and service as separate processes on a real CAN bus."""
     import json
@@ -179,7 +185,8 @@ def _demo_processes(args: argparse.Namespace, out: Path) -> int:
         sim_can, ctl_can = f"socketpair:{sim_fds[0]}", f"socketpair:{ctl_fds[0]}"
     sim = subprocess.Popen([py, "-m", "hil_sim.cli", "serve", "--scenario", args.scenario,
                             "--can", sim_can, "--pty-link", str(link), "--truth",
-                            str(out / "truth.csv"), "--duration", str(dur + 5.0)],
+                            str(out / "truth.csv"), "--duration", str(dur + 5.0),
+                            "--fifo-priority", str(SIM_FIFO_PRIORITY)],
                            pass_fds=sim_fds)  # fmt: skip
     if ends:
         ends[0].close()  # the simulator holds its end now
@@ -228,7 +235,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return serve(args.scenario, iface, channel,
                  pty_link=Path(args.pty_link) if args.pty_link else None,
                  duration_s=args.duration,
-                 truth_path=Path(args.truth) if args.truth else None)  # fmt: skip
+                 truth_path=Path(args.truth) if args.truth else None,
+                 fifo_priority=args.fifo_priority)  # fmt: skip
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -339,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--pty-link", metavar="PATH", help="publish the board's pty as this symlink")
     v.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
     v.add_argument("--truth", metavar="FILE", help="write the true state to this CSV at the end")
+    v.add_argument("--fifo-priority", type=int, default=0, metavar="N",
+                   help="SCHED_FIFO priority of the simulator if permitted (default 0: none)")
     v.set_defaults(func=_cmd_serve)
 
     c = sub.add_parser("campaign", help="many perturbed episodes on Ray: robustness envelopes",

@@ -24,7 +24,7 @@ import can
 import numpy as np
 
 from controller.config import load_system_config
-from controller.service.realtime import FixedRateScheduler, MonotonicClock
+from controller.service.realtime import FixedRateScheduler, MonotonicClock, tune_thread
 from firmware_iface.errors import LinkError
 from hil_sim.scenario import load_hil_config, load_scenario
 from hil_sim.simulator import HilSimulator
@@ -43,7 +43,11 @@ def serve(
     bitrate: int | None = None,
     ready: threading.Event | None = None,
     stop: threading.Event | None = None,
+    fifo_priority: int = 0,
 ) -> int:
+    """The simulator in real time until ``duration_s`` or ``stop``. ``fifo_priority`` > 0:
+    its thread asks for SCHED_FIFO at that priority (it stands for hardware that has its
+    own CPUs; below the service's, so it never preempts the loop); refused: one warning."""
     sc = load_scenario(scenario_name)
     system = load_system_config()
     hil = load_hil_config()
@@ -79,6 +83,10 @@ def serve(
     print(f"rov-hil serve: scenario {sc.name}; board on {path}"
           + (f" (link {pty_link})" if pty_link else "") + f"; drivers on {interface}:{channel}",
           flush=True)  # fmt: skip
+    if fifo_priority > 0:
+        rep = tune_thread(fifo_priority)
+        if rep.refused:
+            log.warning("simulator: %s; it runs on without", rep.detail)
     duration = duration_s if duration_s is not None else sc.duration_s
     dt = hil.physics_dt_s * 2
     clock = MonotonicClock()
