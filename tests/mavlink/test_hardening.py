@@ -199,9 +199,8 @@ def test_the_bridge_in_its_own_process(tmp_path: Path) -> None:
     import os
 
     def segments() -> set[str]:  # SharedMemory's (semaphores go with their objects)
-        return {n for n in os.listdir("/dev/shm") if n.startswith("psm_")}
+        return set(os.listdir("/dev/shm"))
 
-    before = segments()
     h = Harness()
     h.settle(0.5)
     gcs = GcsClient()
@@ -209,6 +208,9 @@ def test_the_bridge_in_its_own_process(tmp_path: Path) -> None:
     assert cfg.separate_process
     b = MavlinkBridge(h.service, cfg)
     b.start()
+    # this bridge's own segments (another test session on the machine may make its own)
+    mine = {b._shared.shm.name.lstrip("/"), b._status.shm.name.lstrip("/")}
+    assert mine <= segments()
     try:
         pacer = Pacer(h)
         pacer.until(lambda: b.gcs_connected and gcs.messages("ATTITUDE"), 30.0, "connected")
@@ -225,7 +227,7 @@ def test_the_bridge_in_its_own_process(tmp_path: Path) -> None:
         gcs.close()
         h.close()
     assert not b.alive and not b.hooked
-    assert segments() <= before  # shared memory released
+    assert not mine & segments()  # shared memory released
 
 
 def test_a_bridge_process_that_dies_is_the_gcs_link_failsafe() -> None:

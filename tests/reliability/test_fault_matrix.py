@@ -615,6 +615,12 @@ def _record_sample_times(h: Harness, monkeypatch: pytest.MonkeyPatch) -> list[tu
     return got
 
 
+#: A sample is mis-timed beyond this (s): the board's 1 µs stamp, plus the mapper's allowed
+#: drift (200 ppm) over the 50 ms a loaded machine may hold the frames with the smallest
+#: latency back (3 µs seen). A frame mapped on a wrong mapping is off by milliseconds or more.
+MISTIMED_S = 1e-6 + 200e-6 * 0.05
+
+
 def _all_valid(h: Harness) -> bool:
     return h.service.status().valid == (True,) * 6
 
@@ -641,7 +647,7 @@ def test_board_reset(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
     took = until(h, lambda: not h.service.failsafes.any_active and pushing(h), 1.5)
     assert took <= 1.0, took  # control resumed (clear_after_s 0.5 s)
     figure("board reset: control resumed, failsafes cleared", took, "later")
-    assert got and max(abs(t - true) for t, true in got) <= 2e-6  # none mis-timed
+    assert got and max(abs(t - true) for t, true in got) <= MISTIMED_S  # none mis-timed
 
 
 def test_board_clock_jumps(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -668,7 +674,7 @@ def test_board_clock_jumps(h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
     assert not h.service.failsafes.counts[Failsafe.DEPTH]
     assert not h.service.failsafes.counts[Failsafe.ATTITUDE]
     assert _all_valid(h) and pushing(h)
-    assert got and max(abs(t - true) for t, true in got) <= 2e-6
+    assert got and max(abs(t - true) for t, true in got) <= MISTIMED_S
 
 
 # ------------------------------------------------------------------ surface pressure
