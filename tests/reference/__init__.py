@@ -2,9 +2,10 @@
 
 These modules are the implementations of ``controller`` at the commit before the
 compiled path (``git show dffc07d:controller/...``): the laws with numpy arithmetic, the
-allocator whose force→speed allocated, the pipeline as a sequence of Python calls, the
-estimator's Python bookkeeping. They are not used by the product: the equality tests
-(``tests/controller/test_compiled_equal.py``, ``tests/service/test_estimator_equal.py``)
-run the same inputs through both and require the same outputs. Only the imports were
-changed (to each other); the arithmetic is verbatim.
+allocator whose force→speed allocated, the pipeline as a sequence of Python calls. They
+are not used by the product: the equality tests (``tests/controller/test_compiled_equal.py``,
+``tests/service/test_pipeline_equal.py``) run the same inputs through both and require the
+same outputs. Only the imports were changed (to each other; the fuzzy partition, which the
+compiled path did not rewrite, is the product's own); the arithmetic is verbatim. The
+estimator is not compiled yet: it has no reference copy.
 """

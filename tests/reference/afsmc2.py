@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from controller.config import Afsmc2Config, ControllerKind, VehicleConfig
+from controller.control.fuzzy import FuzzyPartition
 from controller.kinematics import STATUS_OK, nominal_accel_nb
 from tests.reference.base import FloatArray, N, SlidingModeLaw, vec
-from tests.reference.fuzzy import FuzzyPartition
 
 
 class Afsmc2(SlidingModeLaw):

@@ -8,9 +8,9 @@ import numpy as np
 from numba import njit
 
 from controller.config import ControllerKind, RafsmcConfig, VehicleConfig
+from controller.control.fuzzy import FuzzyPartition, locate_scalar
 from controller.kinematics import STATUS_OK, nominal_accel_nb
 from tests.reference.base import FloatArray, N, SlidingModeLaw, clip_nb, vec
-from tests.reference.fuzzy import FuzzyPartition, locate_scalar
 
 
 @njit(cache=True)
