@@ -60,6 +60,7 @@ from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import DriverState
+from hil_sim.plant import Plant
 from hil_sim.scenario import (
     HilConfig,
     ScenarioConfig,
@@ -431,6 +432,9 @@ class HilRun:
             svc.run(stop, duration_s=self.duration, on_start=self._say_tuning)
 
         svc.warm_up()  # the kernels compiled before the heap is frozen and locked
+        # and the plant's, on a throwaway copy (the simulator thread would compile them
+        # holding the GIL, under the running loop)
+        Plant(self.sim.base_params, self.sim.plant.state).step(0.0, 1e-3, np.zeros(6))
         self._process_tuning = tune_process(self.system.service.lock_memory)
         if self._process_tuning.refused:
             log.warning("real-time: %s; the demo runs on without", self._process_tuning.detail)

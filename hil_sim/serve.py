@@ -26,6 +26,7 @@ import numpy as np
 from controller.config import load_system_config
 from controller.service.realtime import FixedRateScheduler, MonotonicClock, tune_thread
 from firmware_iface.errors import LinkError
+from hil_sim.plant import Plant
 from hil_sim.scenario import load_hil_config, load_scenario
 from hil_sim.simulator import HilSimulator
 
@@ -71,6 +72,9 @@ def serve(
             os.write(master, data)
 
     sim = HilSimulator(system, hil, sc, write, bus)
+    # the plant's kernels compiled (or loaded from numba's cache) before the clock starts:
+    # a cold compile in the first steps would starve the board's streams for seconds
+    Plant(sim.base_params, sim.plant.state).step(0.0, 1e-3, np.zeros(6))
     stop = stop or threading.Event()
 
     def on_signal(signum: int, _f: FrameType | None) -> None:

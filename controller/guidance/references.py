@@ -192,6 +192,12 @@ def _quintic_eval_nb(
         a[i] = 2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5))
 
 
+def warm_reference_kernels() -> None:
+    """Compile (or load from numba's cache) this module's kernels, off the control loop."""
+    z = np.zeros(6)
+    _quintic_eval_nb(np.zeros((6, 6)), 0.0, z, z.copy(), z.copy())
+
+
 def _eval_segment(
     C: FloatArray, T: float, tau: float, p: FloatArray, v: FloatArray, a: FloatArray
 ) -> None:

@@ -48,6 +48,7 @@ from controller.guidance.references import (
     Reference,
     SetpointFollower,
     SetpointOutOfBoundsError,
+    warm_reference_kernels,
 )
 from controller.service.pipeline import ControlPipeline, CycleStatus
 from controller.service.realtime import (
@@ -908,6 +909,21 @@ class ControlService:
         self.pipeline.alloc.speeds[:] = 0.0
         self.pipeline.alloc.forces[:] = 0.0
         self.estimator.estimate(self.clock.now())
+        # every estimator kernel (each sensor's update, the prediction, the command model)
+        # on a throwaway estimator, and the reference's: a numba compile in the loop holds
+        # the GIL for 0.1-0.5 s (a cold cache on a fresh install: stalls and stale sensors)
+        est = StateEstimator(self.cfg.estimator, NominalModel.from_vehicle(self.cfg.vehicle))
+        for k in range(3):
+            t = 0.01 * k
+            est.on_pressure(t, 101325.0, 10.0)
+            est.on_attitude(t, 0.0, 0.0)
+            est.on_heading(t, 0.0)
+            est.on_angular_rate(t, 0.0, 0.0, 0.0)
+            est.on_accel(t, 0.0, 0.0, 9.81)
+            est.on_position(t, 0.0, 0.0)
+            est.on_command(t, z)
+            est.estimate(t + 0.005)
+        warm_reference_kernels()
         log.info("warm-up: %.0f ms", (time.perf_counter() - t0) * 1e3)
 
     def run(
