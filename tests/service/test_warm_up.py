@@ -1,0 +1,44 @@
+"""ControlService.warm_up compiles every numba kernel of the cycle before the loop runs.
+
+A kernel compiled (or loaded from numba's cache) inside the loop holds the GIL for 0.1-1 s
+on a cold cache: loop stalls and stale sensors on the first run after an install. Run on
+its own (``pytest tests/service/test_warm_up.py``) this sees a fresh process; in the full
+suite other tests may have compiled the kernels already, which it cannot undo.
+"""
+
+from __future__ import annotations
+
+from numba.core import dispatcher
+
+from hil_sim.harness import Harness
+
+
+def test_no_controller_kernel_is_compiled_in_the_cycles_after_warm_up() -> None:
+    h = Harness()
+    try:
+        h.truth.depth_m = 2.0
+        h.service.warm_up()
+        seen: list[str] = []
+        orig = dispatcher.Dispatcher.compile
+
+        def compile(self: dispatcher.Dispatcher, sig: object) -> object:
+            f = self.py_func
+            seen.append(f"{f.__module__}.{f.__qualname__}")
+            return orig(self, sig)
+
+        dispatcher.Dispatcher.compile = compile  # type: ignore[method-assign]
+        try:
+            h.settle(1.0)
+            h.arm("track")
+            h.settle(2.0)
+            h.service.request_disarm()
+            h.settle(0.5)
+            h.arm("depth_hold")
+            h.settle(1.0)
+        finally:
+            dispatcher.Dispatcher.compile = orig  # type: ignore[method-assign]
+        ours = [n for n in seen if n.startswith("controller.")]
+        assert not ours, f"compiled inside the cycle, after warm_up: {ours}"
+        assert h.service.modes.armed
+    finally:
+        h.close()
