@@ -10,7 +10,9 @@ bad configuration or command line, 1 when a port or bus cannot be opened.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import json
 import logging
 import signal
 import sys
@@ -189,6 +191,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             bridge.close()
         f = service.stats.snapshot()
         log.info("loop figures: %s", f.as_dict())
+        if recorder is not None:  # beside the record: what a run's summary reads
+            with contextlib.suppress(OSError):
+                (recorder.path.parent / "loop.json").write_text(
+                    json.dumps(f.as_dict(), indent=1) + "\n")
         link.shutdown()
         board.close()
         if recorder is not None:

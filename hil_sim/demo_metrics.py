@@ -3,6 +3,7 @@ service followed), peak thruster force and speed, loop lateness, failsafe events
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -10,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controller.dof import DOF_NAMES
-from controller.supervision.failsafes import FailsafeEvent
+from controller.supervision.failsafes import Failsafe, FailsafeEvent
 from hil_sim.scenario import ScenarioConfig, plant_error_of
 
 if TYPE_CHECKING:
@@ -404,6 +405,37 @@ def summarise_files(run_csv: Path, truth_csv: Path, scenario: ScenarioConfig,
         "command_all_finite": bool(np.isfinite(np.column_stack(
             [rec[f"speed_T{i + 1}"] for i in range(8)])).all()),
         "loop_lateness_us_p99": float(np.percentile(lat, 99)) if lat.size else math.nan,
-        "failsafe_events": [],
+        **_loop_figures(run_csv.parent / "loop.json"),
+        "failsafe_events": record_failsafe_events(t, np.atleast_1d(rec["failsafes"])),
         "armed": bool(armed.any()),
     }
+
+
+def _loop_figures(path: Path) -> dict[str, Any]:
+    """rov-controller's loop figures (``loop.json`` beside its record), as the in-process
+    summary names them; absent (the service died first): said so, not zero."""
+    try:
+        f = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {"loop_missed_cycles": None, "loop_figures": f"not written ({path.name})"}
+    return {"loop_missed_cycles": int(f["missed_deadlines"]),
+            "loop_cycle_us_p99": float(f["cycle_us_p99"]), "loop_figures": f}  # fmt: skip
+
+
+def record_failsafe_events(t: np.ndarray, bits: np.ndarray) -> list[dict[str, Any]]:
+    """Raised / cleared failsafes from a run record's ``failsafes`` bit field (bit i: the
+    i-th :class:`Failsafe`), at the record's times (s from its first row)."""
+    b = np.nan_to_num(bits).astype(np.int64)
+    events: list[dict[str, Any]] = []
+    if b.size == 0:
+        return events
+    prev = np.concatenate(([0], b[:-1]))
+    for k in np.flatnonzero(b != prev):
+        for i, fs in enumerate(Failsafe):
+            was, now = bool(prev[k] >> i & 1), bool(b[k] >> i & 1)
+            if was != now:
+                events.append({"t": round(float(t[k] - t[0]), 3), "failsafe": fs.value,
+                               "active": now,
+                               "text": f"FAILSAFE {fs.value}" if now else
+                               f"failsafe {fs.value} cleared"})  # fmt: skip
+    return events

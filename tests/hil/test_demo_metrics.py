@@ -53,3 +53,20 @@ def test_a_stretch_just_over_the_minimum_is_kept() -> None:
     t = run.svc_trace.times
     hold = hold_mask(run)
     assert hold[t >= HOLD_AFTER_STILL_S].all()
+
+
+def test_failsafe_events_from_a_record_bit_field() -> None:
+    from hil_sim.demo_metrics import record_failsafe_events
+
+    t = np.array([10.0, 10.005, 10.010, 10.015, 10.020])
+    # depth (bit 1) raised at the 2nd row; loop_stall (bit 11) with it at the 3rd; depth
+    # cleared at the 4th, loop_stall at the 5th
+    bits = np.array([0, 2, 2 | 1 << 11, 1 << 11, 0], dtype=float)
+    ev = record_failsafe_events(t, bits)
+    assert [(e["t"], e["failsafe"], e["active"]) for e in ev] == [
+        (0.005, "depth", True),
+        (0.01, "loop_stall", True),
+        (0.015, "depth", False),
+        (0.02, "loop_stall", False),
+    ]
+    assert record_failsafe_events(t, np.zeros(5)) == []

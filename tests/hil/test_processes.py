@@ -52,6 +52,11 @@ def test_two_processes_on_a_socket_pair_track_and_end_cleanly(tmp_path: Path) ->
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["armed"] and s["command_all_finite"]
     assert s["clock"] == "realtime (two processes)"
+    # the service's own loop figures and failsafes reach the summary (loop.json, the record)
+    assert s["loop_figures"]["cycles"] > 15 * 200 * 0.9, s["loop_figures"]
+    assert s["loop_missed_cycles"] == s["loop_figures"]["missed_deadlines"]
+    assert isinstance(s["failsafe_events"], list)
+    assert all(e["failsafe"] and isinstance(e["active"], bool) for e in s["failsafe_events"])
     for dof, bound in (("z", 0.10), ("roll", 0.03), ("pitch", 0.03)):
         assert s["dof"][dof]["rms_error"] < bound, (dof, s["dof"][dof])
     truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
