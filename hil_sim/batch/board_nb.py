@@ -55,6 +55,7 @@ __all__ = [
     "F_NEXT_DUE",
     "I_ERR",
     "I_NORM",
+    "I_SENT",
     "I_SEQ",
     "K_ACCEL",
     "K_ATTITUDE",
