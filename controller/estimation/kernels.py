@@ -163,7 +163,7 @@ def new_output() -> EstimatorOut:
 # ------------------------------------------------------------------------ bookkeeping
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wrap_to_pi(a: float) -> float:
     """:func:`controller.kinematics.wrap_to_pi`, compiled (the same operations)."""
     w = np.fmod(a + math.pi, 2.0 * math.pi)  # C fmod, as math.fmod (numba lacks it)
@@ -172,9 +172,8 @@ def _wrap_to_pi(a: float) -> float:
     return w - math.pi
 
 
-@njit(cache=True)
-def _admit(E: EstimatorState, s: int, t: float) -> bool:
-    S, Q, C = E[2], E[3], E[4]
+@njit(cache=True, inline="always")
+def _admit(S: FloatArray, Q: IntArray, C: IntArray, s: int, t: float) -> bool:
     C[s, _RECEIVED] += 1
     Q[s, Q_SEEN] = 1
     if not math.isfinite(t):
@@ -187,19 +186,18 @@ def _admit(E: EstimatorState, s: int, t: float) -> bool:
     return True
 
 
-@njit(cache=True)
-def _reject(E: EstimatorState, s: int, counter: int) -> bool:
-    Q, C = E[3], E[4]
+@njit(cache=True, inline="always")
+def _reject(Q: IntArray, C: IntArray, s: int, counter: int) -> bool:
     C[s, counter] += 1
     Q[s, Q_REJECTED] = 1
     Q[s, Q_FROZEN] = 1 if counter == _FRZ else 0
     return False
 
 
-@njit(cache=True)
-def _frozen(E: EstimatorState, s: int, t: float, v0: float, v1: float, v2: float) -> bool:
+@njit(cache=True, inline="always")
+def _frozen(F: FloatArray, S: FloatArray, Q: IntArray, s: int, t: float, v0: float, v1: float,
+            v2: float) -> bool:  # fmt: skip
     """True when the stream has repeated one value exactly for ``frozen_after_s``."""
-    F, S, Q = E[0], E[2], E[3]
     limit = F[F_FROZEN_AFTER]
     if limit <= 0.0:
         return False
@@ -212,10 +210,9 @@ def _frozen(E: EstimatorState, s: int, t: float, v0: float, v1: float, v2: float
     return Q[s, Q_REPEATS] >= 2 and t - S[s, S_SAME_SINCE] >= limit
 
 
-@njit(cache=True)
-def _accept(E: EstimatorState, s: int, t: float) -> bool:
+@njit(cache=True, inline="always")
+def _accept(S: FloatArray, Q: IntArray, C: IntArray, s: int, t: float) -> bool:
     """Count an accepted sample; True when the source (re)starts (never or stale)."""
-    S, Q, C = E[2], E[3], E[4]
     restart = t - S[s, S_LAST_GOOD] > S[s, S_TIMEOUT]
     C[s, _ACCEPTED] += 1
     S[s, S_LAST_GOOD] = t
@@ -224,26 +221,25 @@ def _accept(E: EstimatorState, s: int, t: float) -> bool:
     return restart
 
 
-@njit(cache=True)
-def _is_ok(E: EstimatorState, s: int, t: float) -> bool:
-    S = E[2]
+@njit(cache=True, inline="always")
+def _is_ok(S: FloatArray, s: int, t: float) -> bool:
     return t - S[s, S_LAST_GOOD] <= S[s, S_TIMEOUT]
 
 
-@njit(cache=True)
-def _angle_at(E: EstimatorState, i: int, t: float) -> float:
+@njit(cache=True, inline="always")
+def _angle_at(X: FloatArray, t_f: FloatArray, Mo: FloatArray, i: int, t: float) -> float:
     """Filter ``3 + i``'s angle predicted to ``t`` (s) without changing it (not backwards)."""
-    X, t_f, a_m = E[6], E[8], E[10][MO_A_M]
+    a_m = Mo[MO_A_M]
     k = 3 + i
     dt = max(t - t_f[k], 0.0)
     u = a_m[k] + X[k, 2]
     return X[k, 0] + X[k, 1] * dt + 0.5 * u * dt * dt
 
 
-@njit(cache=True)
-def _angle_like(E: EstimatorState, i: int, t: float) -> float:
+@njit(cache=True, inline="always")
+def _angle_like(X: FloatArray, t_f: FloatArray, Mo: FloatArray, i: int, t: float) -> float:
     """Filter ``i``'s position at ``t`` (s), forwards or backwards, without changing it."""
-    X, t_f, a_m = E[6], E[8], E[10][MO_A_M]
+    a_m = Mo[MO_A_M]
     dt = t - t_f[i]
     u = a_m[i] + X[i, 2]
     return X[i, 0] + X[i, 1] * dt + 0.5 * u * dt * dt
@@ -252,23 +248,22 @@ def _angle_like(E: EstimatorState, i: int, t: float) -> float:
 # ------------------------------------------------------------------------ filter plumbing
 
 
-@njit(cache=True)
-def _advance(E: EstimatorState, i: int, t: float) -> None:
+@njit(cache=True, inline="always")
+def _advance(F: FloatArray, S: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+             Mo: FloatArray, i: int, t: float) -> None:  # fmt: skip
     """Predict filter ``i`` to ``t`` (s) if ``t`` is ahead of it."""
-    F, X, P, t_f, Mo = E[0], E[6], E[7], E[8], E[10]
     dt = t - t_f[i]
     if dt > 0.0:
         q_v = Mo[MO_Q_V, i]
-        if i >= 3 and not _is_ok(E, _RT, t):
+        if i >= 3 and not _is_ok(S, _RT, t):
             q_v = F[F_Q_V_KIN]
         _kf4_predict_nb(X, P, i, dt, Mo[MO_A_M, i], q_v, Mo[MO_Q_D, i], Mo[MO_Q_B, i])
         t_f[i] = t
 
 
-@njit(cache=True)
-def _start(E: EstimatorState, i: int, t: float, p: float, v: float, var_p: float,
-           var_v: float) -> None:  # fmt: skip
-    F, X, P, t_f, init = E[0], E[6], E[7], E[8], E[9]
+@njit(cache=True, inline="always")
+def _start(F: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray, init: BoolArray, i: int,
+           t: float, p: float, v: float, var_p: float, var_v: float) -> None:  # fmt: skip
     var_b = F[F_B0] if i < 3 and not init[i] else P[i, 3, 3]
     _kf4_init_nb(X, P, i, p, v, var_p, var_v, F[F_D0], var_b)
     if i >= 3:
@@ -278,15 +273,15 @@ def _start(E: EstimatorState, i: int, t: float, p: float, v: float, var_p: float
     init[i] = True
 
 
-@njit(cache=True)
-def _measure(E: EstimatorState, i: int, t: float, kind: int, y: float, r: float) -> float:
+@njit(cache=True, inline="always")
+def _measure(F: FloatArray, S: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+             Mo: FloatArray, i: int, t: float, kind: int, y: float, r: float) -> float:  # fmt: skip
     """Fuse ``y`` taken at ``t`` (s) into filter ``i``: ``kind`` 0 = position/angle,
     1 = rate, 2 = acceleration. A sample older than the filter is compared with the
     filter's state extrapolated back to its time. Returns the innovation."""
-    X, P, t_f, Mo = E[6], E[7], E[8], E[10]
     lag = t_f[i] - t
     if lag <= 0.0:
-        _advance(E, i, t)
+        _advance(F, S, X, P, t_f, Mo, i, t)
         lag = 0.0
     a = Mo[MO_A_M, i]
     if kind == 0:  # p(t) = p − v Δ + ½ (a_m + d) Δ²
@@ -296,45 +291,55 @@ def _measure(E: EstimatorState, i: int, t: float, kind: int, y: float, r: float)
     return _kf4_update_nb(X, P, i, 0.0, 0.0, 1.0, 1.0, y, a, r)  # a_m + d + b
 
 
-@njit(cache=True)
-def _board_euler_rates(E: EstimatorState, t: float) -> None:
+@njit(cache=True, inline="always")
+def _board_euler_rates(X: FloatArray, t_f: FloatArray, init: BoolArray, Mo: FloatArray,
+                       J: FloatArray, v3: FloatArray, t: float) -> None:  # fmt: skip
     """``v3[SCRATCH]`` = T(φ, θ)[p, q, r] of the last board rates at the angles at ``t``
     (zeros if T is singular or the attitude unknown)."""
-    init, J, v3 = E[9], E[11], E[12]
     e = v3[V3_SCRATCH]
     e[:] = 0.0
     if init[_ROLL] and init[_PITCH]:
-        phi, theta = _angle_at(E, 0, t), _angle_at(E, 1, t)
+        phi, theta = _angle_at(X, t_f, Mo, 0, t), _angle_at(X, t_f, Mo, 1, t)
         if _euler_rates_nb(phi, theta, v3[V3_PQR], J, e) != STATUS_OK:
             e[:] = 0.0
 
 
-@njit(cache=True)
-def _angle_sample(E: EstimatorState, i: int, t: float, value: float, r: float,
+@njit(cache=True, inline="always")
+def _angle_sample(F: FloatArray, S: FloatArray, raw: FloatArray, X: FloatArray, P: FloatArray,
+                  t_f: FloatArray, init: BoolArray, Mo: FloatArray, J: FloatArray,
+                  v3: FloatArray, i: int, t: float, value: float, r: float,
                   restart: bool) -> None:  # fmt: skip
-    F, raw, init = E[0], E[5], E[9]
     if restart or not init[i]:
         rate = 0.0
-        if _is_ok(E, _RT, t) and math.isfinite(raw[_RT, 0]):
-            _board_euler_rates(E, t)
-            rate = E[12][V3_SCRATCH, i - 3]
-        _start(E, i, t, value, rate, r, F[F_V0])
+        if _is_ok(S, _RT, t) and math.isfinite(raw[_RT, 0]):
+            _board_euler_rates(X, t_f, init, Mo, J, v3, t)
+            rate = v3[V3_SCRATCH, i - 3]
+        _start(F, X, P, t_f, init, i, t, value, rate, r, F[F_V0])
         return
-    _measure(E, i, t, 0, value, r)
+    _measure(F, S, X, P, t_f, Mo, i, t, 0, value, r)
 
 
 # ------------------------------------------------------------------------ inputs
 
 
 @njit(cache=True)
-def est_command_nb(E: EstimatorState, t: float, tau_body: FloatArray) -> bool:
+def est_command_nb(E: EstimatorState, t: float, tau_body: FloatArray) -> bool:  # fmt: skip
+    """:func:`est_command_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_command_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, tau_body)
+
+
+@njit(cache=True, inline="always")
+def est_command_flat(F: FloatArray, N: IntArray, S: FloatArray, _Q: IntArray, _C: IntArray,
+                     _raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                     init: BoolArray, Mo: FloatArray, J: FloatArray, _v3: FloatArray,
+                     _ring: FloatArray, t: float, tau_body: FloatArray) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_command`: the body wrench (N, N·m) commanded at ``t`` (s)."""
-    F, N, X, init, Mo, J = E[0], E[1], E[6], E[9], E[10], E[11]
     if N[N_HAS_MODEL] == 0 or not math.isfinite(t) or t < F[F_T_CMD]:
         return False
     for i in range(6):
         if init[i]:
-            _advance(E, i, t)
+            _advance(F, S, X, P, t_f, Mo, i, t)
     cmd, eff = Mo[MO_TAU_CMD], Mo[MO_TAU_EFF]
     if math.isfinite(F[F_T_CMD]):
         dt = t - F[F_T_CMD]
@@ -359,126 +364,168 @@ def est_command_nb(E: EstimatorState, t: float, tau_body: FloatArray) -> bool:
 
 
 @njit(cache=True)
-def est_pressure_nb(E: EstimatorState, t: float, pressure_Pa: float, temperature_C: float
-                    ) -> bool:  # fmt: skip
+def est_pressure_nb(E: EstimatorState, t: float,
+                   pressure_Pa: float, temperature_C: float) -> bool:  # fmt: skip
+    """:func:`est_pressure_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_pressure_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t,
+                             pressure_Pa, temperature_C)
+
+
+@njit(cache=True, inline="always")
+def est_pressure_flat(F: FloatArray, N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                      raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                      init: BoolArray, Mo: FloatArray, _J: FloatArray, _v3: FloatArray,
+                      ring: FloatArray, t: float, pressure_Pa: float,
+                      temperature_C: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_pressure`. A depth-filter restart on an implausible jump
     counts in ``N[N_DEPTH_RESETS]`` with the jump in ``F[F_LAST_JUMP]`` (m)."""
-    F, N, raw, init, ring = E[0], E[1], E[5], E[9], E[13]
     s = _PR
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not (math.isfinite(pressure_Pa) and math.isfinite(temperature_C)):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     if not (F[F_P_MIN] <= pressure_Pa <= F[F_P_MAX]
             and F[F_TEMP_MIN] <= temperature_C <= F[F_TEMP_MAX]):  # fmt: skip
-        return _reject(E, s, _OOR)
-    if _frozen(E, s, t, pressure_Pa, 0.0, 0.0):
-        return _reject(E, s, _FRZ)
-    restart = _accept(E, s, t)
+        return _reject(Q, C, s, _OOR)
+    if _frozen(F, S, Q, s, t, pressure_Pa, 0.0, 0.0):
+        return _reject(Q, C, s, _FRZ)
+    restart = _accept(S, Q, C, s, t)
     z = (pressure_Pa - F[F_SURFACE]) / F[F_RHO_G]
     raw[s, 0], raw[s, 1], raw[s, 2], raw[s, 3] = t, pressure_Pa, temperature_C, z
     k = N[N_RING_I] % SURFACE_RING
     ring[0, k] = t
     ring[1, k] = pressure_Pa
     N[N_RING_I] += 1
-    jump = z - _angle_like(E, _Z, t) if init[_Z] else 0.0
+    jump = z - _angle_like(X, t_f, Mo, _Z, t) if init[_Z] else 0.0
     if not restart and abs(jump) > F[F_DEPTH_RESET]:
         N[N_DEPTH_RESETS] += 1
         F[F_LAST_JUMP] = jump
         restart = True
     if restart or not init[_Z]:
-        _start(E, _Z, t, z, 0.0, F[F_R_DEPTH], F[F_V0])
+        _start(F, X, P, t_f, init, _Z, t, z, 0.0, F[F_R_DEPTH], F[F_V0])
         return True
-    _measure(E, _Z, t, 0, z, F[F_R_DEPTH])
+    _measure(F, S, X, P, t_f, Mo, _Z, t, 0, z, F[F_R_DEPTH])
     return True
 
 
 @njit(cache=True)
-def est_attitude_nb(E: EstimatorState, t: float, roll_rad: float, pitch_rad: float) -> bool:
+def est_attitude_nb(E: EstimatorState, t: float, roll_rad: float,
+                    pitch_rad: float) -> bool:  # fmt: skip
+    """:func:`est_attitude_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_attitude_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t,
+                             roll_rad, pitch_rad)
+
+
+@njit(cache=True, inline="always")
+def est_attitude_flat(F: FloatArray, _N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                      raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                      init: BoolArray, Mo: FloatArray, J: FloatArray, v3: FloatArray,
+                      _ring: FloatArray, t: float, roll_rad: float,
+                      pitch_rad: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_attitude`."""
-    F, raw = E[0], E[5]
     s = _AT
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not (math.isfinite(roll_rad) and math.isfinite(pitch_rad)):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     if abs(roll_rad) > F[F_ROLL_LIM] or abs(pitch_rad) > F[F_PITCH_LIM]:
-        return _reject(E, s, _OOR)
-    if _frozen(E, s, t, roll_rad, pitch_rad, 0.0):
-        return _reject(E, s, _FRZ)
-    restart = _accept(E, s, t)
+        return _reject(Q, C, s, _OOR)
+    if _frozen(F, S, Q, s, t, roll_rad, pitch_rad, 0.0):
+        return _reject(Q, C, s, _FRZ)
+    restart = _accept(S, Q, C, s, t)
     raw[s, 0], raw[s, 1], raw[s, 2] = t, roll_rad, pitch_rad
-    _angle_sample(E, _ROLL, t, roll_rad, F[F_R_ATT], restart)
-    _angle_sample(E, _PITCH, t, pitch_rad, F[F_R_ATT], restart)
+    _angle_sample(F, S, raw, X, P, t_f, init, Mo, J, v3, _ROLL, t, roll_rad, F[F_R_ATT], restart)
+    _angle_sample(F, S, raw, X, P, t_f, init, Mo, J, v3, _PITCH, t, pitch_rad, F[F_R_ATT], restart)
     return True
 
 
 @njit(cache=True)
-def est_heading_nb(E: EstimatorState, t: float, heading_rad: float) -> bool:
+def est_heading_nb(E: EstimatorState, t: float, heading_rad: float) -> bool:  # fmt: skip
+    """:func:`est_heading_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_heading_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, heading_rad)
+
+
+@njit(cache=True, inline="always")
+def est_heading_flat(F: FloatArray, _N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                     raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                     init: BoolArray, Mo: FloatArray, J: FloatArray, v3: FloatArray,
+                     _ring: FloatArray, t: float, heading_rad: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_heading`: a heading in (−π, π], unwrapped into ψ."""
-    F, raw, C = E[0], E[5], E[4]
     s = _HD
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not math.isfinite(heading_rad):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     if abs(heading_rad) > math.pi + _HEADING_TOL_RAD:
-        return _reject(E, s, _OOR)
+        return _reject(Q, C, s, _OOR)
     first = C[s, _ACCEPTED] == 0
-    if _frozen(E, s, t, heading_rad, 0.0, 0.0):
-        return _reject(E, s, _FRZ)
-    restart = _accept(E, s, t)
+    if _frozen(F, S, Q, s, t, heading_rad, 0.0, 0.0):
+        return _reject(Q, C, s, _FRZ)
+    restart = _accept(S, Q, C, s, t)
     if first:
         F[F_YAW] = heading_rad
     else:
         F[F_YAW] += _wrap_to_pi(heading_rad - F[F_LAST_HEADING])
     F[F_LAST_HEADING] = heading_rad
     raw[s, 0], raw[s, 1], raw[s, 2] = t, heading_rad, F[F_YAW]
-    _angle_sample(E, _YAW, t, F[F_YAW], F[F_R_HEAD], restart)
+    _angle_sample(F, S, raw, X, P, t_f, init, Mo, J, v3, _YAW, t, F[F_YAW], F[F_R_HEAD], restart)
     return True
 
 
 @njit(cache=True)
-def est_rates_nb(E: EstimatorState, t: float, p_rad_s: float, q_rad_s: float,
-                 r_rad_s: float) -> bool:  # fmt: skip
+def est_rates_nb(E: EstimatorState, t: float,
+                   p_rad_s: float, q_rad_s: float, r_rad_s: float) -> bool:  # fmt: skip
+    """:func:`est_rates_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_rates_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, p_rad_s,
+                          q_rad_s, r_rad_s)
+
+
+@njit(cache=True, inline="always")
+def est_rates_flat(F: FloatArray, _N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                   raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                   init: BoolArray, Mo: FloatArray, J: FloatArray, v3: FloatArray,
+                   _ring: FloatArray, t: float, p_rad_s: float, q_rad_s: float,
+                   r_rad_s: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_angular_rate`: body rates p, q, r (rad/s)."""
-    F, raw, init, J, v3 = E[0], E[5], E[9], E[11], E[12]
     s = _RT
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not (math.isfinite(p_rad_s) and math.isfinite(q_rad_s) and math.isfinite(r_rad_s)):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     lim = F[F_RATE_LIM]
     if abs(p_rad_s) > lim or abs(q_rad_s) > lim or abs(r_rad_s) > lim:
-        return _reject(E, s, _OOR)
-    if _frozen(E, s, t, p_rad_s, q_rad_s, r_rad_s):
-        return _reject(E, s, _FRZ)
-    _accept(E, s, t)
+        return _reject(Q, C, s, _OOR)
+    if _frozen(F, S, Q, s, t, p_rad_s, q_rad_s, r_rad_s):
+        return _reject(Q, C, s, _FRZ)
+    _accept(S, Q, C, s, t)
     raw[s, 0], raw[s, 1], raw[s, 2], raw[s, 3] = t, p_rad_s, q_rad_s, r_rad_s
     pqr = v3[V3_PQR]
     pqr[0], pqr[1], pqr[2] = p_rad_s, q_rad_s, r_rad_s
-    if not _is_ok(E, _AT, t):
+    if not _is_ok(S, _AT, t):
         return True
-    phi, theta = _angle_at(E, 0, t), _angle_at(E, 1, t)
+    phi, theta = _angle_at(X, t_f, Mo, 0, t), _angle_at(X, t_f, Mo, 1, t)
     e = v3[V3_SCRATCH]
     if _euler_rates_nb(phi, theta, pqr, J, e) != STATUS_OK:
         return True
     e0, e1, e2 = e[0], e[1], e[2]
     r = F[F_R_RATE]
-    if init[_ROLL] and _is_ok(E, _AT, t):
-        _measure(E, _ROLL, t, 1, e0, r)
-    if init[_PITCH] and _is_ok(E, _AT, t):
-        _measure(E, _PITCH, t, 1, e1, r)
-    if init[_YAW] and _is_ok(E, _HD, t):
-        _measure(E, _YAW, t, 1, e2, r)
+    if init[_ROLL] and _is_ok(S, _AT, t):
+        _measure(F, S, X, P, t_f, Mo, _ROLL, t, 1, e0, r)
+    if init[_PITCH] and _is_ok(S, _AT, t):
+        _measure(F, S, X, P, t_f, Mo, _PITCH, t, 1, e1, r)
+    if init[_YAW] and _is_ok(S, _HD, t):
+        _measure(F, S, X, P, t_f, Mo, _YAW, t, 1, e2, r)
     return True
 
 
-@njit(cache=True)
-def _rotate_bias(E: EstimatorState, psi: float) -> None:
+@njit(cache=True, inline="always")
+def _rotate_bias(F: FloatArray, X: FloatArray, P: FloatArray, init: BoolArray, psi: float) -> None:
     """The accelerometer's bias is fixed in the body: when the vehicle turns, its earth
     x, y components turn with it (the x and y filters' ``b`` and their variances)."""
-    F, X, P, init = E[0], E[6], E[7], E[9]
     d = psi - F[F_BIAS_PSI]
     F[F_BIAS_PSI] = psi
     if d == 0.0 or not (init[_X] and init[_Y]):
@@ -493,100 +540,131 @@ def _rotate_bias(E: EstimatorState, psi: float) -> None:
 
 
 @njit(cache=True)
-def est_accel_nb(E: EstimatorState, t: float, ax: float, ay: float, az: float) -> bool:
+def est_accel_nb(E: EstimatorState, t: float, ax: float, ay: float, az: float) -> bool:  # fmt: skip
+    """:func:`est_accel_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_accel_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, ax, ay, az)
+
+
+@njit(cache=True, inline="always")
+def est_accel_flat(F: FloatArray, N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                   raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                   init: BoolArray, Mo: FloatArray, J: FloatArray, v3: FloatArray,
+                   _ring: FloatArray, t: float, ax: float, ay: float,
+                   az: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_accel`: specific force (m/s², body, gravity included)."""
-    F, N, raw, X, init, J, v3 = E[0], E[1], E[5], E[6], E[9], E[11], E[12]
     s = _AC
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     lim = F[F_ACCEL_LIM]
     if abs(ax) > lim or abs(ay) > lim or abs(az) > lim:
-        return _reject(E, s, _OOR)
-    if _frozen(E, s, t, ax, ay, az):
-        return _reject(E, s, _FRZ)
-    _accept(E, s, t)
+        return _reject(Q, C, s, _OOR)
+    if _frozen(F, S, Q, s, t, ax, ay, az):
+        return _reject(Q, C, s, _FRZ)
+    _accept(S, Q, C, s, t)
     raw[s, 0], raw[s, 1], raw[s, 2], raw[s, 3] = t, ax, ay, az
     a = v3[V3_ACCEL_NED]
-    if not _is_ok(E, _AT, t):
+    if not _is_ok(S, _AT, t):
         a[:] = math.nan
         N[N_ACCEL_USABLE] = 0
         return True
-    heading_ok = _is_ok(E, _HD, t)
-    psi = _angle_at(E, 2, t) if heading_ok else 0.0
-    _accel_ned_nb(_angle_at(E, 0, t), _angle_at(E, 1, t), psi, raw[s, 1:], F[F_GRAVITY], J, a)
+    heading_ok = _is_ok(S, _HD, t)
+    psi = _angle_at(X, t_f, Mo, 2, t) if heading_ok else 0.0
+    _accel_ned_nb(_angle_at(X, t_f, Mo, 0, t), _angle_at(X, t_f, Mo, 1, t), psi, raw[s, 1:],
+                  F[F_GRAVITY], J, a)  # fmt: skip
     if not heading_ok:
         a[0] = math.nan
         a[1] = math.nan
     N[N_ACCEL_USABLE] = 1
-    if init[_Z] and _is_ok(E, _PR, t):
-        _measure(E, _Z, t, 2, a[2], F[F_R_ACC_Z])
-    if heading_ok and _is_ok(E, _PS, t):
-        _rotate_bias(E, X[_YAW, 0])
+    if init[_Z] and _is_ok(S, _PR, t):
+        _measure(F, S, X, P, t_f, Mo, _Z, t, 2, a[2], F[F_R_ACC_Z])
+    if heading_ok and _is_ok(S, _PS, t):
+        _rotate_bias(F, X, P, init, X[_YAW, 0])
         if init[_X]:
-            _measure(E, _X, t, 2, a[0], F[F_R_ACC_XY])
+            _measure(F, S, X, P, t_f, Mo, _X, t, 2, a[0], F[F_R_ACC_XY])
         if init[_Y]:
-            _measure(E, _Y, t, 2, a[1], F[F_R_ACC_XY])
+            _measure(F, S, X, P, t_f, Mo, _Y, t, 2, a[1], F[F_R_ACC_XY])
     return True
 
 
 @njit(cache=True)
-def est_position_nb(E: EstimatorState, t: float, x_m: float, y_m: float) -> bool:
+def est_position_nb(E: EstimatorState, t: float, x_m: float, y_m: float) -> bool:  # fmt: skip
+    """:func:`est_position_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_position_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, x_m, y_m)
+
+
+@njit(cache=True, inline="always")
+def est_position_flat(F: FloatArray, _N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                      raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                      init: BoolArray, Mo: FloatArray, _J: FloatArray, _v3: FloatArray,
+                      _ring: FloatArray, t: float, x_m: float, y_m: float) -> bool:  # fmt: skip
     """:meth:`StateEstimator.on_position`: NED x, y (m) from a DVL/USBL."""
-    F, raw, init = E[0], E[5], E[9]
     s = _PS
-    if not _admit(E, s, t):
+    if not _admit(S, Q, C, s, t):
         return False
     if not (math.isfinite(x_m) and math.isfinite(y_m)):
-        return _reject(E, s, _NONFINITE)
+        return _reject(Q, C, s, _NONFINITE)
     lim = F[F_POS_LIM]
     if abs(x_m) > lim or abs(y_m) > lim:
-        return _reject(E, s, _OOR)
-    if _frozen(E, s, t, x_m, y_m, 0.0):
-        return _reject(E, s, _FRZ)
-    restart = _accept(E, s, t)
+        return _reject(Q, C, s, _OOR)
+    if _frozen(F, S, Q, s, t, x_m, y_m, 0.0):
+        return _reject(Q, C, s, _FRZ)
+    restart = _accept(S, Q, C, s, t)
     raw[s, 0], raw[s, 1], raw[s, 2] = t, x_m, y_m
     r = F[F_R_POS]
     if restart or not init[_X]:
-        _start(E, _X, t, x_m, 0.0, r, F[F_V0])
+        _start(F, X, P, t_f, init, _X, t, x_m, 0.0, r, F[F_V0])
     else:
-        _measure(E, _X, t, 0, x_m, r)
+        _measure(F, S, X, P, t_f, Mo, _X, t, 0, x_m, r)
     if restart or not init[_Y]:
-        _start(E, _Y, t, y_m, 0.0, r, F[F_V0])
+        _start(F, X, P, t_f, init, _Y, t, y_m, 0.0, r, F[F_V0])
     else:
-        _measure(E, _Y, t, 0, y_m, r)
+        _measure(F, S, X, P, t_f, Mo, _Y, t, 0, y_m, r)
     return True
 
 
-@njit(cache=True)
-def est_sample_nb(E: EstimatorState, kind: int, t: float, a: float, b: float, c: float) -> bool:
+@njit(cache=True, inline="always")
+def est_sample_flat(F: FloatArray, N: IntArray, S: FloatArray, Q: IntArray, C: IntArray,
+                    raw: FloatArray, X: FloatArray, P: FloatArray, t_f: FloatArray,
+                    init: BoolArray, Mo: FloatArray, J: FloatArray, v3: FloatArray,
+                    ring: FloatArray, kind: int, t: float, a: float, b: float,
+                    c: float) -> bool:  # fmt: skip
     """One sample of source ``kind`` (``K_*``) at ``t`` (s): pressure (Pa, °C), attitude
     (φ, θ), heading (rad, true, (−π, π]), accel (f, m/s²), rates (p, q, r), position
     (x, y, m). Returns True when accepted."""
     if kind == K_PRESSURE:
-        return est_pressure_nb(E, t, a, b)
+        return est_pressure_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a, b)
     if kind == K_ATTITUDE:
-        return est_attitude_nb(E, t, a, b)
+        return est_attitude_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a, b)
     if kind == K_HEADING:
-        return est_heading_nb(E, t, a)
+        return est_heading_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a)
     if kind == K_ACCEL:
-        return est_accel_nb(E, t, a, b, c)
+        return est_accel_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a, b, c)
     if kind == K_RATES:
-        return est_rates_nb(E, t, a, b, c)
+        return est_rates_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a, b, c)
     if kind == K_POSITION:
-        return est_position_nb(E, t, a, b)
+        return est_position_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, t, a, b)
     return False
+
+
+@njit(cache=True)
+def est_sample_nb(E: EstimatorState, kind: int, t: float, a: float, b: float, c: float) -> bool:
+    """:func:`est_sample_flat` on the state tuple."""
+    F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring = E
+    return est_sample_flat(F, N, S, Q, C, raw, X, P, t_f, init, Mo, J, v3, ring, kind, t, a, b, c)
 
 
 # ------------------------------------------------------------------------ output
 
 
-@njit(cache=True)
-def est_estimate_nb(E: EstimatorState, O: EstimatorOut, t: float) -> None:
-    """:meth:`StateEstimator.estimate`: the state at loop time ``t`` (s) into ``O``."""
-    N, S, Q, X, t_f, init, Mo = E[1], E[2], E[3], E[6], E[8], E[9], E[10]
-    eta, eta_dot, v, st = O[0], O[1], O[2], O[3]
+@njit(cache=True, inline="always")
+def est_estimate_flat(N: IntArray, S: FloatArray, Q: IntArray, X: FloatArray, t_f: FloatArray,
+                      init: BoolArray, Mo: FloatArray, eta: FloatArray, eta_dot: FloatArray,
+                      v: BoolArray, st: IntArray, t: float) -> None:  # fmt: skip
+    """:meth:`StateEstimator.estimate`: the state at loop time ``t`` (s) into the outputs."""
     for s in range(6):
         if Q[s, Q_SEEN] == 0:
             st[s] = ST_NEVER_SEEN
@@ -613,6 +691,12 @@ def est_estimate_nb(E: EstimatorState, O: EstimatorOut, t: float) -> None:
             v[i] = False
     _extrapolate4_nb(t, v, t_f, X, Mo[MO_A_M], eta, eta_dot)
     st[O_RATES_FROM_BOARD] = 1 if att and st[_RT] == ST_OK else 0
+
+
+@njit(cache=True)
+def est_estimate_nb(E: EstimatorState, O: EstimatorOut, t: float) -> None:
+    """:func:`est_estimate_flat` on the state and output tuples."""
+    est_estimate_flat(E[1], E[2], E[3], E[6], E[8], E[9], E[10], O[0], O[1], O[2], O[3], t)
 
 
 def warm_estimator_kernels(cfg: EstimatorConfig) -> None:

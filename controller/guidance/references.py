@@ -79,6 +79,15 @@ class Reference(ABC):
             eta_d, eta_d_dot, eta_d_ddot: float64 arrays (6,), overwritten.
         """
 
+    def sample_series(
+        self, t: FloatArray, eta_d: FloatArray, eta_d_dot: FloatArray, eta_d_ddot: FloatArray
+    ) -> None:
+        """:meth:`sample` at each of the times ``t`` (n,) (s) into the rows of ``eta_d``,
+        ``eta_d_dot``, ``eta_d_ddot`` (n, 6): the same values, for a batch run that knows
+        its cycle times in advance (subclasses may do it in one compiled call)."""
+        for i in range(t.shape[0]):
+            self.sample(float(t[i]), eta_d[i], eta_d_dot[i], eta_d_ddot[i])
+
 
 class Hold(Reference):
     """Constant reference ``eta_d = eta`` (m, rad), zero rates."""
@@ -88,6 +97,13 @@ class Hold(Reference):
 
     def sample(
         self, t: float, eta_d: FloatArray, eta_d_dot: FloatArray, eta_d_ddot: FloatArray
+    ) -> None:
+        eta_d[:] = self.eta
+        eta_d_dot[:] = 0.0
+        eta_d_ddot[:] = 0.0
+
+    def sample_series(
+        self, t: FloatArray, eta_d: FloatArray, eta_d_dot: FloatArray, eta_d_ddot: FloatArray
     ) -> None:
         eta_d[:] = self.eta
         eta_d_dot[:] = 0.0
@@ -192,6 +208,33 @@ def _quintic_eval_nb(
         a[i] = 2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5))
 
 
+@njit(cache=True)
+def _waypoints_series_nb(
+    times: FloatArray, C: FloatArray, T: FloatArray, etas: FloatArray, t: FloatArray,
+    p: FloatArray, v: FloatArray, a: FloatArray,
+) -> None:
+    """:meth:`Waypoints.sample` at each ``t[i]`` into row ``i`` of ``p``, ``v``, ``a``: the
+    segment by bisection, the quintic ``C[k]`` (6, 6) at ``min(max(τ, 0), T[k])``."""
+    n_seg = C.shape[0]
+    for i in range(t.shape[0]):
+        k = np.searchsorted(times, t[i], side="right") - 1
+        if k < 0 or k >= n_seg:
+            row = 0 if k < 0 else etas.shape[0] - 1
+            for j in range(6):
+                p[i, j] = etas[row, j]
+                v[i, j] = 0.0
+                a[i, j] = 0.0
+            continue
+        tau = t[i] - times[k]
+        if tau >= T[k]:
+            _quintic_eval_nb(C[k], T[k], p[i], v[i], a[i])
+            for j in range(6):
+                v[i, j] = 0.0
+                a[i, j] = 0.0
+        else:
+            _quintic_eval_nb(C[k], max(tau, 0.0), p[i], v[i], a[i])
+
+
 def warm_reference_kernels() -> None:
     """Compile (or load from numba's cache) this module's kernels, off the control loop."""
     z = np.zeros(6)
@@ -290,6 +333,18 @@ class Waypoints(Reference):
             eta_d_ddot[:] = 0.0
             return
         _eval_segment(self._C[k], self._T[k], t - self.times_s[k], eta_d, eta_d_dot, eta_d_ddot)
+
+    def sample_series(
+        self, t: FloatArray, eta_d: FloatArray, eta_d_dot: FloatArray, eta_d_ddot: FloatArray
+    ) -> None:
+        if not self._C:
+            eta_d[:] = self.etas[0]
+            eta_d_dot[:] = 0.0
+            eta_d_ddot[:] = 0.0
+            return
+        _waypoints_series_nb(np.array(self.times_s), np.array(self._C), np.array(self._T),
+                             self.etas, np.ascontiguousarray(t, dtype=np.float64), eta_d,
+                             eta_d_dot, eta_d_ddot)  # fmt: skip
 
 
 class Helix(Reference):

@@ -39,8 +39,22 @@ from controller.guidance.mission import make_reference
 from controller.guidance.references import Hold, Reference, SetpointFollower
 from controller.kinematics import rzyx, thruster_matrix
 from controller.service.pipeline import ControlPipeline
-from controller.supervision.modes import MODES, ModeReference, VehicleMode
+from controller.supervision.modes import MODES, ModeReference, VehicleMode, pilot_dofs
 from firmware_iface.board_protocol import BoardFrame, BoardMessage
+from hil_sim.batch.board_nb import I_ERR, CompiledBoard, clock_state
+from hil_sim.batch.episode_nb import (
+    SC_ARMED,
+    SC_DECL,
+    SC_DT_C,
+    SC_DT_P,
+    SC_LAST_CYCLE,
+    SC_N_SUB,
+    SC_RELEASE,
+    SC_SIZE,
+    ST_BOARD,
+    ST_OK,
+    cycles_nb,
+)
 from hil_sim.batch.physics import physics_nb, random_wrench_series
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.campaign.metrics import episode_metrics
@@ -166,9 +180,133 @@ class BatchEpisode:
         return P, cur, buoy, dead
 
     def run(self, compiled: bool = True) -> EpisodeResult:
-        """Step the episode to its end. ``compiled``: the physics in :func:`physics_nb`
+        """Step the episode to its end, in one compiled loop (:meth:`run_kernel`); the
+        Python loops it replaced stay as its references: ``run_python(True)`` (the physics
+        in :func:`physics_nb` chunks, the rest a Python loop over the same objects the
+        service uses) and ``run_python(False)`` (one Python call per physics step, as
+        ``HilSimulator.step`` does)."""
+        return self.run_kernel() if compiled else self.run_python(False)
+
+    def run_kernel(self) -> EpisodeResult:
+        """The episode in :func:`~hil_sim.batch.episode_nb.cycles_nb` calls: one from each
+        event to the next (the surface-pressure capture attempts before arming, the arming),
+        the events handled here as :meth:`run_python` handles them."""
+        sc, hil = self.sc, self.hil
+        dt_c = 1.0 / self.rate_hz  # control period, s
+        n_sub = max(1, round(dt_c / hil.physics_dt_s))
+        dt_p = dt_c / n_sub  # physics step, s
+        n = round(sc.duration_s / dt_c)
+        nt = len(self.nodes)
+        steps = np.full(n * n_sub + 1, dt_p)
+        steps[0] = 0.0
+        t_grid = np.add.accumulate(steps)  # as run_python's, s
+        t_cycle = t_grid[n_sub::n_sub]  # the service's time at each cycle, s
+        P, cur, buoy, dead_k = self._sea_series(t_grid, dt_p)
+        x = self.x0.copy()
+        nu_dot = np.zeros(6)
+        speed = np.zeros(nt)
+        setpoint = np.zeros(nt)
+        thrust = np.zeros(nt)
+        alpha = 1.0 - np.exp(-dt_p / self.tau_s)
+        ph = (t_grid, x, self.x0, speed, setpoint, alpha, self.ct_fwd, self.ct_rev, self.f_min,
+              self.f_max, thrust, dead_k, self.B, P, cur, buoy, self.plant.params.packed,
+              np.zeros(15), np.zeros((6, 12)), np.zeros(12), nu_dot)  # fmt: skip
+        board = CompiledBoard(hil.board, sc.seed + 1, sc.duration_s)
+        frames = 64 * board.max_frames  # a cycle's frames (a 5-ms cycle has a few)
+        bd = (board.bf, board.bi, board.normals, board.qf, board.qi,
+              np.zeros(frames, dtype=np.int64), np.zeros(frames, dtype=np.int64),
+              np.zeros(frames, dtype=np.int64), np.zeros((frames, 3)))  # fmt: skip
+        cs = clock_state(jump_s=self.system.serial.board_clock_jump_s)
+        est = self.estimator
+        E, O = est.state, est.out_arrays
+        vsc = np.zeros(SC_SIZE)
+        vsc[SC_DT_C], vsc[SC_DT_P], vsc[SC_N_SUB] = dt_c, dt_p, n_sub
+        vsc[SC_RELEASE] = sc.mission.arm_at_s if sc.held_until_armed else -math.inf
+        vsc[SC_LAST_CYCLE] = math.nan
+        vsc[SC_DECL] = self.system.estimator.magnetic_declination_rad
+        pipe = self.pipeline
+        law, a = pipe.law, pipe.alloc
+        sig = law.signals
+        has_g, has_sigma = "g_hat" in sig, "sigma" in sig
+        zero6 = np.zeros(6)
+        r_p, r_v, r_a = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+        ref = (r_p, r_v, r_a, np.zeros(6), np.zeros(6), np.zeros(6))
+        lw = (law.gains, law.scalars, law.rules, law.vectors, law.counts)
+        pp = (pipe.work, pipe._JT, pipe.closed, pipe.speeds, pipe.wrench)
+        al = (a._level_pinv, a.B, a.work, a.available, a.scales, a.achieved, a.forces)
+        t_s = np.zeros(n)
+        err = np.zeros((n, 6))
+        closed = np.zeros((n, 6), dtype=bool)
+        armed_s = np.zeros(n, dtype=bool)
+        forces = np.zeros((n, nt))
+        g_hat = np.full((n, 6), math.nan)
+        sigma = np.full((n, 6), math.nan)
+        rec = (t_s, err, closed, armed_s, forces, g_hat, sigma,
+               sig["g_hat"] if has_g else zero6, sig["sigma"] if has_sigma else zero6,
+               np.array([has_g, has_sigma]))  # fmt: skip
+
+        def mode_args(mode: VehicleMode) -> tuple[Any, ...]:
+            return (law.KERNEL, np.array([mode is VehicleMode.DISARMED]),
+                    pipe._mode_closed[mode], pilot_dofs(mode), np.zeros(6),
+                    np.zeros(6, dtype=bool), zero6)  # fmt: skip
+
+        mode = VehicleMode.DISARMED
+        md = mode_args(mode)
+        mission_mode = VehicleMode(sc.mission.mode.value)
+        armed_at = math.nan
+        capture = self.system.service.capture_surface_pressure and abs(sc.initial_eta[2]) < 0.05
+        window = self.system.estimator.surface_capture_window_s  # s
+        next_capture = window
+        k, front_done, finite = 0, False, True
+        while True:
+            # the next cycle with an event: a capture attempt, the arming
+            due = min(next_capture if capture else math.inf,
+                      sc.mission.arm_at_s if mode is VehicleMode.DISARMED else math.inf)
+            k1 = min(int(np.searchsorted(t_cycle, due)), n)  # first cycle with t ≥ due
+            if k1 < k:
+                k1 = k
+            status, done = cycles_nb(k, k1, n, front_done, vsc, ph, bd, cs, E, O, md, ref, lw,
+                                     pp, al, rec)  # fmt: skip
+            if status != ST_OK:
+                if status == ST_BOARD:
+                    raise RuntimeError(f"episode {sc.name!r} seed {sc.seed}: the compiled "
+                                       f"board failed (code {int(board.bi[I_ERR])})")
+                finite = False
+                k = done
+                break
+            k, front_done = k1, True
+            if k >= n:
+                break
+            t = float(t_cycle[k])
+            est.estimate(t)  # refills the output object (the arrays are the kernel's)
+            if capture and t >= next_capture:  # as run_python: one try per window
+                next_capture = t + window
+                try:
+                    est.capture_surface_pressure(t)
+                    capture = False
+                except SurfaceCaptureError:
+                    pass
+            if mode is VehicleMode.DISARMED and t >= sc.mission.arm_at_s:
+                mode = mission_mode
+                armed_at = t
+                vsc[SC_RELEASE] = min(vsc[SC_RELEASE], t)
+                vsc[SC_ARMED] = 1.0
+                md = mode_args(mode)
+                reference = self._reference(t, mode)
+                reference.sample_series(t_cycle[k:], r_p[k:], r_v[k:], r_a[k:])
+        f_hat = np.asarray(sig["f_hat"]).copy() if "f_hat" in sig else np.zeros(0)
+        if law.kind not in (ControllerKind.RAFSMC, ControllerKind.AFSMC2):
+            f_hat = np.zeros(0)
+        m = k
+        return EpisodeResult(t_s[:m], err[:m], closed[:m], armed_s[:m], forces[:m],
+                             g_hat[:m], sigma[:m], f_hat, armed_at,
+                             finite and bool(np.isfinite(x).all()))  # fmt: skip
+
+    def run_python(self, compiled: bool = True) -> EpisodeResult:
+        """Step the episode to its end in a Python loop over the service's objects (the
+        reference of :meth:`run_kernel`). ``compiled``: the physics in :func:`physics_nb`
         chunks between the board's samples; False: one Python call per step, as
-        ``HilSimulator.step`` does (the reference the compiled path is checked against)."""
+        ``HilSimulator.step`` does (the reference the compiled physics is checked against)."""
         sc, hil = self.sc, self.hil
         dt_c = 1.0 / self.rate_hz  # control period, s
         n_sub = max(1, round(dt_c / hil.physics_dt_s))

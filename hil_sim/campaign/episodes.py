@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -92,13 +93,25 @@ def _set_vector(table: dict[str, Any], key: str, values: list[float], n: int) ->
     table[key] = values * n if len(values) == 1 and n > 1 else values
 
 
+def _toml(path: Path) -> dict[str, Any]:
+    """``load_toml(path)``, read once per version of the file (a campaign's worker reads the
+    same two files for every episode; an edited file is read again)."""
+    st = path.stat()
+    return _toml_cached(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _toml_cached(path: Path, mtime_ns: int, size: int) -> dict[str, Any]:
+    return load_toml(path)
+
+
 def build_episode(ep: EpisodeSpec, spec: CampaignSpec) -> tuple[ScenarioConfig, HilConfig]:
     """The episode's scenario and simulator config, from the base files and the draws.
 
     Raises ConfigError (file, key, reason) when a draw makes a file invalid.
     """
-    raw = copy.deepcopy(load_toml(Path(ep.scenario_file)))
-    hil_raw = copy.deepcopy(load_toml(HIL_CONFIG))
+    raw = copy.deepcopy(_toml(Path(ep.scenario_file)))
+    hil_raw = copy.deepcopy(_toml(Path(HIL_CONFIG)))
     draws = dict(ep.params)
     src = f"{ep.scenario_file} (episode {ep.episode_id})"
     raw["seed"] = ep.seed

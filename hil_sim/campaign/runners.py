@@ -20,6 +20,7 @@ message, and the chunk goes on.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tempfile
 import time
@@ -119,7 +120,14 @@ def run_batch_episode(ep: EpisodeSpec, spec: CampaignSpec) -> dict[str, Any]:
     from hil_sim.batch.episode import batch_row
 
     sc, hil = build_episode(ep, spec)
-    return batch_row(episode_system(ep), hil, sc)
+    return batch_row(episode_system(ep, _shipped_system()), hil, sc)
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_system() -> SystemConfig:
+    """The shipped vehicle config, parsed once per process (it is frozen; the batch runner
+    reads it for every episode)."""
+    return load_system_config()
 
 
 #: runner name → function (episode, spec) → row fields

@@ -78,14 +78,42 @@ def test_compiled_physics_equals_the_step_by_step_loop() -> None:
     ep = draw_episodes(spec, 1, ("rafsmc",), 2, scenario="buoyancy_step")[0]
     sc, hil = build_episode(ep, spec)
     assert {f.kind.value for f in sc.faults} >= {"thruster_fail", "buoyancy_change"}
-    ref = BatchEpisode(episode_system(ep), hil, sc).run(compiled=False)
-    new = BatchEpisode(episode_system(ep), hil, sc).run(compiled=True)
+    ref = BatchEpisode(episode_system(ep), hil, sc).run_python(compiled=False)
+    new = BatchEpisode(episode_system(ep), hil, sc).run_python(compiled=True)
     assert ref.t.size == new.t.size == 34 * 200 and ref.finite and new.finite
     np.testing.assert_array_equal(ref.armed, new.armed)
     # B·thrust is a loop in the kernel and numpy's dot in the loop: the last bits differ
     np.testing.assert_allclose(new.error, ref.error, rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(new.forces, ref.forces, rtol=0.0, atol=1e-6)
     assert np.abs(ref.error).max() > 1e-3  # the episode did something
+
+
+@pytest.mark.parametrize("law", ["rafsmc", "pid", "smc", "afsmc2"])
+def test_the_compiled_episode_equals_the_python_loop(law: str) -> None:
+    """cycles_nb (board, clock mapping, estimator, reference, pipeline and physics in one
+    compiled loop) against the Python loop over the service's objects it replaced, with a
+    dead thruster, a current, a buoyancy change, the surface capture and the arming: the
+    same cycles, the same numbers."""
+    spec = parse_campaign({"campaign": {"duration_s": 26.0},
+                           "current": {"speed_mps": {"dist": "fixed", "value": 0.15}},
+                           "thruster_failure": {"probability": 1.0,
+                                                "at_s": {"dist": "fixed", "value": 20.0}}},
+                          "(test)")  # fmt: skip
+    ep = draw_episodes(spec, 1, (law,), 7, scenario="buoyancy_step")[0]
+    sc, hil = build_episode(ep, spec)
+    ref = BatchEpisode(episode_system(ep), hil, sc).run_python(compiled=True)
+    new = BatchEpisode(episode_system(ep), hil, sc).run_kernel()
+    assert ref.t.size == new.t.size == 26 * 200 and ref.finite and new.finite
+    assert new.armed_at == ref.armed_at and new.armed.any()
+    np.testing.assert_array_equal(new.t, ref.t)
+    np.testing.assert_array_equal(new.armed, ref.armed)
+    np.testing.assert_array_equal(new.closed, ref.closed)
+    np.testing.assert_allclose(new.error, ref.error, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(new.forces, ref.forces, rtol=0.0, atol=1e-6)
+    np.testing.assert_allclose(new.g_hat, ref.g_hat, rtol=0.0, atol=1e-9, equal_nan=True)
+    np.testing.assert_allclose(new.sigma, ref.sigma, rtol=0.0, atol=1e-9, equal_nan=True)
+    np.testing.assert_allclose(new.f_hat, ref.f_hat, rtol=0.0, atol=1e-9)
+    assert np.abs(ref.error).max() > 1e-3 and np.abs(ref.forces).max() > 1.0
 
 
 def test_a_batch_campaign_episode_replays_in_the_lockstep_hil(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -263,3 +264,22 @@ def test_setpoint_config_rules() -> None:
         SetpointConfig(position_min_m=(0.0, 0.0, 10.0), position_max_m=(1.0, 1.0, 5.0))
     with pytest.raises(SetpointOutOfBoundsError):
         SetpointFollower(SetpointConfig(), [0, 0, -1, 0, 0, 0])
+
+
+@pytest.mark.parametrize("make", [
+    lambda: Waypoints([(0.0, np.zeros(6)), (5.0, [1.0, 0.0, 2.0, 0.0, 0.0, 3.0]),
+                       (12.0, [1.0, -2.0, 2.0, 0.1, 0.0, -3.0])], t0_s=3.0),
+    lambda: Waypoints([(1.0, np.ones(6))]),
+    lambda: Hold([0.0, 1.0, 2.0, 0.0, 0.0, 0.5]),
+    lambda: PaperHeave(t0_s=2.0),
+])  # fmt: skip
+def test_sample_series_equals_sample_at_each_time(make: Any) -> None:
+    """What the batch simulator asks once per episode is what the service asks per cycle."""
+    ref = make()
+    t = np.concatenate([np.arange(-1.0, 20.0, 0.005), [3.0, 8.0, 15.0, 15.0 + 1e-12]])
+    p, v, a = (np.full((t.size, 6), np.nan) for _ in range(3))
+    ref.sample_series(t, p, v, a)
+    q, w, b = np.zeros(6), np.zeros(6), np.zeros(6)
+    for i, ti in enumerate(t):
+        ref.sample(float(ti), q, w, b)
+        assert (p[i] == q).all() and (v[i] == w).all() and (a[i] == b).all(), ti
