@@ -112,8 +112,12 @@ def _descendants(root: int) -> list[int]:
 
 def test_a_killed_campaign_resumes_without_losing_or_repeating_an_episode(tmp_path: Path) -> None:
     out = tmp_path / "c"
-    args = ["campaign", "--runs", "6", "--controllers", "rafsmc,pid", "--perturb", str(SMOKE),
-            "--out", str(out), "--chunk", "1", "--no-plots"]  # fmt: skip
+    # enough work that the kill lands mid-campaign: the compiled batch runner steps a 30-s
+    # episode in ≈ 0.06 s, so 80 of them take a few seconds on two workers
+    runs = 40
+    args = ["campaign", "--runs", str(runs), "--controllers", "rafsmc,pid", "--perturb",
+            str(SMOKE), "--duration", "30", "--out", str(out), "--chunk", "1",
+            "--no-plots"]  # fmt: skip
     proc = subprocess.Popen([*CLI, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)  # fmt: skip
     try:
@@ -133,13 +137,13 @@ def test_a_killed_campaign_resumes_without_losing_or_repeating_an_episode(tmp_pa
         if proc.poll() is None:
             proc.kill()
     before = {x["episode_id"]: x["wall_s"] for x in _table(out / "episodes.parquet")}
-    assert 3 <= len(before) < 12
+    assert 3 <= len(before) < 2 * runs
     r = subprocess.run([*CLI, "campaign", "--resume", str(out), "--no-plots"],
                        capture_output=True, text=True, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     rows = _table(out / "episodes.parquet")
     ids = [x["episode_id"] for x in rows]
-    assert sorted(ids) == sorted(f"{c}-{i:05d}" for c in ("rafsmc", "pid") for i in range(6))
+    assert sorted(ids) == sorted(f"{c}-{i:05d}" for c in ("rafsmc", "pid") for i in range(runs))
     assert all(x["wall_s"] == before[x["episode_id"]] for x in rows if x["episode_id"] in before)
 
 
