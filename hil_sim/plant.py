@@ -415,19 +415,41 @@ def _deriv_nb(
     x: FloatArray, u: FloatArray, prm: FloatArray, xdot: FloatArray, scr: FloatArray
 ) -> int:
     """x_dot into ``xdot`` (12,); ``scr`` (>= 12,) scratch. Returns a STATUS_* code."""
-    phi = x[3]
     th = x[4]
-    psi = x[5]
     if not math.isfinite(th):  # an RK4 stage overflowed: not a singularity
         return STATUS_NONFINITE_STATE
-    cth = math.cos(th)
+    return _deriv_trig_nb(x, u, prm, xdot, scr, math.sin(x[3]), math.cos(x[3]), math.sin(th),
+                          math.cos(th), math.sin(x[5]), math.cos(x[5]))  # fmt: skip
+
+
+#: the largest angle step (rad) whose sine and cosine :func:`_sincos_step` takes from the
+#: start angle's by the addition theorem; the series' truncation is then below 1e-20
+_SMALL_STEP_RAD = 1e-3
+
+
+@njit(cache=True, inline="always")
+def _sincos_step(a: float, s0: float, c0: float, a0: float) -> tuple[float, float]:
+    """(sin a, cos a) from s0, c0 = sin a0, cos a0: for |a − a0| ≤ 1 mrad by the addition
+    theorem and the step's Taylor series (to a few ulp of math.sin / math.cos), else
+    directly. RK4's stages move an angle by a fraction of a milliradian at 1 kHz, so this
+    saves 18 of a step's 24 trigonometric calls."""
+    d = a - a0
+    if abs(d) <= _SMALL_STEP_RAD:
+        d2 = d * d
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+        return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+    return math.sin(a), math.cos(a)
+
+
+@njit(cache=True, inline="always", fastmath={"contract"})
+def _deriv_trig_nb(
+    x: FloatArray, u: FloatArray, prm: FloatArray, xdot: FloatArray, scr: FloatArray,
+    sphi: float, cphi: float, sth: float, cth: float, spsi: float, cpsi: float,
+) -> int:  # fmt: skip
+    """:func:`_deriv_nb` with the sines and cosines of x's Euler angles given."""
     if not abs(cth) >= COS_THETA_MIN:
         return STATUS_EULER_SINGULAR
-    sth = math.sin(th)
-    cphi = math.cos(phi)
-    sphi = math.sin(phi)
-    cpsi = math.cos(psi)
-    spsi = math.sin(psi)
     # R(phi, theta, psi), Fossen 2011 eq. 2.18
     r00 = cpsi * cth
     r01 = -spsi * cphi + cpsi * sth * sphi
@@ -532,7 +554,7 @@ def _deriv_checked_nb(
     return _deriv_nb(x, u, prm, xdot, scr)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def _rk4_nb(
     x: FloatArray, u: FloatArray, dt: float, prm: FloatArray, work: FloatArray, out: FloatArray
 ) -> int:
@@ -550,25 +572,28 @@ def _rk4_nb(
     scr = work[5]
     for i in range(12):
         xs[i] = x[i]
-    status = _deriv_nb(xs, u, prm, k1, scr)
+    phi0, th0, psi0 = x[3], x[4], x[5]
+    sf0, cf0 = math.sin(phi0), math.cos(phi0)
+    st0, ct0 = math.sin(th0), math.cos(th0)
+    sp0, cp0 = math.sin(psi0), math.cos(psi0)
+    status = _deriv_trig_nb(xs, u, prm, k1, scr, sf0, cf0, st0, ct0, sp0, cp0)
     if status != STATUS_OK:
         return status
     h2 = 0.5 * dt
-    for i in range(12):
-        xs[i] = x[i] + h2 * k1[i]
-    status = _deriv_nb(xs, u, prm, k2, scr)
-    if status != STATUS_OK:
-        return status
-    for i in range(12):
-        xs[i] = x[i] + h2 * k2[i]
-    status = _deriv_nb(xs, u, prm, k3, scr)
-    if status != STATUS_OK:
-        return status
-    for i in range(12):
-        xs[i] = x[i] + dt * k3[i]
-    status = _deriv_nb(xs, u, prm, k4, scr)
-    if status != STATUS_OK:
-        return status
+    for stage in range(3):
+        kp = k1 if stage == 0 else (k2 if stage == 1 else k3)
+        h = dt if stage == 2 else h2
+        for i in range(12):
+            xs[i] = x[i] + h * kp[i]
+        if not math.isfinite(xs[4]):  # a stage overflowed: not a singularity
+            return STATUS_NONFINITE_STATE
+        sf, cf = _sincos_step(xs[3], sf0, cf0, phi0)
+        st, ct = _sincos_step(xs[4], st0, ct0, th0)
+        sp, cp = _sincos_step(xs[5], sp0, cp0, psi0)
+        kn = k2 if stage == 0 else (k3 if stage == 1 else k4)
+        status = _deriv_trig_nb(xs, u, prm, kn, scr, sf, cf, st, ct, sp, cp)
+        if status != STATUS_OK:
+            return status
     h6 = dt / 6.0
     for i in range(12):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])

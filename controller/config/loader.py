@@ -134,6 +134,19 @@ def _type_name(value: Any) -> str:
     return type(value).__name__
 
 
+_SCHEMAS: dict[type, tuple[dict[str, Any], dict[str, dataclasses.Field[Any]]]] = {}
+
+
+def _schema(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field[Any]]]:
+    """A schema class's resolved type hints and its fields, once per class (resolving the
+    hints is most of a parse's cost; a campaign worker parses a scenario per episode)."""
+    got = _SCHEMAS.get(cls)
+    if got is None:
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        got = _SCHEMAS[cls] = (typing.get_type_hints(cls), fields)
+    return got
+
+
 class _Parser:
     def __init__(self, source: str) -> None:
         self.source = source
@@ -144,8 +157,7 @@ class _Parser:
     def parse_dataclass(self, cls: type[T], table: Any, prefix: str) -> T:
         if not isinstance(table, Mapping):
             raise self.fail(prefix, f"expected a table, got {_type_name(table)}")
-        hints = typing.get_type_hints(cls)
-        fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        hints, fields = _schema(cls)
         unknown = sorted(set(table) - set(fields))
         if unknown:
             known = ", ".join(sorted(fields))

@@ -99,6 +99,37 @@ def test_numba_equals_numpy(coupled: bool) -> None:
         )
 
 
+def test_rk4_stage_sines_match_math_to_a_few_ulp() -> None:
+    """The RK4 stages take sin/cos of a step of at most 1 mrad from the start angle's by the
+    addition theorem and a series; every value agrees with math.sin/cos to 1e-15, over
+    angles up to ±π and steps across the 1-mrad edge (where it switches to math)."""
+    from hil_sim.plant import _SMALL_STEP_RAD, _sincos_step
+
+    rng = np.random.default_rng(12)
+    worst = 0.0
+    for a0 in rng.uniform(-math.pi, math.pi, 400):
+        s0, c0 = math.sin(a0), math.cos(a0)
+        for d in np.concatenate([rng.uniform(-1.2, 1.2, 20) * _SMALL_STEP_RAD, [0.0]]):
+            a = a0 + d
+            s, c = _sincos_step(a, s0, c0, a0)
+            worst = max(worst, abs(s - math.sin(a)), abs(c - math.cos(a)))
+    assert worst < 1e-15, worst
+
+
+def test_small_step_rk4_equals_the_numpy_reference() -> None:
+    """1-kHz steps at the vehicle's rates: the stages' angles move by well under 1 mrad, so
+    every stage takes its sines from the step's start; the result is the reference's."""
+    rng = np.random.default_rng(13)
+    params = _coupled_params(rng)
+    for _ in range(200):
+        x = _random_state(rng)
+        x[9:] *= 0.5  # rad/s
+        u = make_input(rng.normal(size=6) * 30, rng.normal(size=6) * 5, rng.normal(size=3) * 0.5)
+        np.testing.assert_allclose(rk4_step(0.0, x, u, 0.001, params),
+                                   rk4_step_reference(0.0, x, u, 0.001, params),
+                                   rtol=1e-13, atol=1e-13)  # fmt: skip
+
+
 def test_plant_class_equals_rk4_step() -> None:
     rng = np.random.default_rng(11)
     x0 = _random_state(rng)
