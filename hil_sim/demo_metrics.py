@@ -119,10 +119,7 @@ def sea_steps(sc: ScenarioConfig) -> list[float]:
 
 
 def hold_mask(run: HilRun) -> np.ndarray:
-    """Service cycles at hold: armed, the reference still in every DOF for
-    :data:`HOLD_AFTER_STILL_S`, no fault under way or ended within
-    :data:`HOLD_AFTER_FAULT_S`, no step of the sea within :data:`HOLD_AFTER_FAULT_S`, in
-    stretches of at least :data:`HOLD_MIN_SEGMENT_S`."""
+    """Service cycles at hold (:func:`hold_mask_of`) of a finished HIL run."""
     st = run.svc_trace
     t = st.times
     if t.size == 0:
@@ -131,18 +128,47 @@ def hold_mask(run: HilRun) -> np.ndarray:
         np.abs(st.view("eta_d_ddot")) > 1e-9
     ).any(axis=1)
     moving |= st.view("armed")[:, 0] < 0.5
+    return hold_mask_of(t, moving, run.sc)
+
+
+def hold_mask_of(t: np.ndarray, moving: np.ndarray, sc: ScenarioConfig) -> np.ndarray:
+    """Service cycles at hold: armed, the reference still in every DOF for
+    :data:`HOLD_AFTER_STILL_S`, no fault under way or ended within
+    :data:`HOLD_AFTER_FAULT_S`, no step of the sea within :data:`HOLD_AFTER_FAULT_S`, in
+    stretches of at least :data:`HOLD_MIN_SEGMENT_S`. ``moving`` (per cycle at times ``t``,
+    s): the reference moved or accelerated in some DOF, or the vehicle was not armed."""
+    if t.size == 0:
+        return np.zeros(0, dtype=bool)
     last_move = np.where(moving, t, -np.inf)
     np.maximum.accumulate(last_move, out=last_move)
     hold = t - last_move >= HOLD_AFTER_STILL_S
-    for start, end in _fault_windows(run.sc):
+    for start, end in _fault_windows(sc):
         hold &= ~((t >= start) & (t < end + HOLD_AFTER_FAULT_S))
-    for step in sea_steps(run.sc):
+    for step in sea_steps(sc):
         hold &= ~((t >= step) & (t < step + HOLD_AFTER_FAULT_S))
     edges = np.flatnonzero(np.diff(np.concatenate(([0], hold.astype(np.int8), [0]))))
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         if t[b - 1] - t[a] < HOLD_MIN_SEGMENT_S:
             hold[a:b] = False
     return hold
+
+
+def hold_std(f: np.ndarray, hold: np.ndarray) -> np.ndarray:
+    """Per thruster, the standard deviation (N) of the commanded forces ``f`` (n, k) over
+    the ``hold`` cycles about each hold segment's own mean, pooled: a step of the sea moves
+    the mean between segments, which is no noise. Empty when nothing is at hold."""
+    fh = f[hold]
+    if not fh.size:
+        return np.zeros(0)
+    dev = np.zeros_like(fh)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], hold.astype(np.int8), [0]))))
+    k = 0
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        seg = f[a:b]
+        dev[k : k + seg.shape[0]] = seg - seg.mean(axis=0)
+        k += seg.shape[0]
+    out: np.ndarray = np.sqrt(np.mean(dev**2, axis=0))
+    return out
 
 
 def command_metrics(run: HilRun) -> dict[str, Any]:
@@ -158,20 +184,11 @@ def command_metrics(run: HilRun) -> dict[str, Any]:
     at_limit: np.ndarray = np.asarray(near.any(axis=1))
     dt = 1.0 / run.service.rate_hz
     fh = f[hold]
-    # the standard deviation about each hold segment's own mean, pooled: a step of the sea
-    # moves the mean between segments, which is no noise
-    dev = np.zeros_like(fh)
     edges = np.flatnonzero(np.diff(np.concatenate(([0], hold.astype(np.int8), [0]))))
-    k = 0
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
-        seg = f[a:b]
-        dev[k : k + seg.shape[0]] = seg - seg.mean(axis=0)
-        k += seg.shape[0]
     return {
         "hold_s": round(float(hold.sum()) * dt, 3),
         "hold_segments": int(edges.size // 2),
-        "hold_command_std_N": [float(x) for x in np.sqrt(np.mean(dev**2, axis=0))]
-        if fh.size else [],
+        "hold_command_std_N": [float(x) for x in hold_std(f, hold)],
         "hold_command_mean_N": [float(x) for x in fh.mean(axis=0)] if fh.size else [],
         "hold_command_max_abs_N": [float(x) for x in np.abs(fh).max(axis=0)] if fh.size else [],
         "hold_at_limit_share": float(at_limit[hold].mean()) if hold.any() else 0.0,

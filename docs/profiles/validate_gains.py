@@ -2,7 +2,8 @@
 
 The same N episodes of a campaign file (seed S) with the configured gains and with a gains
 file, on the batch runner in two processes; prints per DOF the p50 and p95 of the RMS, the
-median thrust total variation and the tuner's J (w = 0.1).
+median thrust total variation, the hold noise (when the scenario holds) and the tuner's J
+(w = 0.1).
 
     python docs/profiles/validate_gains.py CAMPAIGN GAINS.toml N SEED [LAW]
 """
@@ -52,6 +53,10 @@ def main() -> None:
                     line.append(f"{d} p50 {p50:.2f} p95 {p95:.2f}")
             tv = np.median([r["thrust_tv_N_per_s"] for r in ok])
             line.append(f"tv p50 {tv:.0f} N/s")
+            hold = np.array([r.get("hold_force_std_N", np.nan) for r in ok])
+            if np.isfinite(hold).any():
+                h = hold[np.isfinite(hold)]
+                line.append(f"hold std p50 {np.median(h):.2f} p95 {np.percentile(h, 95):.2f} N")
             print(" | ".join(line), flush=True)
 
 

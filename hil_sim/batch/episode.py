@@ -57,7 +57,8 @@ from hil_sim.batch.episode_nb import (
 )
 from hil_sim.batch.physics import physics_nb, random_wrench_series
 from hil_sim.board_emulation import BoardEmulation
-from hil_sim.campaign.metrics import episode_metrics
+from hil_sim.campaign.metrics import episode_metrics, hold_metrics
+from hil_sim.demo_metrics import hold_mask_of
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
 from hil_sim.driver_emulation import _rotors_nb
 from hil_sim.plant import Plant
@@ -92,6 +93,7 @@ class EpisodeResult:
     f_hat: FloatArray  # the last f̂ (RAFSMC, AFSMC2)
     armed_at: float  # s
     finite: bool  # the plant's state stayed finite
+    moving: npt.NDArray[np.bool_]  # (n,) the reference moved in some DOF, or disarmed
 
 
 class BatchEpisode:
@@ -298,9 +300,11 @@ class BatchEpisode:
         if law.kind not in (ControllerKind.RAFSMC, ControllerKind.AFSMC2):
             f_hat = np.zeros(0)
         m = k
+        moving = (np.abs(r_v[:m]) > 1e-9).any(axis=1) | (np.abs(r_a[:m]) > 1e-9).any(axis=1)
         return EpisodeResult(t_s[:m], err[:m], closed[:m], armed_s[:m], forces[:m],
                              g_hat[:m], sigma[:m], f_hat, armed_at,
-                             finite and bool(np.isfinite(x).all()))  # fmt: skip
+                             finite and bool(np.isfinite(x).all()),
+                             moving | ~armed_s[:m])  # fmt: skip
 
     def run_python(self, compiled: bool = True) -> EpisodeResult:
         """Step the episode to its end in a Python loop over the service's objects (the
@@ -321,6 +325,7 @@ class BatchEpisode:
         forces = np.zeros((n, nt))
         g_hat = np.full((n, 6), math.nan)
         sigma = np.full((n, 6), math.nan)
+        moving = np.ones(n, dtype=bool)
         law = self.pipeline.law
         sig = law.signals
         has_g, has_sigma = "g_hat" in sig, "sigma" in sig
@@ -466,6 +471,8 @@ class BatchEpisode:
                 g_hat[k] = sig["g_hat"]
             if has_sigma:
                 sigma[k] = sig["sigma"]
+            moving[k] = bool((np.abs(eta_d_dot) > 1e-9).any() or (np.abs(eta_d_ddot) > 1e-9).any()
+                             or mode is VehicleMode.DISARMED)  # fmt: skip
         else:
             k = n
         f_hat = np.asarray(sig["f_hat"]).copy() if "f_hat" in sig else np.zeros(0)
@@ -474,7 +481,7 @@ class BatchEpisode:
         m = k
         return EpisodeResult(t_s[:m], err[:m], closed[:m], armed_s[:m], forces[:m],
                              g_hat[:m], sigma[:m], f_hat, armed_at,
-                             finite and bool(np.isfinite(x).all()))  # fmt: skip
+                             finite and bool(np.isfinite(x).all()), moving[:m])  # fmt: skip
 
 
 def batch_row(system: SystemConfig, hil: HilConfig, sc: ScenarioConfig) -> dict[str, Any]:
@@ -492,6 +499,7 @@ def batch_row(system: SystemConfig, hil: HilConfig, sc: ScenarioConfig) -> dict[
         adaptive["sigma"] = r.sigma[r.armed]
     metrics, status = episode_metrics(r.t[sel], r.error[sel], r.closed[sel], r.forces[r.armed],
                                       ep.f_min, ep.f_max, adaptive)  # fmt: skip
+    metrics.update(hold_metrics(r.t, r.forces, hold_mask_of(r.t, r.moving, sc)))
     if not r.finite:
         status = "diverged"
     return {"status": status, "message": "", **metrics}

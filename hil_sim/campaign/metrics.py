@@ -5,7 +5,10 @@ against the reference the service followed, and the standing offset (the mean si
 over the last quarter of the evaluated time), over the armed time after the scenario's
 settle time; whether the DOF was controlled. Per episode: the peak thruster force (N), the
 thrust's total variation per second (Σ over thrusters of Σ|Δf|, N/s), the share of time a
-thruster command sat at a limit, and the adaptive states' extremes.
+thruster command sat at a limit, and the adaptive states' extremes; the time at hold and
+the largest per-thruster standard deviation of the commanded force there (N; the
+robust-control bound, docs/robustness.md), by the HIL summary's rules
+(:func:`hil_sim.demo_metrics.hold_mask_of`, :func:`hil_sim.demo_metrics.hold_std`).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ METRIC_COLUMNS: tuple[str, ...] = (
     *(f"controlled_{d}" for d in DOF_NAMES),
     "thrust_peak_N", "thrust_tv_N_per_s", "thrust_at_limit_share",
     "g_hat_min", "g_hat_max", "sigma_min", "sigma_max", "f_hat_abs_max",
-    "evaluated_s",
+    "evaluated_s", "hold_s", "hold_force_std_N",
 )  # fmt: skip
 
 
@@ -102,6 +105,18 @@ def episode_metrics(
     out["f_hat_abs_max"] = float(np.max(np.abs(fh))) if fh.size else math.nan
     out["evaluated_s"] = float(t[-1] - t[0]) if t.size > 1 else 0.0
     return out, status
+
+
+def hold_metrics(t: FloatArray, forces: FloatArray, hold: BoolArray) -> dict[str, float]:
+    """``hold_s`` (s) and ``hold_force_std_N`` (the largest per-thruster pooled standard
+    deviation of the commanded forces over the ``hold`` cycles; NaN when none) of an
+    episode's per-cycle times ``t`` (s) and forces (n, k) (N)."""
+    from hil_sim.demo_metrics import hold_std
+
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    std = hold_std(np.asarray(forces, dtype=float), hold)
+    return {"hold_s": round(float(hold.sum()) * dt, 3),
+            "hold_force_std_N": float(std.max()) if std.size else math.nan}  # fmt: skip
 
 
 def empty_metrics() -> dict[str, float]:

@@ -33,7 +33,7 @@ import numpy as np
 
 from controller.config import ConfigError, ControllerKind, SystemConfig, load_system_config
 from hil_sim.campaign.episodes import EpisodeSpec, build_episode
-from hil_sim.campaign.metrics import empty_metrics, episode_metrics, summary_row
+from hil_sim.campaign.metrics import empty_metrics, episode_metrics, hold_metrics, summary_row
 from hil_sim.campaign.spec import CampaignSpec, parse_campaign
 
 __all__ = ["RUNNERS", "episode_system", "run_chunk"]
@@ -92,7 +92,7 @@ def run_hil_episode(ep: EpisodeSpec, spec: CampaignSpec) -> dict[str, Any]:
 
 def hil_row(run: Any) -> dict[str, Any]:
     """An episode's row fields from a finished HilRun."""
-    from hil_sim.demo_metrics import tracking_errors
+    from hil_sim.demo_metrics import hold_mask, tracking_errors
 
     t, err, closed = tracking_errors(run)
     st = run.svc_trace
@@ -110,6 +110,7 @@ def hil_row(run: Any) -> dict[str, Any]:
         t, err, closed, _forces(speeds, run.system),
         np.array([x.force_min_N for x in th]), np.array([x.force_max_N for x in th]), adaptive,
     )  # fmt: skip
+    metrics.update(hold_metrics(st.times, st.view("force"), hold_mask(run)))
     if not run.sim.finite():
         status = "diverged"
     return {"status": status, "message": "", **metrics}

@@ -12,6 +12,12 @@ price of a restless thruster. The search space is every tunable gain of the law
 chosen DOF, log-uniform within [configured / f, configured × f] (``--range``, default 4).
 An episode that diverges or fails costs ``FAILED_COST``.
 
+``--tv-limit R`` makes the thrust's variation a constraint instead of a price: a trial whose
+median total variation exceeds R times the configured gains' (trial 0, measured on the same
+draws) is infeasible (optuna's constrained TPE), and the best trial is the best feasible
+one. With ``--tv-weight 0 --tv-limit 1`` the search asks for gains that track better
+without making any thruster's command rougher than today's.
+
 Written: ``gains.toml`` (the best trial's gains, which ``rov-controller run --gains FILE``
 and ``check-config --gains FILE`` take as an override of ``[controller.<law>]``),
 ``tune.json`` (every trial), ``objective.png`` and each trial's episode table under
@@ -33,7 +39,7 @@ import numpy as np
 from controller.config import ConfigError, load_system_config
 from controller.dof import DOF_NAMES
 
-__all__ = ["FAILED_COST", "add_tune_arguments", "cmd_tune", "objective"]
+__all__ = ["FAILED_COST", "add_tune_arguments", "best_trial", "cmd_tune", "median_tv", "objective"]
 
 FAILED_COST = 1000.0  # per diverged or failed episode
 SCALE = (0.01, 0.01, 0.01, math.radians(0.3), math.radians(0.3), math.radians(0.3))
@@ -44,6 +50,27 @@ _TUNABLE = {
     "smc": ("k", "lam", "phi"),
     "pid": ("kp", "ki", "kd"),
 }
+
+
+def median_hold_std(rows: list[dict[str, Any]]) -> float:
+    """The median of ``hold_force_std_N`` over a trial's finished episodes that held (N;
+    NaN: none held)."""
+    v = np.array([r.get("hold_force_std_N", math.nan) for r in rows if r["status"] == "ok"],
+                 dtype=float)  # fmt: skip
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else math.nan
+
+
+def best_trial(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """The trial with the lowest J among the feasible ones (among all when none is)."""
+    return min(trials, key=lambda t: (not t["feasible"], t["objective"]))
+
+
+def median_tv(rows: list[dict[str, Any]]) -> float:
+    """The median thrust total variation (N/s) of a trial's finished episodes (inf: none)."""
+    tv = np.array([r["thrust_tv_N_per_s"] for r in rows if r["status"] == "ok"], dtype=float)
+    tv = tv[np.isfinite(tv)]
+    return float(np.median(tv)) if tv.size else math.inf
 
 
 def objective(rows: list[dict[str, Any]], tv_weight: float) -> float:
@@ -67,8 +94,9 @@ def objective(rows: list[dict[str, Any]], tv_weight: float) -> float:
 
 def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", required=True, choices=sorted(_TUNABLE), help="the law")
-    p.add_argument("--campaign", required=True, metavar="FILE", help="the campaign file each "
-                   "trial runs (docs/campaigns.md)")  # fmt: skip
+    p.add_argument("--campaign", required=True, metavar="FILE", action="append",
+                   help="a campaign file each trial runs (docs/campaigns.md); give it more "
+                   "than once to score a trial on all of them")  # fmt: skip
     p.add_argument("--trials", type=int, required=True, metavar="T", help="optuna trials")
     p.add_argument("--runs", type=int, default=8, metavar="N", help="episodes per trial (8)")
     p.add_argument("--dofs", default="", metavar="LIST", help="tune only these DOF "
@@ -77,6 +105,13 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
                    help="search within [configured/F, configured×F] (4)")  # fmt: skip
     p.add_argument("--tv-weight", type=float, default=0.1, metavar="W",
                    help="weight of the thrust's total variation in J (0.1)")  # fmt: skip
+    p.add_argument("--tv-limit", type=float, default=None, metavar="R",
+                   help="a constraint: no trial may have a median thrust total variation "
+                   "above R × the configured gains' (default: none)")  # fmt: skip
+    p.add_argument("--hold-std-limit", type=float, default=None, metavar="R",
+                   help="a constraint: no trial may have a median hold-noise (the largest "
+                   "per-thruster command std at hold) above R × the configured gains' "
+                   "(default: none; needs a campaign whose scenario holds)")  # fmt: skip
     p.add_argument("--seed", type=int, default=1, metavar="S")
     p.add_argument("--address", metavar="ADDR", help="a Ray cluster (default: local)")
     p.add_argument("--out", metavar="DIR", help="a new folder (default: runs/tune-<UTC time>/)")
@@ -104,13 +139,18 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.runs < 1 or not args.range_factor > 1.0:
         print("rov-hil tune: --trials and --runs must be ≥ 1, --range > 1", file=sys.stderr)
         return 2
-    spec = load_campaign(args.campaign)
+    for name, v in (("--tv-limit", args.tv_limit), ("--hold-std-limit", args.hold_std_limit)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            print(f"rov-hil tune: {name} must be a positive ratio", file=sys.stderr)
+            return 2
+    specs = [load_campaign(f) for f in args.campaign]
     law = args.controller
     base = load_system_config()
     cfg = getattr(base.controller, law)
     if cfg is None:
         raise ConfigError("config/ariana-i.toml", f"controller.{law}", "no gains configured")
-    build_episode(draw_episodes(spec, 1, (law,), args.seed)[0], spec)  # fails before Ray starts
+    for spec in specs:  # fails before Ray starts
+        build_episode(draw_episodes(spec, 1, (law,), args.seed)[0], spec)
     dofs = [d.strip() for d in args.dofs.split(",") if d.strip()] or list(DOF_NAMES)
     for d in dofs:
         if d not in DOF_NAMES:
@@ -129,6 +169,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"rov-hil tune: {exc}", file=sys.stderr)
         return 1
     trials: list[dict[str, Any]] = []
+    ref = [math.inf, math.inf]  # the configured gains' median thrust TV (N/s) and hold std (N)
     t0 = time.monotonic()
 
     def trial_fn(trial: optuna.Trial) -> float:
@@ -138,21 +179,49 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 if d in dofs and gains[k][i] > 0.0:
                     lo, hi = gains[k][i] / args.range_factor, gains[k][i] * args.range_factor
                     gains[k][i] = trial.suggest_float(f"{k}_{d}", lo, hi, log=True)
-        eps = draw_episodes(spec, args.runs, (law,), args.seed,
-                            gains={law: {k: tuple(v) for k, v in gains.items()}})  # fmt: skip
-        store = CampaignStore(out / "trials" / f"trial-{trial.number:04d}")
-        store.create({"trial": trial.number, "gains": gains, "runner": args.runner})
-        run_episodes(eps, spec, store, runner=args.runner, chunk_size=args.chunk)
-        j = objective(store.rows(), args.tv_weight)
-        trials.append({"number": trial.number, "objective": j, "gains": gains})
-        print(f"rov-hil tune: trial {trial.number + 1}/{args.trials}: J = {j:.3f} "
-              f"(best {min(t['objective'] for t in trials):.3f}), "
+        rows: list[dict[str, Any]] = []
+        for c, spec in enumerate(specs):
+            eps = draw_episodes(spec, args.runs, (law,), args.seed,
+                                gains={law: {k: tuple(v) for k, v in gains.items()}})  # fmt: skip
+            trial_dir = out / "trials" / f"trial-{trial.number:04d}"
+            store = CampaignStore(trial_dir if len(specs) == 1 else trial_dir / f"campaign-{c}")
+            store.create({"trial": trial.number, "gains": gains, "runner": args.runner,
+                          "campaign": str(args.campaign[c])})  # fmt: skip
+            run_episodes(eps, spec, store, runner=args.runner, chunk_size=args.chunk)
+            rows += store.rows()
+        j = objective(rows, args.tv_weight)
+        tv, hold = median_tv(rows), median_hold_std(rows)
+        if trial.number == 0:  # the configured gains': the constraints' references
+            ref[0], ref[1] = tv, hold
+            if args.hold_std_limit is not None and not math.isfinite(hold):
+                raise SystemExit("rov-hil tune: --hold-std-limit: no episode of the "
+                                 "campaigns holds station (docs/campaigns.md, Tuning)")  # fmt: skip
+        raw = (tv / ref[0] - args.tv_limit if args.tv_limit is not None else -1.0,
+               hold / ref[1] - args.hold_std_limit if args.hold_std_limit is not None
+               else -1.0)  # fmt: skip
+        excess = tuple(e if math.isfinite(e) else math.inf for e in raw)
+        feasible = all(e <= 0.0 for e in excess)
+        trial.set_user_attr("excess", excess)
+        trials.append({"number": trial.number, "objective": j, "gains": gains,
+                       "thrust_tv_p50_N_per_s": tv, "hold_force_std_p50_N": hold,
+                       "feasible": feasible})  # fmt: skip
+        ok = [t["objective"] for t in trials if t["feasible"]]
+        why = f"thrust TV {tv:.0f} N/s, hold std {hold:.2f} N"
+        print(f"rov-hil tune: trial {trial.number + 1}/{args.trials}: J = {j:.3f}"
+              f"{'' if feasible else f' (infeasible: {why})'} "
+              f"(best {min(ok) if ok else math.inf:.3f}), "
               f"{time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
         return j
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(direction="minimize",
-                                sampler=optuna.samplers.TPESampler(seed=args.seed))  # fmt: skip
+    constraints = None
+    if args.tv_limit is not None or args.hold_std_limit is not None:
+
+        def constraints(t: optuna.trial.FrozenTrial) -> tuple[float, ...]:
+            return tuple(t.user_attrs.get("excess", (math.inf, math.inf)))  # ≤ 0: feasible
+
+    sampler = optuna.samplers.TPESampler(seed=args.seed, constraints_func=constraints)
+    study = optuna.create_study(direction="minimize", sampler=sampler)
     try:
         study.enqueue_trial({f"{k}_{d}": configured[k][i] for k in configured
                              for i, d in enumerate(DOF_NAMES)
@@ -168,18 +237,27 @@ def cmd_tune(args: argparse.Namespace) -> int:
             ray.shutdown()
     if not trials:
         return 1
-    best = min(trials, key=lambda t: t["objective"])
+    best = best_trial(trials)
     baseline = trials[0]["objective"]
-    header = (f"rov-hil tune --controller {law} --campaign {args.campaign} --trials "
-              f"{args.trials} --runs {args.runs} --seed {args.seed}\n"
+    campaigns = " ".join(f"--campaign {c}" for c in args.campaign)
+    header = (f"rov-hil tune --controller {law} {campaigns} --trials "
+              f"{args.trials} --runs {args.runs} --seed {args.seed} --tv-weight {args.tv_weight}"
+              f"{'' if args.tv_limit is None else f' --tv-limit {args.tv_limit}'}"
+              f"{'' if args.hold_std_limit is None else f' --hold-std-limit {args.hold_std_limit}'}"
+              "\n"
               f"best: trial {best['number']}, J = {best['objective']:.4g} (configured gains: "
               f"J = {baseline:.4g}); use: rov-controller run --gains FILE")  # fmt: skip
     (out / "gains.toml").write_text(_gains_toml(law, best["gains"], header))
-    report = {"controller": law, "campaign": str(args.campaign), "runs_per_trial": args.runs,
-              "dofs": dofs, "tv_weight": args.tv_weight, "range_factor": args.range_factor,
+    report = {"controller": law, "campaign": [str(c) for c in args.campaign],
+              "runs_per_trial": args.runs, "hold_std_limit": args.hold_std_limit,
+              "configured_hold_force_std_p50_N": ref[1],
+              "dofs": dofs, "tv_weight": args.tv_weight, "tv_limit": args.tv_limit,
+              "configured_thrust_tv_p50_N_per_s": ref[0],
+              "range_factor": args.range_factor,
               "seed": args.seed, "configured": configured, "configured_objective": baseline,
               "best": best, "trials": trials,
-              "top": sorted(trials, key=lambda t: t["objective"])[:5]}  # fmt: skip
+              "top": sorted(trials, key=lambda t: (not t["feasible"], t["objective"]))[:5]
+              }  # fmt: skip
     (out / "tune.json").write_text(json.dumps(report, indent=2) + "\n")
     _plot(out, trials)
     print(f"best trial {best['number']}: J = {best['objective']:.4g} (configured gains "

@@ -42,6 +42,18 @@ def test_batch_agrees_with_the_lockstep_hil_within_10_percent() -> None:
         assert abs(batch[d] - hil[d]) <= 0.10 * hil[d], (d, batch[d], hil[d])
 
 
+def test_the_hold_noise_of_a_batch_episode_is_the_hil_summary_s() -> None:
+    """``hold_s`` and ``hold_force_std_N`` by the HIL summary's rules (hold_mask_of,
+    hold_std): two current_step episodes under the ±40 % model error, both runners."""
+    spec = load_campaign(shipped("campaigns", "hold_40.toml"))
+    for ep in draw_episodes(spec, 2, ("rafsmc",), 5):
+        b, h = RUNNERS["batch"](ep, spec), RUNNERS["hil"](ep, spec)
+        assert b["status"] == h["status"] == "ok"
+        assert 40.0 <= b["hold_s"] <= 45.0 and abs(b["hold_s"] - h["hold_s"]) <= 0.05
+        assert b["hold_force_std_N"] > 0.5
+        assert abs(b["hold_force_std_N"] - h["hold_force_std_N"]) <= 0.1 * h["hold_force_std_N"]
+
+
 def test_a_fault_on_the_wire_is_refused_by_name() -> None:
     sc = load_scenario("sensor_loss")
     system = episode_system(draw_episodes(parse_campaign({}, "(t)"), 1, ("rafsmc",), 1)[0])
@@ -113,6 +125,8 @@ def test_the_compiled_episode_equals_the_python_loop(law: str) -> None:
     np.testing.assert_allclose(new.g_hat, ref.g_hat, rtol=0.0, atol=1e-9, equal_nan=True)
     np.testing.assert_allclose(new.sigma, ref.sigma, rtol=0.0, atol=1e-9, equal_nan=True)
     np.testing.assert_allclose(new.f_hat, ref.f_hat, rtol=0.0, atol=1e-9)
+    np.testing.assert_array_equal(new.moving, ref.moving)
+    assert ref.moving.any() and not ref.moving.all()  # the step's buoyancy_step holds
     assert np.abs(ref.error).max() > 1e-3 and np.abs(ref.forces).max() > 1.0
 
 

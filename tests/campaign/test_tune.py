@@ -10,9 +10,10 @@ from pathlib import Path
 
 from rov_config import shipped
 
-from hil_sim.campaign.tune import FAILED_COST, objective
+from hil_sim.campaign.tune import FAILED_COST, best_trial, median_tv, objective
 
 SMOKE = shipped("campaigns", "smoke.toml")
+HOLD = shipped("campaigns", "hold_40.toml")
 
 
 def test_a_short_search_writes_gains_rov_controller_accepts(tmp_path: Path) -> None:
@@ -50,3 +51,45 @@ def test_the_objective_prices_failures_and_restless_thrusters() -> None:
     assert objective([row], tv_weight=0.0) == 1.0  # 1 cm RMS = 1
     assert objective([row], tv_weight=0.5) == 1.5
     assert objective([row, {**row, "status": "diverged"}], 0.0) == 1.0 + FAILED_COST
+
+
+def test_a_thrust_variation_limit_makes_rougher_trials_infeasible(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    r = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
+                        "--campaign", str(SMOKE), "--campaign", str(HOLD), "--trials", "3",
+                        "--runs", "1", "--dofs", "z", "--tv-weight", "0", "--tv-limit", "1.0",
+                        "--hold-std-limit", "1.0", "--out", str(out)],
+                       capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((out / "tune.json").read_text())
+    ref = rep["configured_thrust_tv_p50_N_per_s"]
+    hold = rep["configured_hold_force_std_p50_N"]
+    assert rep["tv_limit"] == rep["hold_std_limit"] == 1.0 and 0.0 < ref < 1e6 and hold > 0.1
+    assert rep["campaign"] == [str(SMOKE), str(HOLD)]
+    assert rep["trials"][0]["feasible"]  # the configured gains meet their own figures
+    for t in rep["trials"]:
+        assert t["feasible"] == (t["thrust_tv_p50_N_per_s"] <= ref
+                                 and t["hold_force_std_p50_N"] <= hold)  # fmt: skip
+    assert (out / "trials" / "trial-0000" / "campaign-1" / "episodes.parquet").exists()
+    assert rep["best"]["feasible"] and rep["best"]["objective"] <= rep["configured_objective"]
+    assert "--tv-limit 1.0" in (out / "gains.toml").read_text()
+    bad = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
+                          "--campaign", str(SMOKE), "--trials", "1", "--tv-limit", "-1",
+                          "--out", str(tmp_path / "u")],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "--tv-limit must be a positive ratio" in bad.stderr
+    none = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
+                           "--campaign", str(SMOKE), "--trials", "1", "--runs", "1",
+                           "--hold-std-limit", "1", "--out", str(tmp_path / "v")],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert none.returncode == 1 and "no episode of the campaigns holds station" in none.stderr
+
+
+def test_the_best_trial_is_the_best_feasible_one() -> None:
+    trials = [{"number": 0, "objective": 5.0, "feasible": True},
+              {"number": 1, "objective": 1.0, "feasible": False},
+              {"number": 2, "objective": 4.0, "feasible": True}]  # fmt: skip
+    assert best_trial(trials)["number"] == 2
+    assert best_trial([{**t, "feasible": False} for t in trials])["number"] == 1
+    rows = [{"status": "ok", "thrust_tv_N_per_s": v} for v in (100.0, 300.0, 200.0)]
+    assert median_tv([*rows, {"status": "diverged", "thrust_tv_N_per_s": 9e9}]) == 200.0
