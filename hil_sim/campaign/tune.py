@@ -16,7 +16,13 @@ An episode that diverges or fails costs ``FAILED_COST``.
 median total variation exceeds R times the configured gains' (trial 0, measured on the same
 draws) is infeasible (optuna's constrained TPE), and the best trial is the best feasible
 one. With ``--tv-weight 0 --tv-limit 1`` the search asks for gains that track better
-without making any thruster's command rougher than today's.
+without making any thruster's command rougher than today's. ``--hold-std-limit R`` does the
+same for the hold noise (the median over the episodes that hold station of the largest
+per-thruster command standard deviation at hold, ``hold_force_std_N``), and
+``--tracking-limit R`` for J itself. ``--objective hold`` minimises the hold noise instead
+of J (a failed episode still costs ``FAILED_COST``): with ``--tracking-limit 1`` it asks for
+smoother commands at hold that track no worse than today's. Several ``--campaign`` files
+score a trial on all their episodes together.
 
 Written: ``gains.toml`` (the best trial's gains, which ``rov-controller run --gains FILE``
 and ``check-config --gains FILE`` take as an override of ``[controller.<law>]``),
@@ -39,7 +45,8 @@ import numpy as np
 from controller.config import ConfigError, load_system_config
 from controller.dof import DOF_NAMES
 
-__all__ = ["FAILED_COST", "add_tune_arguments", "best_trial", "cmd_tune", "median_tv", "objective"]
+__all__ = ["FAILED_COST", "add_tune_arguments", "best_trial", "cmd_tune", "hold_objective",
+           "median_hold_std", "median_tv", "objective"]
 
 FAILED_COST = 1000.0  # per diverged or failed episode
 SCALE = (0.01, 0.01, 0.01, math.radians(0.3), math.radians(0.3), math.radians(0.3))
@@ -59,6 +66,14 @@ def median_hold_std(rows: list[dict[str, Any]]) -> float:
                  dtype=float)  # fmt: skip
     v = v[np.isfinite(v)]
     return float(np.median(v)) if v.size else math.nan
+
+
+def hold_objective(rows: list[dict[str, Any]]) -> float:
+    """The ``--objective hold`` J: the median hold noise (N, :func:`median_hold_std`) plus
+    ``FAILED_COST`` per failed episode (``FAILED_COST`` more when nothing held)."""
+    bad = sum(1 for r in rows if r["status"] != "ok")
+    h = median_hold_std(rows)
+    return FAILED_COST * bad + (h if math.isfinite(h) else FAILED_COST)
 
 
 def best_trial(trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -112,6 +127,12 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
                    help="a constraint: no trial may have a median hold-noise (the largest "
                    "per-thruster command std at hold) above R × the configured gains' "
                    "(default: none; needs a campaign whose scenario holds)")  # fmt: skip
+    p.add_argument("--tracking-limit", type=float, default=None, metavar="R",
+                   help="a constraint: no trial may have a tracking J (with --tv-weight) above "
+                   "R × the configured gains' (default: none)")  # fmt: skip
+    p.add_argument("--objective", choices=["tracking", "hold"], default="tracking",
+                   help="what the search minimises: the tracking J (default) or the hold "
+                   "noise (N)")  # fmt: skip
     p.add_argument("--seed", type=int, default=1, metavar="S")
     p.add_argument("--address", metavar="ADDR", help="a Ray cluster (default: local)")
     p.add_argument("--out", metavar="DIR", help="a new folder (default: runs/tune-<UTC time>/)")
@@ -139,7 +160,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.runs < 1 or not args.range_factor > 1.0:
         print("rov-hil tune: --trials and --runs must be ≥ 1, --range > 1", file=sys.stderr)
         return 2
-    for name, v in (("--tv-limit", args.tv_limit), ("--hold-std-limit", args.hold_std_limit)):
+    for name, v in (("--tv-limit", args.tv_limit), ("--hold-std-limit", args.hold_std_limit),
+                    ("--tracking-limit", args.tracking_limit)):  # fmt: skip
         if v is not None and not (math.isfinite(v) and v > 0):
             print(f"rov-hil tune: {name} must be a positive ratio", file=sys.stderr)
             return 2
@@ -169,7 +191,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"rov-hil tune: {exc}", file=sys.stderr)
         return 1
     trials: list[dict[str, Any]] = []
-    ref = [math.inf, math.inf]  # the configured gains' median thrust TV (N/s) and hold std (N)
+    # the configured gains' median thrust TV (N/s), hold std (N) and tracking J
+    ref = [math.inf, math.inf, math.inf]
     t0 = time.monotonic()
 
     def trial_fn(trial: optuna.Trial) -> float:
@@ -189,24 +212,28 @@ def cmd_tune(args: argparse.Namespace) -> int:
                           "campaign": str(args.campaign[c])})  # fmt: skip
             run_episodes(eps, spec, store, runner=args.runner, chunk_size=args.chunk)
             rows += store.rows()
-        j = objective(rows, args.tv_weight)
+        tracking = objective(rows, args.tv_weight)
         tv, hold = median_tv(rows), median_hold_std(rows)
         if trial.number == 0:  # the configured gains': the constraints' references
-            ref[0], ref[1] = tv, hold
-            if args.hold_std_limit is not None and not math.isfinite(hold):
-                raise SystemExit("rov-hil tune: --hold-std-limit: no episode of the "
+            ref[0], ref[1], ref[2] = tv, hold, tracking
+            if ((args.hold_std_limit is not None or args.objective == "hold")
+                    and not math.isfinite(hold)):  # fmt: skip
+                raise SystemExit("rov-hil tune: the hold noise: no episode of the "
                                  "campaigns holds station (docs/campaigns.md, Tuning)")  # fmt: skip
+        j = tracking if args.objective == "tracking" else hold_objective(rows)
         raw = (tv / ref[0] - args.tv_limit if args.tv_limit is not None else -1.0,
                hold / ref[1] - args.hold_std_limit if args.hold_std_limit is not None
+               else -1.0,
+               tracking / ref[2] - args.tracking_limit if args.tracking_limit is not None
                else -1.0)  # fmt: skip
         excess = tuple(e if math.isfinite(e) else math.inf for e in raw)
         feasible = all(e <= 0.0 for e in excess)
         trial.set_user_attr("excess", excess)
         trials.append({"number": trial.number, "objective": j, "gains": gains,
-                       "thrust_tv_p50_N_per_s": tv, "hold_force_std_p50_N": hold,
-                       "feasible": feasible})  # fmt: skip
+                       "tracking_j": tracking, "thrust_tv_p50_N_per_s": tv,
+                       "hold_force_std_p50_N": hold, "feasible": feasible})  # fmt: skip
         ok = [t["objective"] for t in trials if t["feasible"]]
-        why = f"thrust TV {tv:.0f} N/s, hold std {hold:.2f} N"
+        why = f"tracking J {tracking:.3f}, thrust TV {tv:.0f} N/s, hold std {hold:.2f} N"
         print(f"rov-hil tune: trial {trial.number + 1}/{args.trials}: J = {j:.3f}"
               f"{'' if feasible else f' (infeasible: {why})'} "
               f"(best {min(ok) if ok else math.inf:.3f}), "
@@ -215,10 +242,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     constraints = None
-    if args.tv_limit is not None or args.hold_std_limit is not None:
+    if any(v is not None for v in (args.tv_limit, args.hold_std_limit, args.tracking_limit)):
 
         def constraints(t: optuna.trial.FrozenTrial) -> tuple[float, ...]:
-            return tuple(t.user_attrs.get("excess", (math.inf, math.inf)))  # ≤ 0: feasible
+            return tuple(t.user_attrs.get("excess", (math.inf,) * 3))  # ≤ 0: feasible
 
     sampler = optuna.samplers.TPESampler(seed=args.seed, constraints_func=constraints)
     study = optuna.create_study(direction="minimize", sampler=sampler)
@@ -244,13 +271,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
               f"{args.trials} --runs {args.runs} --seed {args.seed} --tv-weight {args.tv_weight}"
               f"{'' if args.tv_limit is None else f' --tv-limit {args.tv_limit}'}"
               f"{'' if args.hold_std_limit is None else f' --hold-std-limit {args.hold_std_limit}'}"
-              "\n"
+              f"{'' if args.tracking_limit is None else f' --tracking-limit {args.tracking_limit}'}"
+              f"{'' if args.objective == 'tracking' else ' --objective hold'}\n"
               f"best: trial {best['number']}, J = {best['objective']:.4g} (configured gains: "
               f"J = {baseline:.4g}); use: rov-controller run --gains FILE")  # fmt: skip
     (out / "gains.toml").write_text(_gains_toml(law, best["gains"], header))
     report = {"controller": law, "campaign": [str(c) for c in args.campaign],
               "runs_per_trial": args.runs, "hold_std_limit": args.hold_std_limit,
-              "configured_hold_force_std_p50_N": ref[1],
+              "configured_hold_force_std_p50_N": ref[1], "objective": args.objective,
+              "tracking_limit": args.tracking_limit, "configured_tracking_j": ref[2],
               "dofs": dofs, "tv_weight": args.tv_weight, "tv_limit": args.tv_limit,
               "configured_thrust_tv_p50_N_per_s": ref[0],
               "range_factor": args.range_factor,

@@ -10,7 +10,14 @@ from pathlib import Path
 
 from rov_config import shipped
 
-from hil_sim.campaign.tune import FAILED_COST, best_trial, median_tv, objective
+from hil_sim.campaign.tune import (
+    FAILED_COST,
+    best_trial,
+    hold_objective,
+    median_hold_std,
+    median_tv,
+    objective,
+)
 
 SMOKE = shipped("campaigns", "smoke.toml")
 HOLD = shipped("campaigns", "hold_40.toml")
@@ -58,7 +65,8 @@ def test_a_thrust_variation_limit_makes_rougher_trials_infeasible(tmp_path: Path
     r = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
                         "--campaign", str(SMOKE), "--campaign", str(HOLD), "--trials", "3",
                         "--runs", "1", "--dofs", "z", "--tv-weight", "0", "--tv-limit", "1.0",
-                        "--hold-std-limit", "1.0", "--out", str(out)],
+                        "--hold-std-limit", "1.0", "--tracking-limit", "1.0", "--objective",
+                        "hold", "--out", str(out)],
                        capture_output=True, text=True, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((out / "tune.json").read_text())
@@ -67,12 +75,17 @@ def test_a_thrust_variation_limit_makes_rougher_trials_infeasible(tmp_path: Path
     assert rep["tv_limit"] == rep["hold_std_limit"] == 1.0 and 0.0 < ref < 1e6 and hold > 0.1
     assert rep["campaign"] == [str(SMOKE), str(HOLD)]
     assert rep["trials"][0]["feasible"]  # the configured gains meet their own figures
+    track = rep["configured_tracking_j"]
+    assert rep["objective"] == "hold" and rep["tracking_limit"] == 1.0 and track > 0.0
     for t in rep["trials"]:
         assert t["feasible"] == (t["thrust_tv_p50_N_per_s"] <= ref
-                                 and t["hold_force_std_p50_N"] <= hold)  # fmt: skip
+                                 and t["hold_force_std_p50_N"] <= hold
+                                 and t["tracking_j"] <= track)  # fmt: skip
+        assert t["objective"] == t["hold_force_std_p50_N"]  # every episode finished
     assert (out / "trials" / "trial-0000" / "campaign-1" / "episodes.parquet").exists()
     assert rep["best"]["feasible"] and rep["best"]["objective"] <= rep["configured_objective"]
     assert "--tv-limit 1.0" in (out / "gains.toml").read_text()
+    assert "--objective hold" in (out / "gains.toml").read_text()
     bad = subprocess.run([sys.executable, "-m", "hil_sim.cli", "tune", "--controller", "rafsmc",
                           "--campaign", str(SMOKE), "--trials", "1", "--tv-limit", "-1",
                           "--out", str(tmp_path / "u")],
@@ -93,3 +106,11 @@ def test_the_best_trial_is_the_best_feasible_one() -> None:
     assert best_trial([{**t, "feasible": False} for t in trials])["number"] == 1
     rows = [{"status": "ok", "thrust_tv_N_per_s": v} for v in (100.0, 300.0, 200.0)]
     assert median_tv([*rows, {"status": "diverged", "thrust_tv_N_per_s": 9e9}]) == 200.0
+
+
+def test_the_hold_objective_is_the_median_hold_noise_and_prices_failures() -> None:
+    rows = [{"status": "ok", "hold_force_std_N": v} for v in (1.0, 3.0, 2.0)]
+    rows.append({"status": "ok", "hold_force_std_N": float("nan")})  # never held
+    assert median_hold_std(rows) == 2.0 and hold_objective(rows) == 2.0
+    assert hold_objective([*rows, {"status": "error"}]) == 2.0 + FAILED_COST
+    assert hold_objective(rows[3:]) == FAILED_COST  # nothing held
