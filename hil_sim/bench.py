@@ -374,22 +374,67 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     }
 
 
+#: the machine-stall probe: a process that only sleeps 1 ms at a time (SCHED_FIFO when
+#: permitted, like the loop) and reports every wake-up gap over 20 ms, the longest, and
+#: whether it got its priority. A gap it sees is the whole machine not running it: no
+#: policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
+_STALL_PROBE = """
+import json, os, sys, time
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40)); fifo = True
+except (OSError, AttributeError):
+    fifo = False
+end = time.monotonic() + float(sys.argv[1]); last = time.monotonic(); worst = 0.0; n = 0
+while last < end:
+    time.sleep(0.001)
+    now = time.monotonic(); gap = now - last; last = now
+    worst = max(worst, gap); n += gap > 0.02
+print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "fifo": fifo}))
+"""
+
+
+def steal_ms() -> float:
+    """The time (ms) the hypervisor has run something else on this machine's CPUs since
+    boot (``steal`` of /proc/stat; NaN where there is none to read)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return float(fields[8]) * 1e3 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
 def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     """The 200 Hz real-time run again, beside ``burners`` CPU-bound processes at the user's
-    priority (started here, ended by their PIDs afterwards): keys with ``_loaded``."""
+    priority (started here, ended by their PIDs afterwards): keys with ``_loaded``. Beside
+    them, the stall probe (:data:`_STALL_PROBE`) and the hypervisor's steal time over the
+    run tell a loop that fell behind from a machine that stopped."""
     procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
+    probe = None
     try:
         time.sleep(0.5)  # let them take their share before the run starts
+        steal0 = steal_ms()
+        probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE, str(seconds + 4.0)],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL, text=True)  # fmt: skip
         res = realtime_loop((LOADED_RATE,), seconds)
+        got, _ = probe.communicate(timeout=seconds + 30.0)
+        stall = json.loads(got) if got.strip() else {}
+        steal = steal_ms() - steal0
     finally:
         for p in procs:
             p.kill()
+        if probe is not None and probe.poll() is None:
+            probe.kill()
         for p in procs:
             p.wait(10.0)
     out: dict[str, Any] = {f"{k}_loaded": v for k, v in res.items() if k.startswith("loop_")}
     out["loaded_burners"] = float(burners)
+    out["machine_stall_ms_max_loaded"] = float(stall.get("worst_ms", math.nan))
+    out["machine_stalls_loaded"] = float(stall.get("stalls", math.nan))
+    out["host_steal_ms_loaded"] = steal
     return out
 
 
@@ -431,6 +476,10 @@ KEYS: list[tuple[str, str, str, str]] = [
           (f"loop_cycle_us_p50_{LOADED_RATE}hz", "cycle time", "µs", "report"),
           (f"loop_cycle_us_p99_{LOADED_RATE}hz", "cycle time", "µs", "report"),
       )],
+    ("machine_stall_ms_max_loaded", "longest wake-up gap of a bare 1-ms sleeper beside "
+     "the loaded run (the machine stopped)", "ms", "report"),
+    ("machine_stalls_loaded", "its wake-up gaps over 20 ms", "", "report"),
+    ("host_steal_ms_loaded", "hypervisor steal time over the loaded run", "ms", "report"),
     ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
      "≥ 20"),
     ("mavproxy_connect_to_params_s_median", "MAVProxy: connect → all parameters (median)",

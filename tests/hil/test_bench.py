@@ -19,8 +19,8 @@ def test_bench_quick_json_has_every_key_finite() -> None:
     for key, *_ in KEYS:
         assert key in res, key
         assert isinstance(res[key], float) and math.isfinite(res[key]), (key, res[key])
-        if "missed" in key:
-            assert res[key] >= 0.0, key
+        if "missed" in key or key in ("machine_stalls_loaded", "host_steal_ms_loaded"):
+            assert res[key] >= 0.0, key  # counts and a steal time: none is a fine answer
         else:
             assert res[key] > 0.0, key
     for name, *_ in GROUPS:  # how many repetitions each figure is over
