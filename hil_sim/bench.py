@@ -18,6 +18,7 @@ import os
 import platform
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -375,17 +376,21 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
 
 
 #: the machine-stall probe: a process that only sleeps 1 ms at a time (SCHED_FIFO when
-#: permitted, like the loop) and reports every wake-up gap over 20 ms, the longest, and
-#: whether it got its priority. A gap it sees is the whole machine not running it: no
+#: permitted, below the loop's priority so that it never delays the loop it is beside) and,
+#: on SIGUSR1, reports every wake-up gap over 20 ms, the longest, and whether it got its
+#: priority. Above the burners, a gap it sees is the whole machine not running it: no
 #: policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
 _STALL_PROBE = """
-import json, os, sys, time
+import json, os, signal, time
 try:
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40)); fifo = True
-except (OSError, AttributeError):
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(os.environ["PRIO"])))
+    fifo = True
+except (OSError, AttributeError, KeyError, ValueError):
     fifo = False
-end = time.monotonic() + float(sys.argv[1]); last = time.monotonic(); worst = 0.0; n = 0
-while last < end:
+done = []
+signal.signal(signal.SIGUSR1, lambda *_: done.append(1))
+last = time.monotonic(); worst = 0.0; n = 0
+while not done:
     time.sleep(0.001)
     now = time.monotonic(); gap = now - last; last = now
     worst = max(worst, gap); n += gap > 0.02
@@ -416,11 +421,14 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     try:
         time.sleep(0.5)  # let them take their share before the run starts
         steal0 = steal_ms()
-        probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE, str(seconds + 4.0)],
+        prio = max(1, load_system_config().service.fifo_priority - 10)
+        probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
+                                 env={**os.environ, "PRIO": str(prio)},
                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                  stderr=subprocess.DEVNULL, text=True)  # fmt: skip
         res = realtime_loop((LOADED_RATE,), seconds)
-        got, _ = probe.communicate(timeout=seconds + 30.0)
+        probe.send_signal(signal.SIGUSR1)  # the loaded run is over: report
+        got, _ = probe.communicate(timeout=30.0)
         stall = json.loads(got) if got.strip() else {}
         steal = steal_ms() - steal0
     finally:
@@ -434,6 +442,7 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     out["loaded_burners"] = float(burners)
     out["machine_stall_ms_max_loaded"] = float(stall.get("worst_ms", math.nan))
     out["machine_stalls_loaded"] = float(stall.get("stalls", math.nan))
+    out["machine_stall_probe_fifo_loaded"] = bool(stall.get("fifo", False))
     out["host_steal_ms_loaded"] = steal
     return out
 

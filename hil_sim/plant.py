@@ -442,7 +442,7 @@ def _sincos_step(a: float, s0: float, c0: float, a0: float) -> tuple[float, floa
     return math.sin(a), math.cos(a)
 
 
-@njit(cache=True, inline="always", fastmath={"contract"})
+@njit(cache=True, inline="always")  # inlined: the caller's fastmath flags apply
 def _deriv_trig_nb(
     x: FloatArray, u: FloatArray, prm: FloatArray, xdot: FloatArray, scr: FloatArray,
     sphi: float, cphi: float, sth: float, cth: float, spsi: float, cpsi: float,

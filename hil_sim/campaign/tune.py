@@ -16,7 +16,7 @@ An episode that diverges or fails costs ``FAILED_COST``.
 median total variation exceeds R times the configured gains' (trial 0, measured on the same
 draws) is infeasible (optuna's constrained TPE), and the best trial is the best feasible
 one. With ``--tv-weight 0 --tv-limit 1`` the search asks for gains that track better
-without making any thruster's command rougher than today's. ``--hold-std-limit R`` does the
+without a larger summed thrust variation than today's. ``--hold-std-limit R`` does the
 same for the hold noise (the median over the episodes that hold station of the largest
 per-thruster command standard deviation at hold, ``hold_force_std_N``), and
 ``--tracking-limit R`` for J itself. ``--objective hold`` minimises the hold noise instead
@@ -113,7 +113,8 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
                    help="a campaign file each trial runs (docs/campaigns.md); give it more "
                    "than once to score a trial on all of them")  # fmt: skip
     p.add_argument("--trials", type=int, required=True, metavar="T", help="optuna trials")
-    p.add_argument("--runs", type=int, default=8, metavar="N", help="episodes per trial (8)")
+    p.add_argument("--runs", type=int, default=8, metavar="N",
+                   help="episodes per campaign file per trial (8)")  # fmt: skip
     p.add_argument("--dofs", default="", metavar="LIST", help="tune only these DOF "
                    "(default: every DOF the scenario controls), e.g. z,yaw")  # fmt: skip
     p.add_argument("--range", type=float, default=4.0, dest="range_factor", metavar="F",
@@ -220,6 +221,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
                     and not math.isfinite(hold)):  # fmt: skip
                 raise SystemExit("rov-hil tune: the hold noise: no episode of the "
                                  "campaigns holds station (docs/campaigns.md, Tuning)")  # fmt: skip
+            for name, limit, v in (("--tv-limit", args.tv_limit, tv),
+                                   ("--hold-std-limit", args.hold_std_limit, hold),
+                                   ("--tracking-limit", args.tracking_limit, tracking)):
+                if limit is not None and not (math.isfinite(v) and v > 0.0):
+                    raise SystemExit(f"rov-hil tune: {name}: the configured gains' figure is "
+                                     f"{v!r} on these draws (their episodes failed?); a "
+                                     "ratio to it means nothing")  # fmt: skip
         j = tracking if args.objective == "tracking" else hold_objective(rows)
         raw = (tv / ref[0] - args.tv_limit if args.tv_limit is not None else -1.0,
                hold / ref[1] - args.hold_std_limit if args.hold_std_limit is not None
@@ -287,11 +295,22 @@ def cmd_tune(args: argparse.Namespace) -> int:
               "best": best, "trials": trials,
               "top": sorted(trials, key=lambda t: (not t["feasible"], t["objective"]))[:5]
               }  # fmt: skip
-    (out / "tune.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / "tune.json").write_text(json.dumps(_finite(report), indent=2) + "\n")
     _plot(out, trials)
     print(f"best trial {best['number']}: J = {best['objective']:.4g} (configured gains "
           f"{baseline:.4g})\nwritten: {out}/gains.toml, tune.json, objective.png")  # fmt: skip
     return 0
+
+
+def _finite(v: Any) -> Any:
+    """``v`` with every non-finite float as None (JSON has no NaN or infinity)."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    return v
 
 
 def _plot(out: Path, trials: list[dict[str, Any]]) -> None:
@@ -303,7 +322,11 @@ def _plot(out: Path, trials: list[dict[str, Any]]) -> None:
     j = np.array([t["objective"] for t in trials])
     fig, ax = plt.subplots(figsize=(6.0, 3.2))
     ax.plot(np.arange(j.size), j, "o", ms=3, label="trial")
-    ax.plot(np.arange(j.size), np.minimum.accumulate(j), "-", label="best so far")
+    feasible = np.array([t.get("feasible", True) for t in trials], dtype=bool)
+    if not feasible.all():
+        ax.plot(np.flatnonzero(~feasible), j[~feasible], "x", ms=4, label="infeasible")
+    best = np.minimum.accumulate(np.where(feasible, j, np.inf))
+    ax.plot(np.arange(j.size), best, "-", label="best feasible so far")
     ax.set_xlabel("trial")
     ax.set_ylabel("J")
     ax.set_yscale("log")

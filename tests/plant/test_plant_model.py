@@ -117,8 +117,8 @@ def test_rk4_stage_sines_match_math_to_a_few_ulp() -> None:
 
 
 def test_small_step_rk4_equals_the_numpy_reference() -> None:
-    """1-kHz steps at the vehicle's rates: the stages' angles move by well under 1 mrad, so
-    every stage takes its sines from the step's start; the result is the reference's."""
+    """1-kHz steps at up to a few rad/s: most stages' angles move by under 1 mrad and take
+    their sines from the step's start, the rest call math; the result is the reference's."""
     rng = np.random.default_rng(13)
     params = _coupled_params(rng)
     for _ in range(200):
