@@ -10,6 +10,7 @@ from __future__ import annotations
 import gc
 import sys
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,8 +55,13 @@ def measure(seconds: float, burner: bool) -> Timing:
         th.start()
     gc.collect()
     gc.freeze()  # as rov-controller does after start-up (tune_process): no long GC pauses
+    wall0, mono0 = time.time(), time.monotonic()
     try:
         h.service.run(duration_s=seconds)
+        # the bus stamps frames on the wall clock, the service keeps its grid on the
+        # monotonic one: a VM's host can run the two apart (0.5 % seen here), so the gaps
+        # are read on the monotonic clock's scale
+        scale = (time.monotonic() - mono0) / (time.time() - wall0)
     finally:
         gc.unfreeze()
         stop.set()
@@ -75,7 +81,7 @@ def measure(seconds: float, burner: bool) -> Timing:
             ab.append(m.timestamp - a_t.pop(counter))
     late = h.service.heartbeats_late
     h.close()
-    gaps = np.diff(np.array(hb[:-1])) * 1e3  # the last one is the shutdown's STANDBY
+    gaps = np.diff(np.array(hb[:-1])) * 1e3 * scale  # the last one: the shutdown's STANDBY
     return Timing(len(hb) - 1, gaps, np.array(ab) * 1e3, late)
 
 
