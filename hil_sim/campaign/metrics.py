@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.dof import DOF_NAMES
+from hil_sim.demo_metrics import hold_std
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -111,8 +112,6 @@ def hold_metrics(t: FloatArray, forces: FloatArray, hold: BoolArray) -> dict[str
     """``hold_s`` (s) and ``hold_force_std_N`` (the largest per-thruster pooled standard
     deviation of the commanded forces over the ``hold`` cycles; NaN when none) of an
     episode's per-cycle times ``t`` (s) and forces (n, k) (N)."""
-    from hil_sim.demo_metrics import hold_std
-
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     std = hold_std(np.asarray(forces, dtype=float), hold)
     return {"hold_s": round(float(hold.sum()) * dt, 3),

@@ -102,8 +102,7 @@ def objective(rows: list[dict[str, Any]], tv_weight: float) -> float:
             v = np.array([r[f"rms_{d}"] for r in ok], dtype=float)
             v = v[np.isfinite(v)]
             j += float(np.percentile(v, 95)) / SCALE[i] if v.size else FAILED_COST
-        tv = np.array([r["thrust_tv_N_per_s"] for r in ok], dtype=float)
-        j += tv_weight * float(np.median(tv)) / TV_SCALE_N_PER_S
+        j += tv_weight * median_tv(ok) / TV_SCALE_N_PER_S
     return j
 
 
