@@ -343,7 +343,12 @@ class RunRecorder(_PeriodicWriter):
             self._drain(yield_gil=False)
 
     def close(self) -> None:
-        """Stop the writer, write every row still buffered, close the file. Idempotent."""
+        """Stop the writer, write every row still buffered, close the file. Idempotent.
+
+        The rest is written without the writer's pauses for the GIL: the loop has stopped
+        (see the class notes) and the caller is the one waiting. A lockstep run leaves its
+        whole record to this call, thousands of chunks: paused, each cost a sleep of
+        ≈ 0.1 ms here (0.45 s of a 20-s lockstep demo's 3.7 s)."""
         if self._closed:
             return
         self._closed = True
@@ -351,7 +356,7 @@ class RunRecorder(_PeriodicWriter):
         if self._thread is not None:
             self._thread.join()
         with self._io_lock:
-            self._drain()
+            self._drain(yield_gil=False)
             self._accepting = False
             if self._file is not None:
                 try:
@@ -573,9 +578,9 @@ class CanTrafficLog(_PeriodicWriter):
         if self._thread is not None:
             self._thread.join()
         with self._io_lock:
-            self._drain()
+            self._drain(yield_gil=False)  # the loop has stopped: no pauses (RunRecorder.close)
             self._accepting = False
-            self._drain()  # frames that raced with the flag
+            self._drain(yield_gil=False)  # frames that raced with the flag
             if self._writer is not None:
                 try:
                     self._writer.stop()
