@@ -22,21 +22,30 @@ processes are symmetric, so their sign is immaterial; the tether's physical pull
 contributes ``P = -[F_b; r x F_b]``.
 
 Randomness comes only from ``numpy.random.default_rng(seed)``: the same settings, seed and
-sequence of ``(t, dt)`` calls give bit-identical outputs.
+sequence of ``(t, dt)`` calls give bit-identical outputs. Without a tether, :meth:`sample`
+draws the random wrench :data:`SERIES_STEPS` steps ahead in one compiled call
+(:meth:`DisturbanceGenerator.random_wrench_series`) and hands the steps out one by one: the
+same numbers as one draw per step (one ``standard_normal`` call for n steps gives the
+numbers n calls give), at a tenth of the cost of the per-step numpy arithmetic; a change of
+``dt`` replays the steps used from the saved generator state and goes on from there.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from controller.kinematics import rzyx
 
 __all__ = [
+    "SERIES_STEPS",
     "CurrentSettings",
     "DisturbanceGenerator",
     "DisturbanceSettings",
@@ -49,6 +58,24 @@ FloatArray = npt.NDArray[np.float64]
 Vec3 = tuple[float, float, float]
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+#: steps of the random wrench :meth:`DisturbanceGenerator.sample` draws at once (1 s at 1 kHz)
+SERIES_STEPS = 1000
+
+
+@njit(cache=True)
+def _ou_nb(state: npt.NDArray[np.float64], mean: npt.NDArray[np.float64],
+           a: npt.NDArray[np.float64], c: npt.NDArray[np.float64],
+           bound: npt.NDArray[np.float64], xi: npt.NDArray[np.float64],
+           out: npt.NDArray[np.float64]) -> None:  # fmt: skip
+    """``out[k] = clip(state_k)``; ``state_{k+1} = mean + a (state_k − mean) + c ξ_k``: the
+    arithmetic of :meth:`DisturbanceGenerator.sample`, in its order."""
+    for k in range(out.shape[0]):
+        for i in range(6):
+            s = state[i]
+            b = bound[i]
+            out[k, i] = -b if s < -b else (b if s > b else s)
+            state[i] = mean[i] + a[i] * (s - mean[i]) + c[i] * xi[k, i]
 
 
 def _vec3(value: Vec3, name: str, *, nonneg: bool = False, allow_inf: bool = False) -> None:
@@ -244,11 +271,20 @@ class DisturbanceGenerator:
             self._bound = np.full(6, math.inf)
         self._state = np.zeros(6)  # N, N*m
         self._xi = np.zeros(6)  # standard normal draws (dimensionless)
+        # compiled (or loaded from numba's cache) here, not at the first sample(): a
+        # real-time demo's simulator thread would compile it holding the GIL, under the loop
+        _ou_nb(self._state, self._state, self._state, self._state, self._state,
+               np.zeros((0, 6)), np.zeros((0, 6)))  # fmt: skip
         self._rng = np.random.default_rng(self.seed)
         self.reset()
 
     def reset(self) -> None:
         """Restart the sequence from the seed (the next :meth:`sample` repeats the first)."""
+        self._series: FloatArray | None = None  # the steps drawn ahead (SERIES_STEPS, 6)
+        self._series_i = 0  # the next step of it to hand out
+        self._series_dt = math.nan
+        self._series_rng: Mapping[str, Any] = {}  # the generator's state before the draw
+        self._series_state = np.zeros(6)  # the processes' state before the draw
         self._rng = np.random.default_rng(self.seed)
         if self.settings.random_wrench is not None:
             self._rng.standard_normal(out=self._xi)
@@ -308,6 +344,19 @@ class DisturbanceGenerator:
             raise ValueError(f"t must be finite (s), got {t!r}")
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0 (s), got {dt!r}")
+        if self.settings.tether is None and self.settings.random_wrench is not None and dt > 0.0:
+            if dt != self._series_dt or self._series_i >= SERIES_STEPS:
+                self._sync()
+                self._series_rng = self._rng.bit_generator.state
+                self._series_state[:] = self._state
+                self._series = self.random_wrench_series(SERIES_STEPS, dt)
+                self._series_dt = dt
+                self._series_i = 0
+            assert self._series is not None
+            p = self._series[self._series_i].copy()
+            self._series_i += 1
+            return p
+        self._sync()
         p = np.clip(self._state, -self._bound, self._bound)
         if self.settings.tether is not None:
             f_b = self.tether_force_body(t, attitude_rad)
@@ -323,3 +372,32 @@ class DisturbanceGenerator:
                 + self._std * np.sqrt(1.0 - a * a) * self._xi
             )
         return p
+
+    def random_wrench_series(self, n: int, dt: float) -> FloatArray:
+        """The random wrench (n, 6) (N, N·m) that ``n`` calls ``sample(t, dt)`` would return
+        without a tether, advancing the processes and the generator as they would."""
+        self._sync()
+        out = np.zeros((n, 6))
+        if self.settings.random_wrench is None:
+            return out
+        a = np.exp(-dt / self._tc)
+        c = self._std * np.sqrt(1.0 - a * a)  # as numpy evaluates std · sqrt(1 − a²) · ξ
+        xi = self._rng.standard_normal((n, 6))
+        _ou_nb(self._state, self._mean, a, c, self._bound, xi, out)
+        return out
+
+    def _sync(self) -> None:
+        """Bring the processes and the generator back to the steps handed out of a series
+        drawn ahead (they stand at its end): the saved state, the used steps replayed."""
+        if self._series is None:
+            return
+        used, dt = self._series_i, self._series_dt
+        self._series = None
+        self._series_dt = math.nan
+        self._series_i = 0
+        if used == SERIES_STEPS:
+            return  # at the end: where the draw left them
+        self._rng.bit_generator.state = self._series_rng
+        self._state[:] = self._series_state
+        if used:
+            self.random_wrench_series(used, dt)

@@ -106,11 +106,11 @@ class HilSimulator:
         self.x = self.plant.state
         self.nu_dot = np.zeros(6)
         self.tau = np.zeros(6)
-        #: the injected disturbance: the physical wrench of the sea (random wrench, tether,
-        #: buoyancy change, the current's extra drag) on the body (N, N·m), and the earth-frame
-        #: acceleration it causes, J(η) M⁻¹ F (m/s², rad/s²), at the last step
-        self.disturbance_body = np.zeros(6)
-        self.disturbance_accel = np.zeros(6)
+        # the injected disturbance at the last step (disturbance_body, disturbance_accel),
+        # worked out when read: the state before the step, P and the current
+        self._disturbance_body = np.zeros(6)
+        self._disturbance_accel = np.zeros(6)
+        self._observed: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._J = np.zeros((6, 6))
         self._d_lin = np.array(self.base_params.D_lin)
         self._d_quad = np.array(self.base_params.D_quad)
@@ -125,6 +125,20 @@ class HilSimulator:
     @property
     def eta(self) -> FloatArray:
         return self.x[:6]
+
+    @property
+    def disturbance_body(self) -> FloatArray:
+        """The injected disturbance at the last step: the physical wrench of the sea (random
+        wrench, tether, buoyancy change, the current's extra drag) on the body (N, N·m)."""
+        self._observe_disturbance()
+        return self._disturbance_body
+
+    @property
+    def disturbance_accel(self) -> FloatArray:
+        """The earth-frame acceleration the injected disturbance causes at the last step,
+        J(η) M⁻¹ F (m/s², rad/s²)."""
+        self._observe_disturbance()
+        return self._disturbance_accel
 
     @property
     def nu(self) -> FloatArray:
@@ -221,22 +235,28 @@ class HilSimulator:
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
             p[:3] -= R.T @ np.array([0.0, 0.0, -self.buoyancy_extra_N])
         current = self.dist.current_ned(t) + self.current_extra
-        self._observe_disturbance(p, current)
-        nu_old = self.x[6:].copy()
+        x_old = self.x  # never written in place: the plant returns a new state
+        self._observed = (x_old, p, current)  # read once a cycle, of five or more steps
         if t < self.release_s:  # held on the launch frame: the sea cannot move it
             self.plant.reset(self._x0, t + dt)
             self.x = self.plant.state
         else:
             self.x = self.plant.step(t, dt, self.tau, p, current)
-        self.nu_dot[:] = (self.x[6:] - nu_old) / dt
+        np.subtract(self.x[6:], x_old[6:], out=self.nu_dot)
+        self.nu_dot /= dt
         self.t = t + dt
         self.board.step(self.t, self.x[:6], self.x[6:], self.nu_dot)
 
-    def _observe_disturbance(self, p: FloatArray, current_ned: FloatArray) -> None:
-        """Fill :attr:`disturbance_body` and :attr:`disturbance_accel` for this step."""
-        eta, nu = self.x[:6], self.x[6:]
+    def _observe_disturbance(self) -> None:
+        """Fill :attr:`disturbance_body` and :attr:`disturbance_accel` for the last step (at
+        the state it started from), once."""
+        if self._observed is None:
+            return
+        x, p, current_ned = self._observed
+        self._observed = None
+        eta, nu = x[:6], x[6:]
         jacobian_into(eta, self._J)
-        F = self.disturbance_body
+        F = self._disturbance_body
         np.negative(p, out=F)  # P is subtracted from τ: the push is −P
         if current_ned.any():
             vc = self._J[:3, :3].T @ current_ned  # body frame
@@ -244,7 +264,7 @@ class HilSimulator:
             vr = v - vc
             dl, dq = self._d_lin[:3], self._d_quad[:3]
             F[:3] += (dl * v + dq * v * np.abs(v)) - (dl * vr + dq * vr * np.abs(vr))
-        np.dot(self._J, self.base_params.M_inv @ F, out=self.disturbance_accel)
+        np.dot(self._J, self.base_params.M_inv @ F, out=self._disturbance_accel)
 
     @property
     def depth_m(self) -> float:

@@ -27,31 +27,12 @@ BoolArray = npt.NDArray[np.bool_]
 __all__ = ["physics_nb", "random_wrench_series"]
 
 
-@njit(cache=True)
-def _ou_nb(state: FloatArray, mean: FloatArray, a: FloatArray, c: FloatArray,
-           bound: FloatArray, xi: FloatArray, out: FloatArray) -> None:  # fmt: skip
-    """``out[k] = clip(state_k)``; ``state_{k+1} = mean + a (state_k − mean) + c ξ_k``."""
-    for k in range(out.shape[0]):
-        for i in range(6):
-            s = state[i]
-            b = bound[i]
-            out[k, i] = -b if s < -b else (b if s > b else s)
-            state[i] = mean[i] + a[i] * (s - mean[i]) + c[i] * xi[k, i]
-
-
 def random_wrench_series(dist: DisturbanceGenerator, n: int, dt: float) -> FloatArray:
     """The ``P`` (n, 6) (N, N·m) that ``n`` calls ``dist.sample(t, dt)`` would return,
     advancing ``dist`` as they would. A tether (which no HIL run sets) is refused."""
     if dist.settings.tether is not None:
         raise ValueError("random_wrench_series: a tether is not compiled")
-    out = np.zeros((n, 6))
-    if dist.settings.random_wrench is None:
-        return out
-    a = np.exp(-dt / dist._tc)
-    c = dist._std * np.sqrt(1.0 - a * a)  # as numpy evaluates std · sqrt(1 − a²) · ξ
-    xi = dist._rng.standard_normal((n, 6))
-    _ou_nb(dist._state, dist._mean, a, c, dist._bound, xi, out)
-    return out
+    return dist.random_wrench_series(n, dt)
 
 
 @njit(cache=True)

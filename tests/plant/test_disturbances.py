@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hil_sim.disturbances import (
+    SERIES_STEPS,
     CurrentSettings,
     DisturbanceGenerator,
     DisturbanceSettings,
@@ -33,6 +34,54 @@ def test_same_seed_same_sequence_different_seed_differs() -> None:
     c = _run(DisturbanceGenerator(s, seed=8), 2000, 0.01)
     np.testing.assert_array_equal(a, b)
     assert np.abs(a - c).max() > 0.1
+
+
+class _PerStep:
+    """The random wrench one draw per step, as sample() computed it before it drew ahead."""
+
+    def __init__(self, gen: DisturbanceGenerator) -> None:
+        self.g = gen
+        self.reset()
+
+    def reset(self) -> None:
+        g = self.g
+        self.rng = np.random.default_rng(g.seed)
+        self.xi = np.zeros(6)
+        self.rng.standard_normal(out=self.xi)
+        self.state = g._mean + g._std * self.xi
+
+    def sample(self, dt: float) -> np.ndarray:
+        g = self.g
+        p = np.clip(self.state, -g._bound, g._bound)
+        if dt > 0.0:
+            a = np.exp(-dt / g._tc)
+            self.rng.standard_normal(out=self.xi)
+            step = g._std * np.sqrt(1.0 - a * a) * self.xi
+            self.state = g._mean + a * (self.state - g._mean) + step
+        return p
+
+
+def test_drawn_ahead_is_one_draw_per_step_through_dt_changes_and_resets() -> None:
+    """sample() draws SERIES_STEPS steps at once: the numbers are those of one draw per step,
+    bit for bit, across a series' end, a dt changed in the middle of a series (replayed from
+    the saved state), dt = 0 (no advance), a reset, and random_wrench_series in between."""
+    gen = DisturbanceGenerator(DisturbanceSettings.paper(), seed=11)
+    ref = _PerStep(gen)
+    plan = [(1e-3, SERIES_STEPS + 300), (5e-4, 7), (0.0, 2), (1e-3, 3), ("reset", 0),
+            (1e-3, 12), (2e-3, SERIES_STEPS), (1e-3, 5)]  # fmt: skip
+    n = 0
+    for dt, steps in plan:
+        if dt == "reset":
+            gen.reset()
+            ref.reset()
+            continue
+        for _ in range(steps):
+            np.testing.assert_array_equal(gen.sample(0.0, dt), ref.sample(dt))
+            n += 1
+    series = gen.random_wrench_series(50, 1e-3)  # where sample() left off
+    np.testing.assert_array_equal(series, np.array([ref.sample(1e-3) for _ in range(50)]))
+    np.testing.assert_array_equal(gen.sample(0.0, 1e-3), ref.sample(1e-3))
+    assert n > 2 * SERIES_STEPS
 
 
 def test_reset_restarts_the_sequence() -> None:
