@@ -16,6 +16,8 @@ from __future__ import annotations
 import contextlib
 import enum
 import logging
+import os
+import select
 from types import TracebackType
 from typing import NamedTuple
 
@@ -99,6 +101,7 @@ class SerialLink:
         self.stats = SerialLinkStats()
         self.last_error: str | None = None
         self._port: serial.SerialBase | None = None
+        self._fd = -1  # a POSIX port's descriptor (read directly), or -1 (through pyserial)
         self._state = LinkState.DOWN
         try:
             self._port = self._open()
@@ -107,11 +110,16 @@ class SerialLink:
         self._state = LinkState.UP
 
     def _open(self) -> serial.SerialBase:
-        return serial.serial_for_url(
+        port = serial.serial_for_url(
             self.url, baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
             parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE,
             timeout=0, write_timeout=self.write_timeout_s,
         )
+        # a POSIX tty (a device or a pty: pyserial opens it O_NONBLOCK) is read with one
+        # read(2) per poll; pyserial's read() adds an ioctl and a select() around it
+        fd = getattr(port, "fd", None) if type(port).__module__ == "serial.serialposix" else None
+        self._fd = fd if isinstance(fd, int) and fd >= 0 else -1
+        return port
 
     @property
     def state(self) -> LinkState:
@@ -133,6 +141,7 @@ class SerialLink:
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
+        self._fd = -1
         if port is not None:
             with contextlib.suppress(serial.SerialException, OSError):
                 port.close()
@@ -148,9 +157,22 @@ class SerialLink:
         if port is None:
             return []
         try:
-            # in_waiting is a byte count for real ports but only 0/1 for socket://, so it only
-            # gates the read; with timeout=0 read() returns at once with what is there.
-            data = port.read(self.max_read_bytes) if port.in_waiting > 0 else b""
+            if self._fd >= 0:
+                try:
+                    data = os.read(self._fd, self.max_read_bytes)
+                except BlockingIOError:  # nothing there
+                    return []
+                if not data:
+                    # nothing there (VMIN = VTIME = 0), or a hang-up: then select() calls
+                    # the port readable, as pyserial's read() tells them apart
+                    if select.select((self._fd,), (), (), 0.0)[0]:
+                        raise serial.SerialException("device reports readiness to read but "
+                                                     "returned no data (disconnected?)")
+                    return []
+            else:
+                # in_waiting is a byte count for real ports but only 0/1 for socket://, so
+                # it only gates the read; with timeout=0 read() returns at once.
+                data = port.read(self.max_read_bytes) if port.in_waiting > 0 else b""
         except (serial.SerialException, OSError) as exc:
             self.stats.read_errors += 1
             self._down(exc, "read")
