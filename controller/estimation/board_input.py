@@ -8,12 +8,24 @@ matching ``StateEstimator.on_*`` method and keeps the board's last status.
 
 from __future__ import annotations
 
-import enum
 import logging
 import math
 
+from controller.estimation.clock_nb import (
+    SEQ_BACK_TOLERANCE,
+    ClockEvent,
+    CompiledClockMapper,
+    board_sample_nb,
+)
 from controller.estimation.estimator import StateEstimator
-from controller.kinematics import wrap_to_pi
+from controller.estimation.kernels import (
+    K_ACCEL,
+    K_ATTITUDE,
+    K_HEADING,
+    K_POSITION,
+    K_PRESSURE,
+    K_RATES,
+)
 from firmware_iface.board_protocol import (
     Accel,
     AngularRate,
@@ -26,24 +38,9 @@ from firmware_iface.board_protocol import (
     Pressure,
 )
 
-__all__ = ["BoardClockMapper", "BoardInput", "ClockEvent"]
+__all__ = ["SEQ_BACK_TOLERANCE", "BoardClockMapper", "BoardInput", "ClockEvent"]
 
 log = logging.getLogger("rov.estimation")
-
-
-#: seq going back by at most this many is no reset (the protocol says it cannot happen; a
-#: board that numbers frames when it samples rather than when it sends would do it)
-SEQ_BACK_TOLERANCE = 16
-
-
-class ClockEvent(enum.Enum):
-    """Why the clock mapping was re-synced (:attr:`BoardClockMapper.last_resync`)."""
-
-    NONE = "none"
-    SEQ_RESTART = "seq restarted"  # seq went back: the board reset
-    BACKWARDS = "board clock went back"  # a reset restarts the clock near 0
-    FORWARD = "board clock jumped forward"  # stamped further ahead than the bound allows
-    LATE = "every frame late"  # a whole window of frames later than late_s: mapping behind
 
 
 class BoardClockMapper:
@@ -170,42 +167,63 @@ class BoardClockMapper:
 
 
 class BoardInput:
-    """Board frames → :class:`StateEstimator` inputs, on the host clock."""
+    """Board frames → :class:`StateEstimator` inputs, on the host clock.
+
+    Each sensor frame is one compiled call (:func:`~controller.estimation.clock_nb.board_sample_nb`:
+    the clock mapping of :class:`BoardClockMapper`, compiled, then the estimator's sample
+    kernel); :attr:`clock` is that mapping (:class:`CompiledClockMapper`, the Python class's
+    interface)."""
 
     def __init__(self, estimator: StateEstimator, clock_jump_s: float = 0.5,
                  magnetic_declination_rad: float = 0.0) -> None:  # fmt: skip
         self.estimator = estimator
-        self.clock = BoardClockMapper(jump_s=clock_jump_s)
+        self.clock = CompiledClockMapper(jump_s=clock_jump_s)
+        self._cs = self.clock.state
         self.declination_rad = magnetic_declination_rad  # east positive: true = magnetic + d
         self._resyncs = 0
         self.status: BoardStatus | None = None  # the board's last BOARD_STATUS
         self.last_frame_t = -math.inf  # host time of the last valid frame (s)
+        #: the time (s, host clock) the last frame was measured at, as the estimator got it
+        #: (NaN: dropped at a break of the mapping)
+        self.last_sample_t = math.nan
 
     def on_frame(self, host_t: float, frame: BoardFrame) -> None:
         """One decoded frame received at host time ``host_t`` (s)."""
         m = frame.message
+        a = b = c = 0.0
+        if isinstance(m, Attitude):
+            kind, a, b = K_ATTITUDE, m.roll_rad, m.pitch_rad
+        elif isinstance(m, Heading):
+            kind, a = K_HEADING, m.heading_rad  # magnetic: the kernel adds the declination
+        elif isinstance(m, Accel):
+            kind, a, b, c = K_ACCEL, m.fx_mps2, m.fy_mps2, m.fz_mps2
+        elif isinstance(m, Pressure):
+            kind, a, b = K_PRESSURE, m.pressure_Pa, m.temperature_C
+        elif isinstance(m, AngularRate):
+            kind, a, b, c = K_RATES, m.p_radps, m.q_radps, m.r_radps
+        elif isinstance(m, PositionFix):
+            kind, a, b = K_POSITION, m.x_m, m.y_m
+        else:  # BOARD_STATUS (or a type this service does not fuse): its timing only
+            kind = -1
+        est = self.estimator
+        if kind == K_PRESSURE:
+            resets = est.depth_resets
+            t = float(board_sample_nb(self._cs, est.state, kind, frame.board_time_us, host_t,
+                                      frame.seq, a, b, c, self.declination_rad))  # fmt: skip
+            if est.depth_resets != resets:
+                est.log_depth_reset()
+        elif kind >= 0:
+            t = float(board_sample_nb(self._cs, est.state, kind, frame.board_time_us, host_t,
+                                      frame.seq, a, b, c, self.declination_rad))  # fmt: skip
+        else:
+            t = self.clock.host_time(frame.board_time_us, host_t, frame.seq, True)
+            if not math.isnan(t) and isinstance(m, BoardStatus):
+                self.status = m
+        self.last_sample_t = t
         clock = self.clock
-        t = clock.host_time(frame.board_time_us, host_t, frame.seq, not isinstance(m, PositionFix))
         if clock.resyncs != self._resyncs:
             self._resyncs = clock.resyncs
             log.warning("board clock mapping re-synced (%s, moved %+.3f s); %d frame(s) "
                         "dropped at breaks so far", clock.last_resync.value,
                         clock.last_resync_shift_s, clock.dropped)  # fmt: skip
         self.last_frame_t = host_t
-        if math.isnan(t):
-            return  # dropped at a break of the clock mapping: never mis-timed
-        est = self.estimator
-        if isinstance(m, Attitude):
-            est.on_attitude(t, m.roll_rad, m.pitch_rad)
-        elif isinstance(m, Heading):
-            est.on_heading(t, wrap_to_pi(m.heading_rad + self.declination_rad))
-        elif isinstance(m, Accel):
-            est.on_accel(t, m.fx_mps2, m.fy_mps2, m.fz_mps2)
-        elif isinstance(m, Pressure):
-            est.on_pressure(t, m.pressure_Pa, m.temperature_C)
-        elif isinstance(m, AngularRate):
-            est.on_angular_rate(t, m.p_radps, m.q_radps, m.r_radps)
-        elif isinstance(m, PositionFix):
-            est.on_position(t, m.x_m, m.y_m)
-        elif isinstance(m, BoardStatus):
-            self.status = m

@@ -278,11 +278,16 @@ class StateEstimator:
         resets = self._N[K.N_DEPTH_RESETS]
         ok = bool(K.est_pressure_nb(self.state, t, pressure_Pa, temperature_C))
         if self._N[K.N_DEPTH_RESETS] != resets:
-            log.warning(
-                "depth filter restarted: pressure-depth %.2f m is %.2f m from the prediction",
-                self._out.raw[Source.PRESSURE, 3], self._F[K.F_LAST_JUMP],
-            )  # fmt: skip
+            self.log_depth_reset()
         return ok
+
+    def log_depth_reset(self) -> None:
+        """Log the depth filter's last restart (a caller that fused the pressure sample
+        through the kernels saw :attr:`depth_resets` change)."""
+        log.warning(
+            "depth filter restarted: pressure-depth %.2f m is %.2f m from the prediction",
+            self._out.raw[Source.PRESSURE, 3], self._F[K.F_LAST_JUMP],
+        )  # fmt: skip
 
     def on_attitude(self, t: float, roll_rad: float, pitch_rad: float) -> bool:
         """Roll φ and pitch θ (rad) at time ``t`` (s); rejected beyond the configured limits."""

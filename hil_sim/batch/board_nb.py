@@ -11,10 +11,9 @@ Two ports, equal in behaviour to the Python originals on the path the batch simu
   runs none of them): the faults (stopped, frozen streams, power loss and reset, garbage
   bytes). :class:`CompiledBoard` builds the state and refuses nothing: it simply has none
   of those controls.
-* :func:`clock_host_time_nb` is the whole
-  :meth:`controller.estimation.board_input.BoardClockMapper.host_time` (with its
-  :class:`~firmware_iface.board_protocol.BoardTimeUnwrapper`): breaks, candidate mapping,
-  late window, position fixes. :class:`CompiledClockMapper` wraps it.
+* :func:`clock_host_time_nb` (re-exported from :mod:`controller.estimation.clock_nb`, where
+  the service runs it too) is the whole
+  :meth:`controller.estimation.board_input.BoardClockMapper.host_time`.
 
 All state lives in preallocated numpy arrays (no jitclass: it cannot be cached), laid out
 by the ``F_*``, ``I_*`` and ``C_*`` index constants below, so that a caller's own
@@ -37,7 +36,16 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from controller.estimation.board_input import SEQ_BACK_TOLERANCE, ClockEvent
+from controller.estimation.clock_nb import (
+    C_DROPPED,
+    C_LAST_RESYNC,
+    C_RESYNCS,
+    C_SHIFT,
+    C_SIZE,
+    CompiledClockMapper,
+    clock_host_time_nb,
+    clock_state,
+)
 from hil_sim.board_emulation import STREAMS, BoardConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -420,198 +428,3 @@ class CompiledBoard:
 _ERRORS = {ERR_NORMALS: "the pre-drawn normals ran out: duration_s too short",
            ERR_OUT_FULL: "the out buffers are full",
            ERR_QUEUE_FULL: "a latency ring is full"}  # fmt: skip
-
-
-# --- the board clock mapping's float64 state ``cs`` (length C_SIZE) ------------------------
-C_OFFSET = 0  # host − board offset (s); inf before the first timing frame
-C_LAST_HOST = 1  # the last host_rx_s (s)
-C_DRIFT = 2  # drift_ppm · 1e-6
-C_JUMP = 3  # jump_s (s)
-C_LATE = 4  # late_s (s)
-C_WINDOW = 5  # window_s (s)
-C_B_HW = 6  # newest board time of a timing frame on this mapping (s)
-C_SEQ = 7  # the last seq seen (-1: none)
-C_PENDING = 8  # 1: a candidate mapping is pending (the last break)
-C_CAND_OFFSET = 9  # the candidate's offset (s)
-C_CAND_B = 10  # the candidate's board time (s)
-C_CAND_WHY = 11  # the candidate's ClockEvent (code: _EVENTS index)
-C_WIN_END = 12  # the late window's end (host s)
-C_WIN_MIN = 13  # the smallest lateness in the window (s)
-C_RESYNCS = 14  # BoardClockMapper.resyncs
-C_DROPPED = 15  # BoardClockMapper.dropped
-C_LAST_RESYNC = 16  # BoardClockMapper.last_resync (code: _EVENTS index)
-C_SHIFT = 17  # BoardClockMapper.last_resync_shift_s (s)
-C_HAS_RAW = 18  # the unwrapper: 1 once a stamp was seen
-C_LAST_RAW = 19  # the unwrapper's last raw u32 stamp (µs)
-C_LAST = 20  # the unwrapper's unwrapped clock (µs; exact below 2^53 µs, 285 years)
-C_SIZE = 21
-
-#: ClockEvent ↔ the codes in C_CAND_WHY and C_LAST_RESYNC
-_EVENTS = (ClockEvent.NONE, ClockEvent.SEQ_RESTART, ClockEvent.BACKWARDS, ClockEvent.FORWARD,
-           ClockEvent.LATE)  # fmt: skip
-_EV_SEQ_RESTART = 1.0
-_EV_BACKWARDS = 2.0
-_EV_FORWARD = 3.0
-_EV_LATE = 4.0
-
-
-def clock_state(drift_ppm: float = 200.0, jump_s: float = 0.5, late_s: float = 0.1,
-                window_s: float = 1.0) -> FloatArray:  # fmt: skip
-    """A fresh state for :func:`clock_host_time_nb`: ``BoardClockMapper(...)``'s."""
-    cs = np.zeros(C_SIZE)
-    cs[C_OFFSET] = math.inf
-    cs[C_LAST_HOST] = -math.inf
-    cs[C_DRIFT] = drift_ppm * 1e-6
-    cs[C_JUMP] = jump_s
-    cs[C_LATE] = late_s
-    cs[C_WINDOW] = window_s
-    cs[C_B_HW] = -math.inf
-    cs[C_SEQ] = -1.0
-    cs[C_CAND_OFFSET] = math.nan
-    cs[C_CAND_B] = math.nan
-    cs[C_WIN_END] = -math.inf
-    cs[C_WIN_MIN] = math.inf
-    return cs
-
-
-@njit(cache=True)
-def _fits_nb(cs: FloatArray, b: float, h: float, offset: float, b_ref: float) -> bool:
-    j = cs[C_JUMP]
-    return b >= b_ref - j and h - (b + offset) >= -j
-
-
-@njit(cache=True)
-def _break_nb(cs: FloatArray, b: float, h: float, why: float) -> float:
-    cs[C_PENDING] = 1.0
-    cs[C_CAND_OFFSET] = h - b
-    cs[C_CAND_B] = b
-    cs[C_CAND_WHY] = why
-    cs[C_DROPPED] += 1.0
-    return math.nan
-
-
-@njit(cache=True)
-def clock_host_time_nb(cs: FloatArray, board_time_us: int, host_rx_s: float, seq: int,
-                       timing: bool) -> float:  # fmt: skip
-    """Host time (s) of a frame stamped ``board_time_us`` (board clock, µs, wrapping u32)
-    received at ``host_rx_s`` (s), ``seq`` (-1: unknown); NaN when the frame is dropped.
-    ``timing`` False: a position fix (neither tests nor moves the mapping).
-
-    ``BoardClockMapper.host_time`` on the state ``cs`` (:func:`clock_state`).
-    """
-    # BoardTimeUnwrapper.unwrap
-    raw = np.int64(board_time_us) & _U32
-    if cs[C_HAS_RAW] == 0.0:
-        last = raw
-        cs[C_HAS_RAW] = 1.0
-    else:
-        delta = ((raw - np.int64(cs[C_LAST_RAW]) + (1 << 31)) & _U32) - (1 << 31)
-        last = np.int64(cs[C_LAST]) + delta
-    cs[C_LAST_RAW] = float(raw)
-    cs[C_LAST] = float(last)
-    b = float(last) * 1e-6
-    h = host_rx_s
-    if math.isfinite(cs[C_LAST_HOST]):
-        dh = h - cs[C_LAST_HOST]
-        cs[C_OFFSET] += cs[C_DRIFT] * (dh if dh > 0.0 else 0.0)
-    cs[C_LAST_HOST] = h
-    jump = cs[C_JUMP]
-    if not timing:
-        if cs[C_PENDING] != 0.0 or not math.isfinite(cs[C_OFFSET]):
-            return math.nan
-        t = b + cs[C_OFFSET]
-        if t > h + jump:
-            return math.nan
-        return h if h < t else t
-    last_seq = np.int64(cs[C_SEQ])
-    restart = 0 <= seq < last_seq - SEQ_BACK_TOLERANCE and not (
-        last_seq > 0xFFFF - 1024 and seq < 1024)
-    if seq >= 0:
-        cs[C_SEQ] = float(seq)
-    if not math.isfinite(cs[C_OFFSET]):
-        cs[C_OFFSET] = h - b
-        cs[C_B_HW] = b
-        return h
-    if cs[C_PENDING] != 0.0:
-        old = not restart and _fits_nb(cs, b, h, cs[C_OFFSET], cs[C_B_HW])
-        cand = not restart and _fits_nb(cs, b, h, cs[C_CAND_OFFSET], cs[C_CAND_B])
-        if old and cand:  # both fit: the one this frame is less late on
-            old = h - (b + cs[C_OFFSET]) <= h - (b + cs[C_CAND_OFFSET])
-        if old:
-            cs[C_PENDING] = 0.0  # the odd frame was an outlier: the old mapping holds
-        elif cand:
-            cs[C_PENDING] = 0.0
-            c_off = cs[C_CAND_OFFSET]
-            hb = h - b
-            new = hb if hb < c_off else c_off
-            cs[C_SHIFT] = new - cs[C_OFFSET]
-            cs[C_OFFSET] = new
-            c_b = cs[C_CAND_B]
-            cs[C_B_HW] = b if b > c_b else c_b
-            cs[C_RESYNCS] += 1.0
-            cs[C_LAST_RESYNC] = cs[C_CAND_WHY]
-            cs[C_WIN_END] = -math.inf
-            cs[C_WIN_MIN] = math.inf
-            t = b + new
-            return h if h < t else t
-        else:
-            return _break_nb(cs, b, h, _EV_SEQ_RESTART if restart else cs[C_CAND_WHY])
-    elif restart:
-        return _break_nb(cs, b, h, _EV_SEQ_RESTART)
-    elif b < cs[C_B_HW] - jump:
-        return _break_nb(cs, b, h, _EV_BACKWARDS)
-    elif h - (b + cs[C_OFFSET]) < -jump:
-        return _break_nb(cs, b, h, _EV_FORWARD)
-    off = h - b
-    if off < cs[C_OFFSET]:
-        cs[C_OFFSET] = off
-    if b > cs[C_B_HW]:
-        cs[C_B_HW] = b
-    late = h - (b + cs[C_OFFSET])
-    if late < cs[C_WIN_MIN]:
-        cs[C_WIN_MIN] = late
-    if h >= cs[C_WIN_END]:
-        if math.isfinite(cs[C_WIN_END]) and cs[C_WIN_MIN] > cs[C_LATE]:
-            cs[C_SHIFT] = cs[C_WIN_MIN]
-            cs[C_OFFSET] += cs[C_WIN_MIN]
-            cs[C_RESYNCS] += 1.0
-            cs[C_LAST_RESYNC] = _EV_LATE
-        cs[C_WIN_END] = h + cs[C_WINDOW]
-        cs[C_WIN_MIN] = math.inf
-    t = b + cs[C_OFFSET]
-    return h if h < t else t
-
-
-class CompiledClockMapper:
-    """:class:`~controller.estimation.board_input.BoardClockMapper` on
-    :func:`clock_host_time_nb` (``state``: the kernel's C_SIZE float64 array)."""
-
-    def __init__(self, drift_ppm: float = 200.0, jump_s: float = 0.5, late_s: float = 0.1,
-                 window_s: float = 1.0) -> None:  # fmt: skip
-        self.state = clock_state(drift_ppm, jump_s, late_s, window_s)
-
-    def host_time(self, board_time_us: int, host_rx_s: float, seq: int = -1,
-                  timing: bool = True) -> float:  # fmt: skip
-        """Host time (s) of a frame, or NaN when it is dropped (BoardClockMapper's)."""
-        return float(clock_host_time_nb(self.state, int(board_time_us), float(host_rx_s),
-                                        int(seq), bool(timing)))  # fmt: skip
-
-    @property
-    def resyncs(self) -> int:
-        """Re-syncs of the mapping so far."""
-        return int(self.state[C_RESYNCS])
-
-    @property
-    def dropped(self) -> int:
-        """Frames dropped at breaks so far."""
-        return int(self.state[C_DROPPED])
-
-    @property
-    def last_resync(self) -> ClockEvent:
-        """Why the mapping was last re-synced."""
-        return _EVENTS[int(self.state[C_LAST_RESYNC])]
-
-    @property
-    def last_resync_shift_s(self) -> float:
-        """How far the mapping moved at the last re-sync (s)."""
-        return float(self.state[C_SHIFT])

@@ -593,25 +593,19 @@ def test_rotor_jammed_without_a_fault_bit_is_a_speed_fault(h: Harness) -> None:
 def _record_sample_times(h: Harness, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, float]]:
     """(time the estimator was given, harness time the board measured it) of every attitude
     and pressure sample."""
+    from firmware_iface.board_protocol import Attitude, Pressure
+
     got: list[tuple[float, float]] = []
-    measured = [math.nan]
     bi = h.service.board_input
     real_frame = bi.on_frame
 
     def on_frame(host_t: float, frame: object) -> None:
-        measured[0] = h.board.measured[frame.board_time_us]  # type: ignore[attr-defined]
+        measured = h.board.measured[frame.board_time_us]  # type: ignore[attr-defined]
         real_frame(host_t, frame)  # type: ignore[arg-type]
+        if isinstance(frame.message, Attitude | Pressure) and not math.isnan(bi.last_sample_t):  # type: ignore[attr-defined]
+            got.append((bi.last_sample_t, measured))  # fused at that time
 
     monkeypatch.setattr(bi, "on_frame", on_frame)
-    est = h.service.estimator
-    for name in ("on_attitude", "on_pressure"):
-        real = getattr(est, name)
-
-        def wrapped(t: float, *a: float, _real: Callable[..., bool] = real) -> bool:
-            got.append((t, measured[0]))
-            return _real(t, *a)
-
-        monkeypatch.setattr(est, name, wrapped)
     return got
 
 
