@@ -22,6 +22,7 @@ import cantools
 import numpy as np
 import numpy.typing as npt
 from cantools.database.can import Database, Message
+from numba import njit
 from rov_config import shipped
 
 from firmware_iface.errors import CommandRangeError, DatabaseError, EncodeError
@@ -413,6 +414,37 @@ class IntelLayout:
         return out
 
 
+@njit(cache=True)
+def _pack_nb(speeds: npt.NDArray[np.float64], arms: npt.NDArray[np.bool_], counter: int,
+             lim: float, sp_start: npt.NDArray[np.int64], sp_mask: npt.NDArray[np.int64],
+             sp_scale: npt.NDArray[np.float64], arm_bit: npt.NDArray[np.int64],
+             c_start: npt.NDArray[np.int64], c_mask: npt.NDArray[np.int64],
+             crc0: npt.NDArray[np.int64], table: npt.NDArray[np.int64],
+             out: npt.NDArray[np.uint8]) -> int:  # fmt: skip
+    """:meth:`CommandFramePacker.pack` compiled, the range check first: −1, or the index of
+    the first speed outside ±``lim`` (or NaN; nothing is packed then). The speeds are
+    rounded half to even, as Python's ``round`` (and cantools) round."""
+    for i in range(speeds.shape[0]):
+        v = speeds[i]
+        if not (-lim <= v <= lim):
+            return i
+    for k in range(2):
+        word = (np.int64(counter) & c_mask[k]) << c_start[k]
+        for j in range(4):
+            n = 4 * k + j
+            if arms[n]:
+                r = np.int64(np.rint(speeds[n] / sp_scale[n]))
+                word |= (r & sp_mask[n]) << sp_start[n]
+                word |= np.int64(1) << arm_bit[n]
+        crc = crc0[k]
+        for b in range(7):
+            byte = (word >> (8 * b)) & 0xFF
+            out[k, b] = byte
+            crc = table[crc ^ byte]
+        out[k, 7] = crc ^ 0xFF
+    return -1
+
+
 class CommandFramePacker:
     """THR_CMD_A and THR_CMD_B packed by a codec precompiled from the DBC at start-up.
 
@@ -452,29 +484,42 @@ class CommandFramePacker:
             crc = _CRC8_TABLE[crc ^ ((frame_id >> 8) & 0xFF)]
             self._frames.append((frame_id, crc, tuple(speeds), tuple(arms), c_start,
                                  (1 << c_len) - 1))
+        fr = self._frames
+        # the layout as the compiled packer's arrays (speeds and ARM bits by node 1..8)
+        self._layout = (
+            np.array([sp[0] for f in fr for sp in f[2]], dtype=np.int64),
+            np.array([sp[1] for f in fr for sp in f[2]], dtype=np.int64),
+            np.array([sp[2] for f in fr for sp in f[2]], dtype=np.float64),
+            np.array([b for f in fr for b in f[3]], dtype=np.int64),
+            np.array([f[4] for f in fr], dtype=np.int64),
+            np.array([f[5] for f in fr], dtype=np.int64),
+            np.array([f[1] for f in fr], dtype=np.int64),
+            np.array(_CRC8_TABLE, dtype=np.int64),
+        )
+        self._out = np.zeros((2, 8), dtype=np.uint8)
         self._self_test(db)
 
-    def pack(self, speeds: list[float], arms: list[bool], counter: int) -> tuple[bytes, bytes]:
+    def pack(self, speeds: npt.ArrayLike, arms: npt.ArrayLike, counter: int) -> tuple[bytes, bytes]:
         """The payloads of THR_CMD_A (nodes 1-4) and THR_CMD_B (5-8): ``speeds`` (rev/s,
         eight, already range-checked), ``arms`` (eight ARM bits; a disarmed node's speed
         is sent as 0), ``counter`` (0..15). Other bits are 0 (cantools' padding=False)."""
-        out = []
-        table = _CRC8_TABLE
-        for k, (_fid, crc0, sp, ab, c_start, c_mask) in enumerate(self._frames):
-            word = (counter & c_mask) << c_start
-            base = 4 * k
-            for j in range(4):
-                if arms[base + j]:
-                    start, mask, scale = sp[j]
-                    word |= (round(speeds[base + j] / scale) & mask) << start
-                    word |= 1 << ab[j]
-            data = bytearray(word.to_bytes(8, "little"))
-            crc = crc0
-            for b in data[:7]:
-                crc = table[crc ^ b]
-            data[7] = crc ^ 0xFF
-            out.append(bytes(data))
-        return out[0], out[1]
+        sp = np.asarray(speeds, dtype=np.float64)
+        bad = self.pack_checked(sp, np.asarray(arms, dtype=np.bool_), counter, math.inf)
+        if bad >= 0:
+            raise CommandRangeError(f"T{bad + 1} speed {sp[bad]!r} rev/s is not finite")
+        return self.payloads()
+
+    def pack_checked(self, speeds: npt.NDArray[np.float64], arms: npt.NDArray[np.bool_],
+                     counter: int, limit_rps: float) -> int:
+        """:meth:`pack` into the packer's buffer (:meth:`payloads`) in one compiled call, the
+        speeds (float64, (8,)) checked against ±``limit_rps`` first: −1, or the index of the
+        first bad speed (nothing packed)."""
+        return int(_pack_nb(speeds, arms, counter, limit_rps, *self._layout, self._out))
+
+    def payloads(self) -> tuple[bytes, bytes]:
+        """The two payloads the last successful :meth:`pack_checked` built."""
+        out = self._out
+        return out[0].tobytes(), out[1].tobytes()
 
     def _self_test(self, db: Database) -> None:
         """The packer against cantools on a fixed set of commands (at start-up, ~1 ms)."""
@@ -530,8 +575,8 @@ class ThrusterCommandEncoder:
         self.max_speed_rps = float(max_speed_rps)
         self._counter = int(initial_counter) % COUNTER_MODULUS
         self.packer = CommandFramePacker(self._db)
-        self._all_on = [True] * NUM_THRUSTERS
-        self._all_off = [False] * NUM_THRUSTERS
+        self._all_on = np.ones(NUM_THRUSTERS, dtype=np.bool_)
+        self._all_off = np.zeros(NUM_THRUSTERS, dtype=np.bool_)
 
     @property
     def counter(self) -> int:
@@ -550,26 +595,24 @@ class ThrusterCommandEncoder:
     def encode_payloads(self, speeds_rps: npt.ArrayLike,
                         armed: bool | npt.ArrayLike) -> tuple[bytes, bytes]:
         """The payloads of THR_CMD_A and THR_CMD_B (checked as :meth:`encode` checks)."""
-        arr = np.asarray(speeds_rps, dtype=np.float64)
+        arr = np.ascontiguousarray(speeds_rps, dtype=np.float64)
         if arr.shape != (NUM_THRUSTERS,):
             raise CommandRangeError(f"speeds_rps must have shape (8,), got {arr.shape}")
-        speeds = arr.tolist()
-        lim = self.max_speed_rps
-        for v in speeds:
-            if not -lim <= v <= lim:  # also false for NaN
-                self._refuse(speeds)
         if armed is True or armed is False or isinstance(armed, np.bool_):
             arms = self._all_on if armed else self._all_off
         else:
-            arms = np.asarray(armed, dtype=bool).tolist()
-            if len(arms) != NUM_THRUSTERS:
-                raise CommandRangeError(f"armed must be one flag or 8, got {len(arms)}")
+            arms = np.ascontiguousarray(armed, dtype=np.bool_)
+            if arms.shape != (NUM_THRUSTERS,):
+                self._refuse(arr.tolist())  # the speeds first, as they are checked first
+                raise CommandRangeError(f"armed must be one flag or 8, got {arms.size}")
         counter = self._counter
-        out = self.packer.pack(speeds, arms, counter)
+        if self.packer.pack_checked(arr, arms, counter, self.max_speed_rps) >= 0:
+            self._refuse(arr.tolist())  # also NaN: nothing was packed
         self._counter = (counter + 1) % COUNTER_MODULUS
-        return out
+        return self.packer.payloads()
 
     def _refuse(self, speeds: list[float]) -> None:
+        """Raise CommandRangeError for the first speed outside ±max_speed_rps (or NaN)."""
         lim = self.max_speed_rps
         for i, v in enumerate(speeds):
             if not -lim <= v <= lim:
