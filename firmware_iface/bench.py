@@ -70,23 +70,27 @@ def mixed_board_stream(n_frames: int = 20_000, seed: int = 1) -> bytes:
     return bytes(out)
 
 
-def serial_decode_mbps(seconds: float = 1.0) -> float:
+def serial_decode_mbps(seconds: float = 1.0, objects: bool = False) -> float:
     """Decode throughput of :class:`BoardDecoder`, MB/s (10^6 bytes of wire stream per second).
 
     Feeds a mixed stream of valid frames in ~4 KiB chunks for about ``seconds`` s after a
-    warm-up pass, and checks that every frame was delivered.
+    warm-up pass, and checks that every frame was delivered. ``objects`` False: the control
+    service's path, :meth:`~BoardDecoder.feed_arrays` (every check, the frames as rows of
+    raw fields); True: :meth:`~BoardDecoder.feed`, a :class:`BoardFrame` with its message
+    object per frame (tools, tests).
     """
     stream = mixed_board_stream()
     chunks = [stream[i : i + CHUNK_BYTES] for i in range(0, len(stream), CHUNK_BYTES)]
     dec = bp.BoardDecoder()
+    feed = dec.feed if objects else dec.feed_arrays
     for c in chunks:  # warm-up
-        dec.feed(c)
+        feed(c)
     n_bytes = 0
     t0 = time.perf_counter()
     deadline = t0 + seconds
     while True:
         for c in chunks:
-            dec.feed(c)
+            feed(c)
         n_bytes += len(stream)
         t1 = time.perf_counter()
         if t1 >= deadline:
@@ -111,7 +115,8 @@ def can_encode_us(cycles: int = 20_000) -> float:
 
 def main() -> None:
     """Print both figures (command-line use only)."""
-    print(f"serial decode: {serial_decode_mbps(2.0):.1f} MB/s")
+    print(f"serial decode: {serial_decode_mbps(2.0):.1f} MB/s (arrays, the service's path), "
+          f"{serial_decode_mbps(2.0, objects=True):.1f} MB/s (a message object per frame)")
     print(f"CAN command encode: {can_encode_us():.1f} µs per cycle (2 frames)")
 
 

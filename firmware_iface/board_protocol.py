@@ -27,7 +27,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import ClassVar, NamedTuple
 
+import numpy as np
+import numpy.typing as npt
 from cobs import cobs as _c_cobs
+from numba import njit
 
 from firmware_iface.errors import EncodeError
 
@@ -72,6 +75,7 @@ __all__ = [
     "crc16_ccitt_false",
     "encode",
     "frame_body",
+    "message_from_fields",
     "wire_length",
 ]
 
@@ -537,37 +541,48 @@ class DecoderStats:
     ``stats[DecodeEvent.CRC]`` reads one counter. ``frames_lost`` sums the sequence numbers
     skipped over by forward gaps; ``bytes_in`` counts every byte fed; ``bytes_discarded``
     counts bytes thrown away while hunting for a delimiter after an over-long frame;
-    ``last_bad_version`` tells which protocol version a mismatched board speaks.
+    ``last_bad_version`` tells which protocol version a mismatched board speaks. The event
+    counters, ``frames_lost`` and ``last_bad_version`` live in the decoder's state array,
+    which its compiled scan updates.
     """
 
-    __slots__ = ("_counts", "bytes_discarded", "bytes_in", "frames_lost", "last_bad_version")
+    __slots__ = ("_st", "bytes_discarded", "bytes_in")
 
-    def __init__(self) -> None:
-        self._counts: dict[DecodeEvent, int] = dict.fromkeys(DecodeEvent, 0)
-        self.last_bad_version: int | None = None  # version byte of the last VERSION rejection
-        self.frames_lost = 0
+    def __init__(self, state: npt.NDArray[np.int64] | None = None) -> None:
+        self._st = state if state is not None else _new_scan_state()
         self.bytes_in = 0
         self.bytes_discarded = 0
 
+    @property
+    def frames_lost(self) -> int:
+        """Sequence numbers skipped over by forward gaps."""
+        return int(self._st[_S_FRAMES_LOST])
+
+    @property
+    def last_bad_version(self) -> int | None:
+        """Version byte of the last VERSION rejection (None: none yet)."""
+        v = int(self._st[_S_BAD_VERSION])
+        return None if v < 0 else v
+
     def __getitem__(self, event: DecodeEvent) -> int:
-        return self._counts[event]
+        return int(self._st[_EVENT_INDEX[event]])
 
     def _add(self, event: DecodeEvent, n: int = 1) -> None:
-        self._counts[event] += n
+        self._st[_EVENT_INDEX[event]] += n
 
     @property
     def ok(self) -> int:
         """Frames delivered."""
-        return self._counts[DecodeEvent.OK]
+        return self[DecodeEvent.OK]
 
     @property
     def rejected(self) -> int:
         """Frames rejected, all kinds (SEQUENCE_GAP is not a rejection)."""
-        return sum(self._counts[e] for e in _REJECTIONS)
+        return sum(self[e] for e in _REJECTIONS)
 
     def as_dict(self) -> dict[str, int]:
         """Snapshot for logging/telemetry: event name -> count, plus the byte counters."""
-        d = {e.value: c for e, c in self._counts.items()}
+        d = {e.value: self[e] for e in DecodeEvent}
         d.update(frames_lost=self.frames_lost, bytes_in=self.bytes_in,
                  bytes_discarded=self.bytes_discarded,
                  last_bad_version=-1 if self.last_bad_version is None else self.last_bad_version)
@@ -577,12 +592,13 @@ class DecoderStats:
         return f"DecoderStats({self.as_dict()})"
 
 
-_Factory = Callable[[tuple[int, ...]], BoardMessage | None]
+_Factory = Callable[[list[int]], BoardMessage]
 
 # Decoding builds ~500 000 messages/s, and a frozen dataclass's generated __init__ costs
 # one object.__setattr__ call per field. The factories below create the same objects by
 # writing the slots through their descriptors (what __init__ does, minus the overhead);
-# the round-trip tests compare them with normally constructed instances.
+# the round-trip tests compare them with normally constructed instances. A factory takes
+# the payload's raw fields (the scan checked them: see _scan_nb's value checks).
 _new = object.__new__
 
 
@@ -597,65 +613,60 @@ _PRESSURE_SET = _setters(Pressure)
 _RATE_SET = _setters(AngularRate)
 
 
-def _dec_heading(v: tuple[int, ...]) -> BoardMessage:
+def _dec_heading(v: list[int]) -> BoardMessage:
     o = _new(Heading)
-    _HEADING_SET[0](o, v[4] * HEADING_LSB_RAD)
+    _HEADING_SET[0](o, v[0] * HEADING_LSB_RAD)
     return o
 
 
-def _dec_attitude(v: tuple[int, ...]) -> BoardMessage | None:
-    if not -_PITCH_RAW_MAX <= v[5] <= _PITCH_RAW_MAX:
-        return None
+def _dec_attitude(v: list[int]) -> BoardMessage:
     o = _new(Attitude)
     s0, s1 = _ATTITUDE_SET
-    s0(o, v[4] * ANGLE_LSB_RAD)
-    s1(o, v[5] * ANGLE_LSB_RAD)
+    s0(o, v[0] * ANGLE_LSB_RAD)
+    s1(o, v[1] * ANGLE_LSB_RAD)
     return o
 
 
-def _dec_accel(v: tuple[int, ...]) -> BoardMessage:
+def _dec_accel(v: list[int]) -> BoardMessage:
     o = _new(Accel)
     s0, s1, s2 = _ACCEL_SET
-    s0(o, v[4] * ACCEL_LSB_MPS2)
-    s1(o, v[5] * ACCEL_LSB_MPS2)
-    s2(o, v[6] * ACCEL_LSB_MPS2)
+    s0(o, v[0] * ACCEL_LSB_MPS2)
+    s1(o, v[1] * ACCEL_LSB_MPS2)
+    s2(o, v[2] * ACCEL_LSB_MPS2)
     return o
 
 
-def _dec_pressure(v: tuple[int, ...]) -> BoardMessage:
+def _dec_pressure(v: list[int]) -> BoardMessage:
     o = _new(Pressure)
     s0, s1 = _PRESSURE_SET
-    s0(o, v[4] * PRESSURE_LSB_PA)
-    s1(o, v[5] * TEMPERATURE_LSB_C)
+    s0(o, v[0] * PRESSURE_LSB_PA)
+    s1(o, v[1] * TEMPERATURE_LSB_C)
     return o
 
 
-def _dec_rate(v: tuple[int, ...]) -> BoardMessage:
+def _dec_rate(v: list[int]) -> BoardMessage:
     o = _new(AngularRate)
     s0, s1, s2 = _RATE_SET
-    s0(o, v[4] * RATE_LSB_RADPS)
-    s1(o, v[5] * RATE_LSB_RADPS)
-    s2(o, v[6] * RATE_LSB_RADPS)
+    s0(o, v[0] * RATE_LSB_RADPS)
+    s1(o, v[1] * RATE_LSB_RADPS)
+    s2(o, v[2] * RATE_LSB_RADPS)
     return o
 
 
 _SOURCES = {int(s): s for s in PositionSource}
 
 
-def _dec_position(v: tuple[int, ...]) -> BoardMessage | None:
-    src = _SOURCES.get(v[7])
-    if src is None or v[6] == _POSITION_STD_RESERVED or v[8] > _QUALITY_MAX:
-        return None
-    return PositionFix(v[4] * POSITION_LSB_M, v[5] * POSITION_LSB_M, v[6] * POSITION_STD_LSB_M,
-                       src, v[8])
+def _dec_position(v: list[int]) -> BoardMessage:
+    return PositionFix(v[0] * POSITION_LSB_M, v[1] * POSITION_LSB_M, v[2] * POSITION_STD_LSB_M,
+                       _SOURCES[v[3]], v[4])
 
 
-def _dec_status(v: tuple[int, ...]) -> BoardMessage:
+def _dec_status(v: list[int]) -> BoardMessage:
     return BoardStatus(
-        fw_major=v[4], fw_minor=v[5], fw_patch=v[6], protocol_version=v[7],
-        supply_V=v[8] * SUPPLY_LSB_V, flags=BoardFlag(v[9] & _BOARD_FLAG_MASK),
-        heading_errors=v[10], attitude_errors=v[11], accel_errors=v[12],
-        pressure_errors=v[13], tx_dropped=v[14], reset_count=v[15], uptime_s=v[16],
+        fw_major=v[0], fw_minor=v[1], fw_patch=v[2], protocol_version=v[3],
+        supply_V=v[4] * SUPPLY_LSB_V, flags=BoardFlag(v[5] & _BOARD_FLAG_MASK),
+        heading_errors=v[6], attitude_errors=v[7], accel_errors=v[8],
+        pressure_errors=v[9], tx_dropped=v[10], reset_count=v[11], uptime_s=v[12],
     )
 
 
@@ -669,17 +680,219 @@ _LAYOUTS: dict[int, tuple[struct.Struct, _Factory]] = {
     MessageType.POSITION_FIX: (struct.Struct("<BBHIiiHBB"), _dec_position),
     MessageType.BOARD_STATUS: (struct.Struct("<BBHIBBBBHHHHHHHHI"), _dec_status),
 }
-_Unpack = Callable[[bytearray, int], tuple[int, ...]]
-_LAYOUT_BY_BYTE: dict[int, tuple[int, _Unpack, _Factory]] = {
-    int(t): (s.size, s.unpack_from, f) for t, (s, f) in _LAYOUTS.items()
-}
+#: a message type's factory by its type byte
+_FACTORY: list[_Factory | None] = [None] * 256
+for _t, (_s, _f) in _LAYOUTS.items():
+    _FACTORY[int(_t)] = _f
 _tuple_new = tuple.__new__
+
+
+def message_from_fields(type_byte: int, raw: list[int]) -> BoardMessage:
+    """The message of a :meth:`BoardDecoder.feed_arrays` row: its type byte and its raw
+    payload fields (``decoder.fields[k].tolist()``)."""
+    factory = _FACTORY[type_byte]
+    if factory is None:
+        raise ValueError(f"no message type 0x{type_byte:02x}")
+    return factory(raw)
 
 
 def wire_length(message_type: MessageType) -> int:
     """Bytes one frame of ``message_type`` occupies on the wire, delimiter included."""
     size = _LAYOUTS[message_type][0].size
     return size + 1 + TRAILER_LEN + 1
+
+
+# --------------------------------------------------------------------------------------------
+# The decoder's byte work, compiled
+# --------------------------------------------------------------------------------------------
+
+#: payload fields of the largest message (BOARD_STATUS)
+MAX_FIELDS = 13
+_HEADER_FIELDS = 4  # version, type, seq, board_time_us
+#: DecodeEvent → its counter in a decoder's state array; then the state's other entries
+_EVENT_INDEX = {e: i for i, e in enumerate(DecodeEvent)}
+_E_OK, _E_LENGTH, _E_COBS, _E_CRC, _E_VERSION, _E_UNKNOWN, _E_VALUE, _E_GAP = range(8)
+assert [_EVENT_INDEX[e] for e in (DecodeEvent.OK, DecodeEvent.LENGTH, DecodeEvent.COBS,
+        DecodeEvent.CRC, DecodeEvent.VERSION, DecodeEvent.UNKNOWN_TYPE, DecodeEvent.VALUE,
+        DecodeEvent.SEQUENCE_GAP)] == list(range(8))  # fmt: skip
+_S_LAST_SEQ = 8  # the last seq (-1: none yet)
+_S_FRAMES_LOST = 9
+_S_BAD_VERSION = 10  # -1: none yet
+_S_SIZE = 11
+_T_ATTITUDE = int(MessageType.ATTITUDE)
+_T_POSITION = int(MessageType.POSITION_FIX)
+_SRC_DVL, _SRC_USBL = int(PositionSource.DVL), int(PositionSource.USBL)
+assert set(_SOURCES) == {_SRC_DVL, _SRC_USBL}
+
+
+def _new_scan_state() -> npt.NDArray[np.int64]:
+    st = np.zeros(_S_SIZE, dtype=np.int64)
+    st[_S_LAST_SEQ] = -1
+    st[_S_BAD_VERSION] = -1
+    return st
+
+
+def _field_tables() -> tuple[npt.NDArray[np.int64], ...]:
+    """Per type byte: the body size (0: unknown type), the payload's field count, and each
+    field's offset, width (bytes) and signedness, read from the ``_LAYOUTS`` structs."""
+    sizes = np.zeros(256, dtype=np.int64)
+    counts = np.zeros(256, dtype=np.int64)
+    offs = np.zeros((256, MAX_FIELDS), dtype=np.int64)
+    widths = np.zeros((256, MAX_FIELDS), dtype=np.int64)
+    signed = np.zeros((256, MAX_FIELDS), dtype=np.int64)
+    for t, (st, _f) in _LAYOUTS.items():
+        fmt = st.format
+        assert fmt[0] == "<" and fmt[1:5] == "BBHI", fmt
+        pos = HEADER_LEN
+        for k, ch in enumerate(fmt[5:]):
+            w = struct.calcsize(ch)
+            offs[t, k], widths[t, k], signed[t, k] = pos, w, ch.islower()
+            pos += w
+        assert pos == st.size
+        sizes[t], counts[t] = st.size, len(fmt) - 5
+    return sizes, counts, offs, widths, signed
+
+
+def _crc_table() -> npt.NDArray[np.int64]:
+    """CRC-16/CCITT-FALSE (``binascii.crc_hqx``), MSB first, poly 0x1021, by byte."""
+    out = np.zeros(256, dtype=np.int64)
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
+            c &= 0xFFFF
+        out[i] = c
+    return out
+
+
+_SIZES, _COUNTS, _OFFS, _WIDTHS, _SIGNED = _field_tables()
+_CRC_TABLE = _crc_table()
+
+
+@njit(cache=True)
+def _cobs_into(buf: npt.NDArray[np.uint8], a: int, b: int, out: npt.NDArray[np.uint8]) -> int:
+    """COBS-decode ``buf[a:b]`` into ``out``: its length, or −1 when the code chain is
+    malformed (:func:`_cobs_decode_general`, the reference, step for step)."""
+    if b <= a:
+        return -1
+    k = 0
+    i = a
+    while i < b:
+        c = np.int64(buf[i])
+        if c == 0:
+            return -1
+        j = i + c
+        if j > b:
+            return -1
+        for q in range(i + 1, j):
+            v = buf[q]
+            if v == 0:
+                return -1
+            out[k] = v
+            k += 1
+        i = int(j)
+        if c != 0xFF and i < b:
+            out[k] = 0
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _scan_nb(buf: npt.NDArray[np.uint8], st: npt.NDArray[np.int64],
+             sizes: npt.NDArray[np.int64], counts: npt.NDArray[np.int64],
+             offs: npt.NDArray[np.int64], widths: npt.NDArray[np.int64],
+             signed: npt.NDArray[np.int64], crc_table: npt.NDArray[np.int64],
+             work: npt.NDArray[np.uint8], hdr: npt.NDArray[np.int64],
+             raw: npt.NDArray[np.int64]) -> tuple[int, int]:  # fmt: skip
+    """Every frame of ``buf`` up to its last 0x00: checked (length, trailer, CRC over the
+    encoded body, COBS, version, sequence, type, size, values) and counted in ``st``; each
+    good one's type, seq and board time in ``hdr[k]`` and its payload's raw fields in
+    ``raw[k]``. Returns (frames, the index where the unterminated tail starts)."""
+    n_buf = buf.shape[0]
+    n_out = 0
+    start = 0
+    last_seq = st[_S_LAST_SEQ]
+    for z in range(n_buf):
+        if buf[z] != 0:
+            continue
+        a = start
+        n = z - a
+        start = z + 1
+        if n < MIN_FRAME_LEN or n > MAX_FRAME_LEN:
+            if n:  # an empty frame (two delimiters in a row) is idle fill, not an error
+                st[_E_LENGTH] += 1
+            continue
+        m = n - TRAILER_LEN  # length of COBS(body)
+        if buf[a + m] == TRAILER_LEN:  # trailer without zero bytes: the common case
+            enc_len = np.int64(buf[a + m + 1])
+            crc = np.int64(buf[a + m + 2]) | (np.int64(buf[a + m + 3]) << 8)
+        else:
+            if _cobs_into(buf, a + m, z, work) != 3:
+                st[_E_COBS] += 1
+                continue
+            enc_len = np.int64(work[0])
+            crc = np.int64(work[1]) | (np.int64(work[2]) << 8)
+        if enc_len != m:
+            st[_E_LENGTH] += 1
+            continue
+        c = np.int64(0xFFFF)
+        for q in range(a, a + m):
+            c = ((c << 8) & 0xFFFF) ^ crc_table[((c >> 8) ^ buf[q]) & 0xFF]
+        if c != crc:
+            st[_E_CRC] += 1
+            continue
+        k = _cobs_into(buf, a, a + m, work)  # the chain must end exactly at m
+        if k < 0:
+            st[_E_COBS] += 1
+            continue
+        if work[0] != PROTOCOL_VERSION:
+            st[_E_VERSION] += 1
+            st[_S_BAD_VERSION] = work[0]
+            continue
+        seq = np.int64(work[2]) | (np.int64(work[3]) << 8)
+        if last_seq >= 0 and seq != ((last_seq + 1) & 0xFFFF):
+            st[_E_GAP] += 1
+            skipped = (seq - last_seq - 1) & 0xFFFF
+            if skipped < 0x8000:
+                st[_S_FRAMES_LOST] += skipped
+        last_seq = seq
+        t = np.int64(work[1])
+        size = sizes[t]
+        if size == 0:
+            st[_E_UNKNOWN] += 1
+            continue
+        if k != size:
+            st[_E_LENGTH] += 1
+            continue
+        for f in range(counts[t]):
+            o = offs[t, f]
+            w = widths[t, f]
+            v = np.int64(0)
+            for q in range(w):
+                v |= np.int64(work[o + q]) << (8 * q)
+            if signed[t, f] and v >= (np.int64(1) << (8 * w - 1)):
+                v -= np.int64(1) << (8 * w)
+            raw[n_out, f] = v
+        if t == _T_ATTITUDE:  # pitch beyond ±π/2
+            if not -_PITCH_RAW_MAX <= raw[n_out, 1] <= _PITCH_RAW_MAX:
+                st[_E_VALUE] += 1
+                continue
+        elif t == _T_POSITION:  # an unknown source, the reserved std, quality > 100 %
+            src = raw[n_out, 3]
+            if ((src != _SRC_DVL and src != _SRC_USBL) or raw[n_out, 2] == _POSITION_STD_RESERVED
+                    or raw[n_out, 4] > _QUALITY_MAX):  # fmt: skip
+                st[_E_VALUE] += 1
+                continue
+        us = np.int64(0)
+        for q in range(4):
+            us |= np.int64(work[4 + q]) << (8 * q)
+        hdr[n_out, 0] = t
+        hdr[n_out, 1] = seq
+        hdr[n_out, 2] = us
+        n_out += 1
+        st[_E_OK] += 1
+    st[_S_LAST_SEQ] = last_seq
+    return n_out, start
 
 
 class BoardDecoder:
@@ -693,15 +906,33 @@ class BoardDecoder:
     ``seq`` is not the previous one + 1 (mod 2^16) is counted as SEQUENCE_GAP and still
     delivered. Any frame with a good CRC and version updates the expected ``seq``, even if its
     type is unknown to this decoder.
+
+    The byte work (delimiters, trailer, CRC, COBS, header, fields, value checks) is one
+    compiled call per chunk (:func:`_scan_nb`). :meth:`feed_arrays` stops there: the chunk's
+    frames as rows of :attr:`header` (type byte, seq, board time µs) and :attr:`fields`
+    (the payload's raw integers, the protocol's LSBs), no Python object per frame (the
+    control service's path); :meth:`feed` builds the :class:`BoardFrame` objects from them.
     """
 
-    __slots__ = ("_buf", "_discarding", "_last_seq", "stats")
+    __slots__ = ("_buf", "_discarding", "_st", "_work", "fields", "header", "stats")
 
     def __init__(self) -> None:
         self._buf = b""
         self._discarding = False
-        self._last_seq: int | None = None
-        self.stats = DecoderStats()
+        self._st = _new_scan_state()
+        self.stats = DecoderStats(self._st)
+        self._work = np.zeros(MAX_FRAME_LEN, dtype=np.uint8)
+        #: the last :meth:`feed_arrays` chunk's frames: type byte, seq, board time (µs)
+        self.header = np.zeros((0, 3), dtype=np.int64)
+        #: … and their payload's raw fields (the first as many as the type has)
+        self.fields = np.zeros((0, MAX_FIELDS), dtype=np.int64)
+        self._rows(1024)
+
+    def _rows(self, n: int) -> None:
+        if self.header.shape[0] < n:
+            n = max(n, 2 * self.header.shape[0])
+            self.header = np.zeros((n, 3), dtype=np.int64)
+            self.fields = np.zeros((n, MAX_FIELDS), dtype=np.int64)
 
     @property
     def buffered(self) -> int:
@@ -712,112 +943,54 @@ class BoardDecoder:
         """Drop the partial frame and forget the sequence history (e.g. after reopening a port)."""
         self._buf = b""
         self._discarding = False
-        self._last_seq = None
+        self._st[_S_LAST_SEQ] = -1
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[BoardFrame]:
         """Consume ``data`` and return the frames it completes, in order."""
+        n = self.feed_arrays(data)
+        if not n:
+            return []
+        hdr = self.header[:n].tolist()
+        flds = self.fields[:n].tolist()
+        factory = _FACTORY
+        return [_tuple_new(BoardFrame, (h[1], h[2], factory[h[0]](f)))
+                for h, f in zip(hdr, flds, strict=True)]  # fmt: skip
+
+    def feed_arrays(self, data: bytes | bytearray | memoryview) -> int:
+        """Consume ``data``; the frames it completes are the first rows (returned: how many)
+        of :attr:`header` and :attr:`fields`, valid until the next call."""
         try:
             return self._feed(bytes(data))
         except Exception:  # pragma: no cover - defensive: the contract is "never raises"
             self._buf = b""
             self._discarding = True
             self.stats._add(DecodeEvent.LENGTH)
-            return []
+            return 0
 
-    def _feed(self, data: bytes) -> list[BoardFrame]:
+    def _feed(self, data: bytes) -> int:
         stats = self.stats
         stats.bytes_in += len(data)
         if self._discarding:
             i = data.find(0)
             if i < 0:
                 stats.bytes_discarded += len(data)
-                return []
+                return 0
             stats.bytes_discarded += i
             data = data[i + 1 :]
             self._discarding = False
         buf = self._buf + data if self._buf else data
-        parts = buf.split(b"\x00")
-        tail = parts.pop()
-        if len(tail) > MAX_FRAME_LEN:
+        self._rows(len(buf) // (MIN_FRAME_LEN + 1) + 1)
+        n, tail = _scan_nb(np.frombuffer(buf, dtype=np.uint8), self._st, _SIZES, _COUNTS, _OFFS,
+                           _WIDTHS, _SIGNED, _CRC_TABLE, self._work, self.header,
+                           self.fields)  # fmt: skip
+        rest = buf[tail:]
+        if len(rest) > MAX_FRAME_LEN:
             stats._add(DecodeEvent.LENGTH)
-            stats.bytes_discarded += len(tail)
+            stats.bytes_discarded += len(rest)
             self._discarding = True
-            tail = b""
-        self._buf = tail
-        if not parts:
-            return []
-
-        out: list[BoardFrame] = []
-        append = out.append
-        layouts = _LAYOUT_BY_BYTE
-        crc_hqx = binascii.crc_hqx
-        cobs_c_decode = _c_cobs.decode
-        cobs_error = _c_cobs.DecodeError
-        last_seq = self._last_seq
-        n_ok = 0
-        for frame in parts:
-            n = len(frame)
-            if n < MIN_FRAME_LEN or n > MAX_FRAME_LEN:
-                if n:  # an empty frame (two delimiters in a row) is idle fill, not an error
-                    stats._add(DecodeEvent.LENGTH)
-                continue
-            m = n - TRAILER_LEN  # length of COBS(body)
-            if frame[m] == TRAILER_LEN:  # trailer without zero bytes: the common case
-                enc_len = frame[m + 1]
-                crc = frame[m + 2] | (frame[m + 3] << 8)
-            else:
-                try:
-                    trailer = cobs_c_decode(frame[m:])
-                except cobs_error:
-                    stats._add(DecodeEvent.COBS)
-                    continue
-                if len(trailer) != 3:
-                    stats._add(DecodeEvent.COBS)
-                    continue
-                enc_len = trailer[0]
-                crc = trailer[1] | (trailer[2] << 8)
-            if enc_len != m:
-                stats._add(DecodeEvent.LENGTH)
-                continue
-            if crc_hqx(frame[:m], 0xFFFF) != crc:
-                stats._add(DecodeEvent.CRC)
-                continue
-            # COBS decode in C (the cobs package): the chain must end exactly at m.
-            try:
-                b = cobs_c_decode(frame[:m])
-            except cobs_error:
-                stats._add(DecodeEvent.COBS)
-                continue
-            if b[0] != PROTOCOL_VERSION:
-                stats._add(DecodeEvent.VERSION)
-                stats.last_bad_version = b[0]
-                continue
-            seq = b[2] | (b[3] << 8)
-            if last_seq is not None and seq != (last_seq + 1) & 0xFFFF:
-                stats._add(DecodeEvent.SEQUENCE_GAP)
-                skipped = (seq - last_seq - 1) & 0xFFFF
-                if skipped < 0x8000:
-                    stats.frames_lost += skipped
-            last_seq = seq
-            layout = layouts.get(b[1])
-            if layout is None:
-                stats._add(DecodeEvent.UNKNOWN_TYPE)
-                continue
-            size, unpack_from, factory = layout
-            if len(b) != size:
-                stats._add(DecodeEvent.LENGTH)
-                continue
-            v = unpack_from(b, 0)
-            msg = factory(v)
-            if msg is None:
-                stats._add(DecodeEvent.VALUE)
-                continue
-            append(_tuple_new(BoardFrame, (seq, v[3], msg)))
-            n_ok += 1
-        self._last_seq = last_seq
-        if n_ok:
-            stats._add(DecodeEvent.OK, n_ok)
-        return out
+            rest = b""
+        self._buf = rest
+        return int(n)
 
 
 class BoardTimeUnwrapper:
@@ -844,3 +1017,11 @@ class BoardTimeUnwrapper:
             self._last += delta
         self._last_raw = raw
         return self._last
+
+
+# compiled (or loaded from numba's cache) at import, not in the first feed(): a service's
+# first board frame, or a test's first example, would wait for it
+_scan_nb(np.frombuffer(b"", dtype=np.uint8), _new_scan_state(),  # read-only, as fed
+         _SIZES, _COUNTS, _OFFS, _WIDTHS, _SIGNED, _CRC_TABLE,
+         np.zeros(MAX_FRAME_LEN, dtype=np.uint8), np.zeros((1, 3), dtype=np.int64),
+         np.zeros((1, MAX_FIELDS), dtype=np.int64))  # fmt: skip

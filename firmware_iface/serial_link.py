@@ -152,23 +152,39 @@ class SerialLink:
 
     def poll(self, now_s: float) -> list[TimestampedFrame]:
         """Frames received since the last call, stamped with ``now_s`` (s). Never blocks."""
+        data = self._read()
+        if not data:
+            return []
+        return [TimestampedFrame(now_s, f) for f in self.decoder.feed(data)]
+
+    def poll_arrays(self) -> int:
+        """:meth:`poll` without a Python object per frame: the frames received since the last
+        call are the first rows (returned: how many) of ``decoder.header`` and
+        ``decoder.fields`` (:meth:`BoardDecoder.feed_arrays`), valid until the next poll.
+        Never blocks."""
+        data = self._read()
+        return self.decoder.feed_arrays(data) if data else 0
+
+    def _read(self) -> bytes:
+        """What the port holds (at most ``max_read_bytes``), or b"". Never raises on a port
+        failure: it is counted and the link goes DOWN."""
         self._check_open()
         port = self._port
         if port is None:
-            return []
+            return b""
         try:
             if self._fd >= 0:
                 try:
                     data = os.read(self._fd, self.max_read_bytes)
                 except BlockingIOError:  # nothing there
-                    return []
+                    return b""
                 if not data:
                     # nothing there (VMIN = VTIME = 0), or a hang-up: then select() calls
                     # the port readable, as pyserial's read() tells them apart
                     if select.select((self._fd,), (), (), 0.0)[0]:
                         raise serial.SerialException("device reports readiness to read but "
                                                      "returned no data (disconnected?)")
-                    return []
+                    return b""
             else:
                 # in_waiting is a byte count for real ports but only 0/1 for socket://, so
                 # it only gates the read; with timeout=0 read() returns at once.
@@ -176,11 +192,9 @@ class SerialLink:
         except (serial.SerialException, OSError) as exc:
             self.stats.read_errors += 1
             self._down(exc, "read")
-            return []
-        if not data:
-            return []
+            return b""
         self.stats.bytes_read += len(data)
-        return [TimestampedFrame(now_s, f) for f in self.decoder.feed(data)]
+        return data
 
     def write(self, data: bytes) -> bool:
         """Write ``data``; True if all bytes were written. Failures are counted, not raised."""

@@ -82,10 +82,11 @@ def _plant(n: int) -> float:
     return plant_step_us_median(n)
 
 
-def _serial(seconds: float) -> float:
+def _serial(seconds: float) -> dict[str, float]:
     from firmware_iface.bench import serial_decode_mbps
 
-    return serial_decode_mbps(seconds)
+    return {"serial_decode_MBps": serial_decode_mbps(seconds),
+            "serial_decode_objects_MBps": serial_decode_mbps(seconds, objects=True)}  # fmt: skip
 
 
 def _percentiles(samples_ns: np.ndarray) -> tuple[float, float]:
@@ -458,7 +459,10 @@ KEYS: list[tuple[str, str, str, str]] = [
      "≤ 100"),
     ("cycle_us_median", "ControlService.cycle(), harness, TRACK", "µs", "≤ 60"),
     ("cycle_us_p99", "ControlService.cycle(), harness, TRACK", "µs", "≤ 400"),
-    ("serial_decode_MBps", "sans-I/O serial decoder throughput", "MB/s", "≥ 20"),
+    ("serial_decode_MBps", "sans-I/O serial decoder, the service's path (arrays)", "MB/s",
+     "≥ 20"),
+    ("serial_decode_objects_MBps", "the same, a message object per frame (feed)", "MB/s",
+     "report"),
     ("frame_to_can_us_median", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
      "report"),
     ("frame_to_can_us_p99", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
@@ -529,8 +533,9 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
     ("cycle", lambda c: service_cycle_us(c["cycle"], c["cycle_warmup"]),
      lambda c: f"{c['cycle']} cycles at 200 Hz, armed, after {c['cycle_warmup']}",
      ("cycle_us_median", "cycle_us_p99")),
-    ("serial", lambda c: {"serial_decode_MBps": _serial(c["serial_s"])},
-     lambda c: f"{c['serial_s']} s of frames", ("serial_decode_MBps",)),
+    ("serial", lambda c: _serial(c["serial_s"]),
+     lambda c: f"{c['serial_s']} s of frames",
+     ("serial_decode_MBps", "serial_decode_objects_MBps")),
     ("frame_to_can", lambda c: frame_to_can_us(c["frame"], c["frame_warmup"]),
      lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
      ("frame_to_can_us_median", "frame_to_can_us_p99")),

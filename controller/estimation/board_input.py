@@ -11,10 +11,14 @@ from __future__ import annotations
 import logging
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from controller.estimation.clock_nb import (
     SEQ_BACK_TOLERANCE,
     ClockEvent,
     CompiledClockMapper,
+    board_frames_nb,
     board_sample_nb,
 )
 from controller.estimation.estimator import StateEstimator
@@ -34,13 +38,17 @@ from firmware_iface.board_protocol import (
     BoardStatus,
     BoardTimeUnwrapper,
     Heading,
+    MessageType,
     PositionFix,
     Pressure,
+    message_from_fields,
 )
 
 __all__ = ["SEQ_BACK_TOLERANCE", "BoardClockMapper", "BoardInput", "ClockEvent"]
 
 log = logging.getLogger("rov.estimation")
+
+_T_STATUS = int(MessageType.BOARD_STATUS)
 
 
 class BoardClockMapper:
@@ -186,6 +194,8 @@ class BoardInput:
         #: the time (s, host clock) the last frame was measured at, as the estimator got it
         #: (NaN: dropped at a break of the mapping)
         self.last_sample_t = math.nan
+        self._t_out = np.zeros(64)  # on_arrays' host times
+        self._n_out = 0
 
     def on_frame(self, host_t: float, frame: BoardFrame) -> None:
         """One decoded frame received at host time ``host_t`` (s)."""
@@ -220,6 +230,44 @@ class BoardInput:
             if not math.isnan(t) and isinstance(m, BoardStatus):
                 self.status = m
         self.last_sample_t = t
+        self._after(host_t)
+
+    def on_arrays(self, host_t: float, n: int, header: npt.NDArray[np.int64],
+                  fields: npt.NDArray[np.int64]) -> None:  # fmt: skip
+        """The first ``n`` frames of a decoder's arrays
+        (:meth:`~firmware_iface.board_protocol.BoardDecoder.feed_arrays`), all received at
+        host time ``host_t`` (s): what :meth:`on_frame` does with each, in one compiled call
+        (:func:`~controller.estimation.clock_nb.board_frames_nb`), with no Python object
+        per frame but for a BOARD_STATUS."""
+        if n <= 0:
+            return
+        if self._t_out.shape[0] < n:
+            self._t_out = np.zeros(max(n, 2 * self._t_out.shape[0]))
+        est = self.estimator
+        resets = est.depth_resets
+        t = self._t_out
+        others = board_frames_nb(self._cs, est.state, n, header, fields, host_t,
+                                 self.declination_rad, t)  # fmt: skip
+        if est.depth_resets != resets:
+            est.log_depth_reset()
+        if others:
+            for k in range(n):
+                typ = int(header[k, 0])
+                if typ == _T_STATUS and not math.isnan(t[k]):
+                    m = message_from_fields(typ, fields[k].tolist())
+                    if isinstance(m, BoardStatus):
+                        self.status = m
+        self._n_out = n
+        self.last_sample_t = float(t[n - 1])
+        self._after(host_t)
+
+    @property
+    def sample_times(self) -> npt.NDArray[np.float64]:
+        """The host times (s; NaN: dropped) :meth:`on_arrays` gave its last call's frames."""
+        return self._t_out[: self._n_out]
+
+    def _after(self, host_t: float) -> None:
+        """After a frame or a read's frames at ``host_t`` (s): a re-sync logged, the time."""
         clock = self.clock
         if clock.resyncs != self._resyncs:
             self._resyncs = clock.resyncs

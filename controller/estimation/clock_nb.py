@@ -10,7 +10,10 @@ one compiled call.
   batch simulator's episode kernel both run it (tests/campaign/test_board_nb.py holds it to
   the Python class, which stays as the reference).
 * :func:`board_sample_nb`: a frame's host time and its sample into the estimator's kernel
-  (:func:`~controller.estimation.kernels.est_sample_nb`), the compass's declination added.
+  (:func:`~controller.estimation.kernels.est_sample_nb`), the compass's declination added;
+  :func:`board_frames_nb` the same for every frame of a serial read, straight from the
+  decoder's arrays (:meth:`~firmware_iface.board_protocol.BoardDecoder.feed_arrays`: raw
+  fields scaled by the protocol's LSBs here, as the decoder's message objects scale them).
 """
 
 from __future__ import annotations
@@ -23,11 +26,25 @@ import numpy.typing as npt
 from numba import njit
 
 from controller.estimation.kernels import (
+    K_ACCEL,
+    K_ATTITUDE,
     K_HEADING,
     K_POSITION,
+    K_PRESSURE,
+    K_RATES,
     EstimatorState,
     _wrap_to_pi,
     est_sample_nb,
+)
+from firmware_iface.board_protocol import (
+    ACCEL_LSB_MPS2,
+    ANGLE_LSB_RAD,
+    HEADING_LSB_RAD,
+    POSITION_LSB_M,
+    PRESSURE_LSB_PA,
+    RATE_LSB_RADPS,
+    TEMPERATURE_LSB_C,
+    MessageType,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -274,3 +291,51 @@ def board_sample_nb(cs: FloatArray, E: EstimatorState, kind: int, board_time_us:
         a = _wrap_to_pi(a + declination_rad)
     est_sample_nb(E, kind, t, a, b, c)
     return t
+
+
+IntArray = npt.NDArray[np.int64]
+_T_HEADING, _T_ATTITUDE, _T_ACCEL = (int(MessageType.HEADING), int(MessageType.ATTITUDE),
+                                     int(MessageType.ACCEL))  # fmt: skip
+_T_PRESSURE, _T_RATE, _T_POSITION = (int(MessageType.PRESSURE), int(MessageType.ANGULAR_RATE),
+                                     int(MessageType.POSITION_FIX))  # fmt: skip
+
+
+@njit(cache=True)
+def board_frames_nb(cs: FloatArray, E: EstimatorState, n: int, header: IntArray,
+                    fields: IntArray, host_rx_s: float, declination_rad: float,
+                    t_out: FloatArray) -> int:  # fmt: skip
+    """The first ``n`` frames of a decoder's arrays (``header``: type byte, seq, board µs;
+    ``fields``: raw payload), all received at ``host_rx_s`` (s), in order: each sensor
+    frame through :func:`board_sample_nb`, any other (BOARD_STATUS) through the clock
+    mapping only. ``t_out[k]``: frame k's host time (s; NaN: dropped at a break). Returns
+    how many frames were not sensor samples (the caller reads those itself)."""
+    others = 0
+    for k in range(n):
+        typ = header[k, 0]
+        seq = header[k, 1]
+        us = header[k, 2]
+        f = fields[k]
+        a = b = c = 0.0
+        if typ == _T_ATTITUDE:
+            kind, a, b = K_ATTITUDE, f[0] * ANGLE_LSB_RAD, f[1] * ANGLE_LSB_RAD
+        elif typ == _T_HEADING:
+            kind, a = K_HEADING, f[0] * HEADING_LSB_RAD
+        elif typ == _T_ACCEL:
+            kind = K_ACCEL
+            a, b, c = f[0] * ACCEL_LSB_MPS2, f[1] * ACCEL_LSB_MPS2, f[2] * ACCEL_LSB_MPS2
+        elif typ == _T_PRESSURE:
+            kind, a, b = K_PRESSURE, f[0] * PRESSURE_LSB_PA, f[1] * TEMPERATURE_LSB_C
+        elif typ == _T_RATE:
+            kind = K_RATES
+            a, b, c = f[0] * RATE_LSB_RADPS, f[1] * RATE_LSB_RADPS, f[2] * RATE_LSB_RADPS
+        elif typ == _T_POSITION:
+            kind, a, b = K_POSITION, f[0] * POSITION_LSB_M, f[1] * POSITION_LSB_M
+        else:
+            kind = -1
+        if kind < 0:
+            t_out[k] = clock_host_time_nb(cs, us, host_rx_s, seq, True)
+            others += 1
+        else:
+            t_out[k] = board_sample_nb(cs, E, kind, us, host_rx_s, seq, a, b, c,
+                                       declination_rad)  # fmt: skip
+    return others

@@ -460,8 +460,10 @@ class ControlService:
                 if self.board.reopen():
                     log.info("board link: port reopened")
             return
-        for tf in self.board.poll(now):
-            self.board_input.on_frame(tf.host_time_s, tf.frame)
+        n = self.board.poll_arrays()  # the frames as the decoder's arrays: no object each
+        if n:
+            dec = self.board.decoder
+            self.board_input.on_arrays(now, n, dec.header, dec.fields)
         if self.board_input.last_frame_t > self.last_board_frame_t:
             self.last_board_frame_t = self.board_input.last_frame_t
 

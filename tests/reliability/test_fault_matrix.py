@@ -593,19 +593,20 @@ def test_rotor_jammed_without_a_fault_bit_is_a_speed_fault(h: Harness) -> None:
 def _record_sample_times(h: Harness, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, float]]:
     """(time the estimator was given, harness time the board measured it) of every attitude
     and pressure sample."""
-    from firmware_iface.board_protocol import Attitude, Pressure
+    from firmware_iface.board_protocol import MessageType
 
     got: list[tuple[float, float]] = []
     bi = h.service.board_input
-    real_frame = bi.on_frame
+    real = bi.on_arrays
+    kinds = (int(MessageType.ATTITUDE), int(MessageType.PRESSURE))
 
-    def on_frame(host_t: float, frame: object) -> None:
-        measured = h.board.measured[frame.board_time_us]  # type: ignore[attr-defined]
-        real_frame(host_t, frame)  # type: ignore[arg-type]
-        if isinstance(frame.message, Attitude | Pressure) and not math.isnan(bi.last_sample_t):  # type: ignore[attr-defined]
-            got.append((bi.last_sample_t, measured))  # fused at that time
+    def on_arrays(host_t: float, n: int, header: np.ndarray, fields: np.ndarray) -> None:
+        real(host_t, n, header, fields)
+        for k, t in enumerate(bi.sample_times.tolist()):
+            if int(header[k, 0]) in kinds and not math.isnan(t):  # fused at t
+                got.append((t, h.board.measured[int(header[k, 2])]))
 
-    monkeypatch.setattr(bi, "on_frame", on_frame)
+    monkeypatch.setattr(bi, "on_arrays", on_arrays)
     return got
 
 
