@@ -78,6 +78,7 @@ from controller.supervision.modes import (
     ResultCode,
     VehicleMode,
 )
+from firmware_iface.board_protocol import Attitude, BoardDecoder, BoardMessage, Pressure, encode
 from firmware_iface.can_link import CanLink, SendResult
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import HEARTBEAT_PERIOD_S as HEARTBEAT_PERIOD
@@ -925,6 +926,13 @@ class ControlService:
             est.on_position(t, 0.0, 0.0)
             est.on_command(t, z)
             est.estimate(t + 0.005)
+        # the serial path's: the decoder's scan and the frames into the estimator
+        dec = BoardDecoder()
+        bi = BoardInput(est, self.cfg.serial.board_clock_jump_s)
+        msgs: tuple[BoardMessage, ...] = (Attitude(0.0, 0.0), Pressure(101325.0, 10.0))
+        for k, msg in enumerate(msgs):
+            n = dec.feed_arrays(encode(msg, k, 1000 * k))
+            bi.on_arrays(0.1 + 0.001 * k, n, dec.header, dec.fields)
         warm_reference_kernels()
         log.info("warm-up: %.0f ms", (time.perf_counter() - t0) * 1e3)
 

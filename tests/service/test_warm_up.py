@@ -37,7 +37,7 @@ def test_no_controller_kernel_is_compiled_in_the_cycles_after_warm_up() -> None:
             h.settle(1.0)
         finally:
             dispatcher.Dispatcher.compile = orig  # type: ignore[method-assign]
-        ours = [n for n in seen if n.startswith("controller.")]
+        ours = [n for n in seen if n.startswith(("controller.", "firmware_iface."))]
         assert not ours, f"compiled inside the cycle, after warm_up: {ours}"
         assert h.service.modes.armed
     finally:
