@@ -34,6 +34,7 @@ from typing import Any
 
 import can
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import (
@@ -85,8 +86,28 @@ class AdaptiveBounds:
         self.ranges: dict[str, FloatArray] = {}  # name -> (2, 6): per-DOF min, max
         self.bounds: dict[str, tuple[FloatArray, FloatArray]] = {}
         self._tmp = np.zeros(6)
+        self._law: Any = None
+        self._states: list[tuple[str, FloatArray, FloatArray, FloatArray]] = []
+        # compiled (or loaded) now for both layouts (a rule table, σ's column view), not in
+        # the first cycle: a real-time demo calls observe() inside the loop's cycle
+        r = np.zeros((2, 6))
+        _range_nb(np.zeros((6, 2)), r)
+        _range_nb(np.zeros(6)[:, None], r)
 
     def observe(self, law: Any) -> None:
+        if law is not self._law:  # the states and their sets, once per law
+            self._law = law
+            self._states = self._states_of(law)
+        for name, x, lo, hi in self._states:
+            r = self.ranges.get(name)
+            if r is None:
+                r = self.ranges[name] = np.array([np.full(6, np.inf), np.full(6, -np.inf)])
+                self.bounds[name] = (lo, hi)
+            _range_nb(x, r)
+
+    @staticmethod
+    def _states_of(law: Any) -> list[tuple[str, FloatArray, FloatArray, FloatArray]]:
+        """(name, the law's state array, its lower and upper bounds per DOF)."""
         states = []
         if hasattr(law, "theta_f"):
             lim = np.full(6, float(law.cfg.theta_f_max))
@@ -95,15 +116,7 @@ class AdaptiveBounds:
             c = law.cfg
             states.append(("theta_m", law.theta_m, np.array(c.g_min), np.array(c.g_max)))
             states.append(("sigma", law.sigma[:, None], np.array(c.sigma_min), np.array(c.sigma0)))
-        for name, x, lo, hi in states:
-            r = self.ranges.get(name)
-            if r is None:
-                r = self.ranges[name] = np.array([np.full(6, np.inf), np.full(6, -np.inf)])
-                self.bounds[name] = (lo, hi)
-            np.min(x, axis=1, out=self._tmp)
-            np.minimum(r[0], self._tmp, out=r[0])
-            np.max(x, axis=1, out=self._tmp)
-            np.maximum(r[1], self._tmp, out=r[1])
+        return states
 
     def inside(self, tol: float = 1e-12) -> bool:
         """Every state stayed within its projection set."""
@@ -112,6 +125,23 @@ class AdaptiveBounds:
             if (r[0] < lo - tol).any() or (r[1] > hi + tol).any():
                 return False
         return True
+
+
+@njit(cache=True)
+def _range_nb(x: FloatArray, r: FloatArray) -> None:
+    """``r[0, i]`` = min(``r[0, i]``, min of row i of ``x``), ``r[1, i]`` the same for max;
+    a NaN stays, as numpy's minimum and maximum keep it."""
+    for i in range(x.shape[0]):
+        lo, hi = r[0, i], r[1, i]
+        for j in range(x.shape[1]):
+            v = x[i, j]
+            if math.isnan(v):
+                lo = hi = v
+            elif v < lo:
+                lo = v
+            if v > hi:
+                hi = v
+        r[0, i], r[1, i] = lo, hi
 
 
 class SimClock:
@@ -246,6 +276,8 @@ class HilRun:
                                            "lateness": 1, "armed": 1})  # fmt: skip
         self.truth = Trace.empty(cap, {"eta": 6, "eta_dot": 6, "dist_accel": 6, "thrust": 8,
                                        "rotor": 8, "drv_armed": 1})  # fmt: skip
+        self._bound_law: Any = None  # the law _on_cycle's sources are bound to
+        self._bound: list[tuple[FloatArray, Any]] = []
         self.adaptive = AdaptiveBounds()
         self.events: list[FailsafeEvent | ModeEvent] = []
         # telemetry to a ground station on this machine (real time only: a GCS cannot make
@@ -287,20 +319,38 @@ class HilRun:
         buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
         return int.from_bytes(buf, "little")
 
-    def _on_cycle(self, t: float) -> None:
+    def _svc_sources(self) -> list[tuple[FloatArray, Any]]:
+        """(trace column, the service's array it copies) for :meth:`_on_cycle`: the arrays
+        the service and its law fill in place every cycle, bound once per law."""
         svc = self.service
         est = svc.estimator.output
         sig = svc.pipeline.law.signals
-        self.svc_trace.add(
-            self._sim_time_of(t), eta_d=svc.eta_d, eta_d_dot=svc.eta_d_dot,
-            eta_d_ddot=svc.eta_d_ddot, eta=est.eta, eta_dot=est.eta_dot, valid=est.valid,
-            closed=svc.pipeline.closed, s=sig["s"], f_hat=sig.get("f_hat", 0.0),
-            g_hat=sig.get("g_hat", 0.0), sigma=sig.get("sigma", 0.0),
-            tau_bar=svc.pipeline.tau_bar, force=svc.pipeline.alloc.forces,
-            speed=svc.pipeline.speeds, lateness=svc.last_lateness_us,
-            armed=1.0 if svc.modes.armed else 0.0,
-        )  # fmt: skip
-        self.adaptive.observe(svc.pipeline.law)
+        src = {"eta_d": svc.eta_d, "eta_d_dot": svc.eta_d_dot, "eta_d_ddot": svc.eta_d_ddot,
+               "eta": est.eta, "eta_dot": est.eta_dot, "valid": est.valid,
+               "closed": svc.pipeline.closed, "s": sig["s"], "f_hat": sig.get("f_hat", 0.0),
+               "g_hat": sig.get("g_hat", 0.0), "sigma": sig.get("sigma", 0.0),
+               "tau_bar": svc.pipeline.tau_bar, "force": svc.pipeline.alloc.forces,
+               "speed": svc.pipeline.speeds}  # fmt: skip
+        return [(self.svc_trace.cols[k], v) for k, v in src.items()]
+
+    def _on_cycle(self, t: float) -> None:
+        svc = self.service
+        law = svc.pipeline.law
+        if law is not self._bound_law:
+            self._bound_law = law
+            self._bound = self._svc_sources()
+        tr = self.svc_trace
+        i = tr.n
+        if i >= tr.t.size:
+            tr.dropped += 1
+        else:  # Trace.add, on the bound arrays
+            tr.t[i] = self._sim_time_of(t)
+            for col, v in self._bound:
+                col[i] = v
+            tr.cols["lateness"][i] = svc.last_lateness_us
+            tr.cols["armed"][i] = 1.0 if svc.modes.armed else 0.0
+            tr.n = i + 1
+        self.adaptive.observe(law)
         if self.lockstep:
             self._record_truth()
 
