@@ -16,7 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, cast
+from typing import Any, NamedTuple
 
 import cantools
 import numpy as np
@@ -338,11 +338,6 @@ def _encode(msg: Message, values: dict[str, Any]) -> bytes:
     # strict=False: every value was range-checked by the caller against this same DBC;
     # cantools still scales and rounds. Reserved bits are sent as 0 (padding=False).
     return msg.encode(values, scaling=True, padding=False, strict=False)
-
-
-def _decode(msg: Message, data: bytes) -> dict[str, float]:
-    # decode_choices=False: enums come back as numbers; the typed layer maps them.
-    return cast("dict[str, float]", msg.decode(data, decode_choices=False, scaling=True))
 
 
 def _with_checksum(msg: Message, values: dict[str, Any]) -> bytes:
@@ -752,6 +747,14 @@ class ThrusterBusDecoder:
             fault_bits = bits
         self._fault_bits = tuple(sorted(fault_bits, key=lambda b: b[0]))
         self._fault_any = sum(1 << b for b, _ in self._fault_bits)
+        # the topside frames' fields too: four speeds, four ARM bits, COUNTER, CHECKSUM
+        self._cmd_fields = {
+            fid: tuple(_field_of(IntelLayout(msg), name) for name in
+                       (*_SPEED_SIGNALS[fid], *_ARM_SIGNALS[fid], "COUNTER", "CHECKSUM"))
+            for fid, msg in self._cmd_msgs.items()}  # fmt: skip
+        hb = IntelLayout(self._hb_msg)
+        names = ("TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM")
+        self._hb_fields = tuple(_field_of(hb, name) for name in names)
 
     def decode(self, arbitration_id: int, data: bytes, *, is_extended_id: bool = False,
                is_remote_frame: bool = False) -> BusMessage | None:
@@ -799,21 +802,20 @@ class ThrusterBusDecoder:
         return status
 
     def _decode_command(self, arbitration_id: int, data: bytes) -> ThrusterCommand | None:
-        msg = self._cmd_msgs[arbitration_id]
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        v = _decode(msg, data)
-        names = _SPEED_SIGNALS[arbitration_id]
-        arms = _ARM_SIGNALS[arbitration_id]
-        checksum = int(v["CHECKSUM"])
+        word = int.from_bytes(data, "little")
+        f = self._cmd_fields[arbitration_id]  # the DBC's layout (cantools' values)
+        checksum = int(_field(word, f[9]))
         cmd = ThrusterCommand(
             arbitration_id=arbitration_id,
             first_node=1 if arbitration_id == CMD_A_ID else 5,
-            speeds_rps=(float(v[names[0]]), float(v[names[1]]), float(v[names[2]]),
-                        float(v[names[3]])),
-            arm=(bool(v[arms[0]]), bool(v[arms[1]]), bool(v[arms[2]]), bool(v[arms[3]])),
-            counter=int(v["COUNTER"]),
+            speeds_rps=(float(_field(word, f[0])), float(_field(word, f[1])),
+                        float(_field(word, f[2])), float(_field(word, f[3]))),
+            arm=(bool(_field(word, f[4])), bool(_field(word, f[5])), bool(_field(word, f[6])),
+                 bool(_field(word, f[7]))),
+            counter=int(_field(word, f[8])),
             checksum=checksum,
             checksum_ok=checksum == command_checksum(arbitration_id, data),
         )
@@ -824,13 +826,14 @@ class ThrusterBusDecoder:
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        v = _decode(self._hb_msg, data)
-        checksum = int(v["CHECKSUM"])
-        raw = int(v["TOP_STATE"])
+        word = int.from_bytes(data, "little")
+        f = self._hb_fields  # TOP_STATE, PROTOCOL_VERSION, COUNTER, CHECKSUM
+        checksum = int(_field(word, f[3]))
+        raw = int(_field(word, f[0]))
         hb = TopsideHeartbeat(
             state=TopsideState(raw) if raw in _TOP_STATES else None,
-            protocol_version=int(v["PROTOCOL_VERSION"]),
-            counter=int(v["COUNTER"]),
+            protocol_version=int(_field(word, f[1])),
+            counter=int(_field(word, f[2])),
             checksum=checksum,
             checksum_ok=checksum == command_checksum(HEARTBEAT_ID, data),
             state_raw=raw,

@@ -1,9 +1,10 @@
-"""The precompiled command packer and status unpacker against cantools, byte for byte.
+"""The precompiled command packer and the frame unpackers against cantools, byte for byte.
 
 cantools, fed the same commands through the DBC, is the reference: every frame the
 encoder puts on the wire (speeds, per-node ARM bits, the rolling counter and the CRC-8
 checksum) must equal cantools' encoding with CHECKSUM set to the CRC computed here from
-the document (§2.4); every status frame the decoder reads must give cantools' values.
+the document (§2.4); every status, command and heartbeat frame the decoder reads must give
+cantools' values.
 """
 
 from __future__ import annotations
@@ -135,3 +136,29 @@ def test_status_with_an_invalid_state_is_malformed() -> None:
     dec = ThrusterBusDecoder(_DB)
     assert dec.decode(tp.status_id(1), bytes([0, 0, 0, 0, 0, 0, 0, 0x05])) is None
     assert dec.stats.malformed == 1
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(min_size=8, max_size=8), st.sampled_from([CMD_A_ID, CMD_B_ID]))
+def test_command_unpacker_equals_cantools(data: bytes, fid: int) -> None:
+    """A THR_CMD frame read through the precompiled layout (the drivers' side) gives
+    cantools' values, for any eight bytes."""
+    ref = dict(_MSGS[fid].decode(data, decode_choices=False, scaling=True))
+    cmd = ThrusterBusDecoder(_DB).decode(fid, data)
+    assert isinstance(cmd, tp.ThrusterCommand)
+    assert cmd.speeds_rps == tuple(float(ref[n]) for n in tp._SPEED_SIGNALS[fid])
+    assert cmd.arm == tuple(bool(ref[n]) for n in tp._ARM_SIGNALS[fid])
+    assert (cmd.counter, cmd.checksum) == (int(ref["COUNTER"]), int(ref["CHECKSUM"]))
+    assert cmd.checksum_ok == (cmd.checksum == tp.command_checksum(fid, data))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(min_size=8, max_size=8))
+def test_heartbeat_unpacker_equals_cantools(data: bytes) -> None:
+    msg = _DB.get_message_by_frame_id(tp.HEARTBEAT_ID)
+    ref = dict(msg.decode(data, decode_choices=False, scaling=True))
+    hb = ThrusterBusDecoder(_DB).decode(tp.HEARTBEAT_ID, data)
+    assert isinstance(hb, tp.TopsideHeartbeat)
+    assert hb.state_raw == int(ref["TOP_STATE"])
+    assert (hb.protocol_version, hb.counter, hb.checksum) == (
+        int(ref["PROTOCOL_VERSION"]), int(ref["COUNTER"]), int(ref["CHECKSUM"]))
