@@ -169,7 +169,8 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
             h._sniff(t)  # the bus is empty before the frame goes out
             t0 = clock()
             h.board.send(Attitude(0.001 * (i % 7), 0.0), t)
-            h.board.send(Accel(0.0, 0.0, -9.80665), t)
+            # varied as the attitude is: a constant reading trips the frozen-sensor check
+            h.board.send(Accel(1e-4 * (i % 5), 0.0, -9.80665), t)
             select.select([slave], [], [], 0.5)
             svc.cycle()
             while True:
