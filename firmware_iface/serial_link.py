@@ -179,12 +179,18 @@ class SerialLink:
                 except BlockingIOError:  # nothing there
                     return b""
                 if not data:
-                    # nothing there (VMIN = VTIME = 0), or a hang-up: then select() calls
-                    # the port readable, as pyserial's read() tells them apart
-                    if select.select((self._fd,), (), (), 0.0)[0]:
+                    # nothing there (VMIN = VTIME = 0), or a hang-up. Readable now: bytes
+                    # arrived since the read, or the port hung up; a second read tells them
+                    # apart (pyserial: readable, then an empty read, is a hang-up)
+                    if not select.select((self._fd,), (), (), 0.0)[0]:
+                        return b""
+                    try:
+                        data = os.read(self._fd, self.max_read_bytes)
+                    except BlockingIOError:
+                        return b""
+                    if not data:
                         raise serial.SerialException("device reports readiness to read but "
                                                      "returned no data (disconnected?)")
-                    return b""
             else:
                 # in_waiting is a byte count for real ports but only 0/1 for socket://, so
                 # it only gates the read; with timeout=0 read() returns at once.

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import enum
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -496,12 +497,15 @@ class CommandFramePacker:
 
     def pack(self, speeds: npt.ArrayLike, arms: npt.ArrayLike, counter: int) -> tuple[bytes, bytes]:
         """The payloads of THR_CMD_A (nodes 1-4) and THR_CMD_B (5-8): ``speeds`` (rev/s,
-        eight, already range-checked), ``arms`` (eight ARM bits; a disarmed node's speed
-        is sent as 0), ``counter`` (0..15). Other bits are 0 (cantools' padding=False)."""
-        sp = np.asarray(speeds, dtype=np.float64)
-        bad = self.pack_checked(sp, np.asarray(arms, dtype=np.bool_), counter, math.inf)
+        eight, within the DBC's range: the encoder checks it), ``arms`` (eight ARM bits; a
+        disarmed node's speed is sent as 0), ``counter`` (0..15). Other bits are 0
+        (cantools' padding=False). A speed that is not finite raises CommandRangeError."""
+        sp = np.ascontiguousarray(speeds, dtype=np.float64)
+        # finite speeds only: the largest float is the bound (±inf and NaN fail it)
+        bad = self.pack_checked(sp, np.ascontiguousarray(arms, dtype=np.bool_), counter,
+                                sys.float_info.max)  # fmt: skip
         if bad >= 0:
-            raise CommandRangeError(f"T{bad + 1} speed {sp[bad]!r} rev/s is not finite")
+            raise CommandRangeError(f"T{bad + 1} speed {float(sp[bad])!r} rev/s is not finite")
         return self.payloads()
 
     def pack_checked(self, speeds: npt.NDArray[np.float64], arms: npt.NDArray[np.bool_],

@@ -162,3 +162,12 @@ def test_heartbeat_unpacker_equals_cantools(data: bytes) -> None:
     assert hb.state_raw == int(ref["TOP_STATE"])
     assert (hb.protocol_version, hb.counter, hb.checksum) == (
         int(ref["PROTOCOL_VERSION"]), int(ref["COUNTER"]), int(ref["CHECKSUM"]))
+
+
+@pytest.mark.parametrize("bad", [float("inf"), float("-inf"), float("nan")])
+def test_packer_refuses_a_speed_that_is_not_finite(bad: float) -> None:
+    """pack() (no encoder range check in front) refuses ±inf and NaN rather than putting
+    an undefined integer conversion on the wire (review finding: inf was packed as 0)."""
+    packer = CommandFramePacker(_DB)
+    with pytest.raises(tp.CommandRangeError, match="T3 speed"):
+        packer.pack([0.0, 0.0, bad, 0.0, 0.0, 0.0, 0.0, 0.0], [True] * 8, 0)

@@ -94,6 +94,35 @@ def test_vanishing_port_reports_link_down(pty_pair: tuple[int, str]) -> None:
         link.close()
 
 
+def test_bytes_arriving_after_an_empty_read_are_no_hang_up(
+    pty_pair: tuple[int, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A POSIX port reads 0 bytes when empty and when hung up alike; the link then asks
+    select(). A frame landing between the empty read and select() makes the port readable
+    without a hang-up: it is read, and the link stays up (review finding: it went DOWN)."""
+    import firmware_iface.serial_link as sl
+
+    master, path = pty_pair
+    link = SerialLink(path)
+    real_select = sl.select.select
+    frame = bp.encode(bp.Attitude(0.1, 0.0), 0, 0)
+
+    def select_after_arrival(*a: object) -> object:
+        os.write(master, frame)  # just after the empty read(2)
+        time.sleep(0.005)  # the pty hands it over
+        return real_select(*a)  # type: ignore[arg-type]
+
+    try:
+        monkeypatch.setattr(sl.select, "select", select_after_arrival)
+        got = link.poll(1.0)
+        monkeypatch.setattr(sl.select, "select", real_select)
+        assert link.state is LinkState.UP and link.stats.read_errors == 0, link.last_error
+        got += poll_until(link, 1 - len(got)) if not got else []
+        assert [f.frame for f in got] == bp.BoardDecoder().feed(frame)
+    finally:
+        link.close()
+
+
 class _FlakyPort:
     """Stands in for a pyserial port whose device fails on read."""
 
