@@ -2,8 +2,8 @@
 
 The board stamps every frame with its own microsecond clock (docs/protocol.md §1); the
 :class:`BoardClockMapper` maps it onto the host's monotonic clock so that a frame's time is
-when it was *measured*, not when it arrived. :class:`BoardInput` hands each message to the
-matching ``StateEstimator.on_*`` method and keeps the board's last status.
+when it was *measured*, not when it arrived. :class:`BoardInput` hands each sample to the
+estimator's kernel for its sensor and keeps the board's last status.
 """
 
 from __future__ import annotations
@@ -177,10 +177,11 @@ class BoardClockMapper:
 class BoardInput:
     """Board frames → :class:`StateEstimator` inputs, on the host clock.
 
-    Each sensor frame is one compiled call (:func:`~controller.estimation.clock_nb.board_sample_nb`:
-    the clock mapping of :class:`BoardClockMapper`, compiled, then the estimator's sample
-    kernel); :attr:`clock` is that mapping (:class:`CompiledClockMapper`, the Python class's
-    interface)."""
+    :meth:`on_arrays` (the service's path) takes a serial read's frames as the decoder's
+    arrays in one compiled call; :meth:`on_frame` takes one decoded :class:`BoardFrame`
+    (:func:`~controller.estimation.clock_nb.board_sample_nb`). Both map the time with
+    :attr:`clock`, :class:`BoardClockMapper` compiled (:class:`CompiledClockMapper`, the
+    Python class's interface), then call the estimator's sample kernel."""
 
     def __init__(self, estimator: StateEstimator, clock_jump_s: float = 0.5,
                  magnetic_declination_rad: float = 0.0) -> None:  # fmt: skip
@@ -216,15 +217,12 @@ class BoardInput:
         else:  # BOARD_STATUS (or a type this service does not fuse): its timing only
             kind = -1
         est = self.estimator
-        if kind == K_PRESSURE:
+        if kind >= 0:
             resets = est.depth_resets
             t = float(board_sample_nb(self._cs, est.state, kind, frame.board_time_us, host_t,
                                       frame.seq, a, b, c, self.declination_rad))  # fmt: skip
             if est.depth_resets != resets:
                 est.log_depth_reset()
-        elif kind >= 0:
-            t = float(board_sample_nb(self._cs, est.state, kind, frame.board_time_us, host_t,
-                                      frame.seq, a, b, c, self.declination_rad))  # fmt: skip
         else:
             t = self.clock.host_time(frame.board_time_us, host_t, frame.seq, True)
             if not math.isnan(t) and isinstance(m, BoardStatus):
