@@ -225,26 +225,43 @@ NETNS_SETUP = ("ip link set lo up && ip link set lo multicast on && "
 MCAST_GROUP = "239.74.163.7"
 
 
-def realtime_loop(rates: tuple[int, ...], seconds: float) -> dict[str, Any]:
-    """The real-time loop at each rate; the simulator in its own process if possible.
+def realtime_loop(rates: tuple[int, ...], seconds: float,
+                  transport: str = "socketpair") -> dict[str, Any]:  # fmt: skip
+    """The real-time loop at each rate, the simulator (``rov-hil serve``) in its own process.
 
-    With ``unshare`` and root: a child in a loopback-only network namespace runs the
-    service, ``rov-hil serve`` another process, on ``udp_multicast`` (mode "process").
-    Otherwise the simulator is a thread of the service's process on ``virtual``
-    (mode "thread": the two share the GIL).
+    ``transport`` "socketpair" (the default): the CAN bus is a socket pair made here, one end
+    for each process (:mod:`firmware_iface.pair_bus`: one system call per frame and no frame
+    handed back to its sender, as SocketCAN; no root needed). "udp_multicast": python-can's
+    ``udp_multicast`` in a loopback-only network namespace (root and ``unshare``; without
+    them the simulator is a thread of the service's process on ``virtual``, sharing its
+    GIL); it hands every frame back to its sender, which the service reads and drops (three
+    a cycle).
     """
     args = json.dumps({"rates": list(rates), "seconds": seconds})
     child = f"{shlex.quote(sys.executable)} -m hil_sim.bench --rt-child {shlex.quote(args)}"
-    if shutil.which("unshare") and shutil.which("ip") and os.geteuid() == 0:
-        cmd = ["unshare", "-n", "sh", "-c", NETNS_SETUP + child + " --rt-mode process"]
+    if transport == "socketpair":
+        cmd = [*shlex.split(child), "--rt-mode", "pair"]
+    elif transport == "udp_multicast":
+        if shutil.which("unshare") and shutil.which("ip") and os.geteuid() == 0:
+            cmd = ["unshare", "-n", "sh", "-c", NETNS_SETUP + child + " --rt-mode process"]
+        else:  # no network namespace: the simulator as a thread on virtual (shares the GIL)
+            cmd = [*shlex.split(child), "--rt-mode", "thread"]
     else:
-        cmd = [*shlex.split(child), "--rt-mode", "thread"]
+        raise ValueError(f"unknown transport {transport!r}")
     r = subprocess.run(cmd, capture_output=True, text=True,
                        timeout=60 + 3 * seconds * len(rates))  # fmt: skip
     if r.returncode != 0:
         raise RuntimeError(f"real-time child failed: {r.stderr[-2000:]}")
     res: dict[str, Any] = json.loads(r.stdout.strip().splitlines()[-1])
     return res
+
+
+def realtime_udp(seconds: float) -> dict[str, Any]:
+    """The 200 Hz run on ``udp_multicast`` (the bus of the earlier rows): keys ``_udp``."""
+    res = realtime_loop((UDP_RATE,), seconds, "udp_multicast")
+    out: dict[str, Any] = {f"{k}_udp": v for k, v in res.items() if k.startswith("loop_")}
+    out["realtime_udp_simulator"] = res["mode"]
+    return out
 
 
 def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
@@ -269,7 +286,22 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
     link = tmp / "board"
     proc: subprocess.Popen[str] | None = None
     sim_stop = threading.Event()
-    if mode == "process":
+    if mode == "pair":
+        from firmware_iface.pair_bus import socket_pair
+
+        ends = socket_pair()
+        iface, channel = "socketpair", str(ends[1].fileno())
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
+             "--can", f"socketpair:{ends[0].fileno()}", "--pty-link", str(link),
+             "--duration", str(total)],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            pass_fds=(ends[0].fileno(),),
+        )  # fmt: skip
+        ends[0].close()  # the simulator holds its end now
+        assert proc.stdout is not None
+        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
+    elif mode == "process":
         iface, channel = "udp_multicast", MCAST_GROUP
         proc = subprocess.Popen(
             [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
@@ -287,9 +319,12 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
                          kwargs={"pty_link": link, "duration_s": total, "ready": ready,
                                  "stop": sim_stop}, daemon=True).start()  # fmt: skip
         ready.wait(30.0)
-    out: dict[str, Any] = {"mode": mode}
+    out: dict[str, Any] = {"mode": {"pair": "process, socketpair", "process":
+                               "process, udp_multicast"}.get(mode, mode)}  # fmt: skip
     try:
         for rate in rates:
+            if mode == "pair":  # each run's bus closes its fd: a copy of our end for each
+                channel = str(os.dup(ends[1].fileno()))
             cfg = dataclasses.replace(
                 base,
                 service=dataclasses.replace(base.service, rate_hz=float(rate)),
@@ -342,16 +377,21 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
 
     svc.cycle_hooks.append(hook)
 
+    arm_error: list[BaseException] = []
+
     def arm() -> None:
-        time.sleep(0.6)  # surface capture (0.5 s window) and drivers answering
-        for _ in range(60):
-            res = svc.request_arm(mode).result(timeout=2.0)
-            if res.accepted:
-                ref = make_reference(sc, clock.now())
-                if ref is not None:
-                    svc.set_reference(ref)
-                return
-            time.sleep(0.1)
+        try:
+            time.sleep(0.6)  # surface capture (0.5 s window) and drivers answering
+            for _ in range(60):
+                res = svc.request_arm(mode).result(timeout=2.0)
+                if res.accepted:
+                    ref = make_reference(sc.mission, clock.now())
+                    if ref is not None:
+                        svc.set_reference(ref).result(timeout=2.0)
+                    return
+                time.sleep(0.1)
+        except Exception as exc:  # the run's figures would be of a vehicle not tracking
+            arm_error.append(exc)
         stop.set()
 
     threading.Thread(target=arm, daemon=True).start()
@@ -361,6 +401,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     finally:
         link.shutdown()
         serial.close()
+    if arm_error:
+        raise RuntimeError(f"{rate} Hz: arming or the reference failed: {arm_error[0]!r}")
     n = int(state["n"])
     if n < cap // 2:
         raise RuntimeError(f"{rate} Hz: armed for only {n} cycles")
@@ -450,6 +492,8 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
 
 
 RATES = (200, 500, 1000)
+#: the rate of the run on udp_multicast
+UDP_RATE = 200
 #: the rate of the loaded run (two CPU burners beside it)
 LOADED_RATE = 200
 
@@ -489,6 +533,13 @@ KEYS: list[tuple[str, str, str, str]] = [
           (f"loop_missed_cycles_{LOADED_RATE}hz", "deadlines skipped", "", "0"),
           (f"loop_cycle_us_p50_{LOADED_RATE}hz", "cycle time", "µs", "report"),
           (f"loop_cycle_us_p99_{LOADED_RATE}hz", "cycle time", "µs", "report"),
+      )],
+    *[(f"{k}_udp", f"{what}, on udp_multicast (echoes its own frames)", unit, "report")
+      for k, what, unit in (
+          (f"loop_lateness_us_p99_{UDP_RATE}hz", "wake-up lateness", "µs"),
+          (f"loop_missed_cycles_{UDP_RATE}hz", "deadlines skipped", ""),
+          (f"loop_cycle_us_p50_{UDP_RATE}hz", "cycle time", "µs"),
+          (f"loop_cycle_us_p99_{UDP_RATE}hz", "cycle time", "µs"),
       )],
     ("machine_stall_ms_max_loaded", "longest wake-up gap of a bare 1-ms sleeper beside "
      "the loaded run (the machine stopped)", "ms", "report"),
@@ -541,8 +592,11 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
      lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
      ("frame_to_can_us_median", "frame_to_can_us_p99")),
     ("realtime", lambda c: realtime_loop(RATES, c["rt_s"]), _rt_text,
-     (*(k for k, *_ in KEYS if k.startswith("loop_") and not k.endswith("_loaded")),
+     (*(k for k, *_ in KEYS if k.startswith("loop_") and not k.endswith(("_loaded", "_udp"))),
       "peak_rss_MiB")),
+    ("realtime_udp", lambda c: realtime_udp(c["rt_s"]),
+     lambda c: f"{c['rt_s']:g} s armed at {UDP_RATE} Hz on udp_multicast",
+     tuple(k for k, *_ in KEYS if k.endswith("_udp"))),
     ("realtime_loaded", lambda c: realtime_loaded(c["rt_s"]),
      lambda c: f"{c['rt_s']:g} s armed at {LOADED_RATE} Hz beside 2 CPU burners",
      tuple(k for k, *_ in KEYS if k.endswith("_loaded"))),

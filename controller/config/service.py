@@ -26,6 +26,10 @@ class ServiceConfig:
     lock_memory: bool = True  # mlockall(): no page of the service is ever paged out
     # the stall watchdog sends neutral commands when no cycle completed for this long, s
     stall_timeout_s: float = bounded(0.1, gt=0.0, le=5.0)
+    # the loop sleeps to this long before each deadline and spins the rest: a wake-up from
+    # sleep is 40-150 µs late here, a spin is not; it costs spin_us × rate_hz of one core
+    # (3 % at 200 Hz); 0: sleep to the deadline, µs
+    spin_us: float = bounded(150.0, ge=0.0, le=1000.0)
     status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s
     capture_surface_pressure: bool = True  # average pressure over the first cycles as P_surface
 
@@ -33,6 +37,13 @@ class ServiceConfig:
         # the watchdog looks every stall_timeout/4 for a completed cycle: a timeout of a few
         # periods fires on one late cycle (--rate 10 with 0.1 s sent disarmed frames among
         # armed ones)
+        if self.spin_us * 1e-6 > 0.5 / self.rate_hz:
+            raise ConfigValueError(
+                "spin_us",
+                f"{self.spin_us:g} µs is more than half a control period at service.rate_hz = "
+                f"{self.rate_hz:g} Hz ({0.5e6 / self.rate_hz:g} µs): the loop would spin "
+                "more than it sleeps",
+            )
         need = STALL_PERIODS / self.rate_hz
         if self.stall_timeout_s < need:
             raise ConfigValueError(

@@ -960,7 +960,7 @@ class ControlService:
         if on_start is not None:
             on_start(self.tuning)
         self._status_log_t = self.clock.now()
-        sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats)
+        sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats, svc.spin_us * 1e-6)
         t_end = math.inf if duration_s is None else self.clock.now() + duration_s
         self.start_watchdog()
         self.notifier.ready(f"running at {self.rate_hz:g} Hz")

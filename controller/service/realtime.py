@@ -119,11 +119,17 @@ class LoopStats:
 class FixedRateScheduler:
     """Deadlines ``t0 + k·period`` on ``clock``; see the module docstring."""
 
-    def __init__(self, rate_hz: float, clock: Clock, stats: LoopStats | None = None) -> None:
+    def __init__(self, rate_hz: float, clock: Clock, stats: LoopStats | None = None,
+                 spin_s: float = 0.0) -> None:  # fmt: skip
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        if not (math.isfinite(spin_s) and 0.0 <= spin_s < 1.0 / rate_hz):
+            raise ValueError(f"spin_s must be in [0, one period), got {spin_s}")
         self.period = 1.0 / rate_hz
         self.clock = clock
+        # sleep to spin_s before each deadline, then spin to it: on the wall clock only (a
+        # simulated clock's time does not pass while one spins on it)
+        self.spin_s = spin_s if isinstance(clock, MonotonicClock) else 0.0
         self.stats = stats or LoopStats(late_threshold_us=0.25e6 * self.period)
         self._k = 0
         self._t0 = clock.now()
@@ -135,10 +141,18 @@ class FixedRateScheduler:
         self.deadline = self._t0
 
     def wait(self) -> tuple[float, float]:
-        """Sleep until the next deadline; returns (deadline, wake-up time)."""
-        self.clock.sleep_until(self.deadline)
-        now = self.clock.now()
-        return self.deadline, now
+        """Sleep until the next deadline (with ``spin_s``: until ``spin_s`` before it, then
+        spin to it); returns (deadline, wake-up time)."""
+        d = self.deadline
+        clock = self.clock
+        if self.spin_s > 0.0:
+            clock.sleep_until(d - self.spin_s)
+            now = clock.now()
+            while now < d:
+                now = clock.now()
+            return d, now
+        clock.sleep_until(d)
+        return d, clock.now()
 
     def done(self, deadline: float, woke: float) -> None:
         """Account for the cycle that started at ``woke`` and set the next deadline."""

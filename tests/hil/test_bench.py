@@ -26,5 +26,6 @@ def test_bench_quick_json_has_every_key_finite() -> None:
     for name, *_ in GROUPS:  # how many repetitions each figure is over
         assert name in res["repetitions"], name
         assert not res["repetitions"][name].startswith("unavailable"), res["repetitions"][name]
-    assert res["realtime_simulator"] in ("process", "thread")
+    assert res["realtime_simulator"] == "process, socketpair"
+    assert res["realtime_udp_simulator"] in ("process, udp_multicast", "thread")
     assert res["quick"] is True

@@ -160,3 +160,34 @@ def test_sd_notify_is_a_no_op_outside_systemd() -> None:
     n.ready()
     n.watchdog(0.0)
     n.stopping()
+
+
+def test_spin_sleeps_to_the_margin_then_spins_to_the_deadline() -> None:
+    """On the wall clock the scheduler sleeps to spin_s before the deadline and spins the
+    rest, so it never returns before the deadline; on a simulated clock it never spins."""
+    from controller.service.realtime import MonotonicClock
+
+    class Recording(MonotonicClock):
+        def __init__(self) -> None:
+            self.targets: list[float] = []
+
+        def sleep_until(self, t: float) -> None:
+            self.targets.append(t)
+            super().sleep_until(t)
+
+    clock = Recording()
+    s = FixedRateScheduler(200.0, clock, spin_s=0.002)
+    for _ in range(20):
+        deadline, woke = s.wait()
+        assert woke >= deadline
+        assert clock.targets[-1] == pytest.approx(deadline - 0.002, abs=1e-12)
+        s.done(deadline, woke)
+    assert s.stats.snapshot().cycles == 20
+    assert FixedRateScheduler(200.0, FakeClock(), spin_s=0.002).spin_s == 0.0
+
+
+def test_bad_spin_rejected() -> None:
+    with pytest.raises(ValueError, match="spin_s"):
+        FixedRateScheduler(200.0, FakeClock(), spin_s=0.005)  # a whole period
+    with pytest.raises(ValueError, match="spin_s"):
+        FixedRateScheduler(200.0, FakeClock(), spin_s=-1e-6)
