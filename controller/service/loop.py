@@ -241,6 +241,7 @@ class ControlService:
         self.cycle_status = CycleStatus.DISARMED
         self.armed_on_bus = False
         self._available = np.ones(len(node_ids), dtype=bool)
+        self._available_changes = 0  # drivers.available_changes when _available was taken
         self._commands: deque[tuple[Callable[[float], Any], Future[Any]]] = deque()
         self.commands_refused = 0
         self._next_heartbeat = -math.inf  # the heartbeat's next deadline (s)
@@ -476,8 +477,9 @@ class ControlService:
             else:  # a command or heartbeat on the bus: CanLink drops its own, so not ours
                 drivers.on_foreign_frame(host_t, msg)
         drivers.update(now, self.modes.armed)
-        avail = self.drivers.available
-        if not np.array_equal(avail, self._available):
+        if drivers.available_changes != self._available_changes:
+            self._available_changes = drivers.available_changes
+            avail = drivers.available
             self._available[:] = avail
             self.pipeline.set_available(avail if avail.any() else np.ones_like(avail))
 

@@ -129,6 +129,7 @@ class DriverMonitor:
         self.statuses_rejected = 0  # status frames whose counter did not count
         self.validators = [StatusValidator() for _ in range(n)]
         self._silent = np.ones(n, dtype=bool)
+        self._silent_bound = -math.inf  # no driver falls silent by age before this time (s)
         self._age = np.zeros(n)
         self._faulted = np.zeros(n, dtype=bool)
         # arming sequence
@@ -142,6 +143,7 @@ class DriverMonitor:
         self._drop_state: list[DriverState] = [DriverState.BOOT] * n
         self.arm_cmd = np.zeros(n, dtype=bool)  # this cycle's ARM bits
         self._available = np.ones(n, dtype=bool)
+        self.available_changes = 0  # counts every change of :attr:`available`
         self._neutral_sent = False
         self.problem_code = 0  # bits 3i..3i+2: driver i's Problem (0: nothing wrong)
         # speed model
@@ -182,6 +184,7 @@ class DriverMonitor:
         """A start-up grace of one timeout: nobody is silent before ``now + timeout_s``."""
         self.last_seen[:] = now
         self._silent[:] = False
+        self._silent_bound = -math.inf
 
     def on_status(self, t: float, st: DriverStatus) -> None:
         """A THR_STATUS_n received at ``t`` (s)."""
@@ -275,15 +278,22 @@ class DriverMonitor:
     def update(self, t: float, service_armed: bool) -> None:
         """Silence, the arming sequence and the foreign-commander evidence at ``t`` (s);
         fills :attr:`arm_cmd` (this cycle's ARM bits) and :attr:`available`."""
-        np.subtract(t, self.last_seen, out=self._age)
-        np.greater(self._age, self.timeout_s, out=self._silent)
+        # silence by age: nobody can have fallen silent before the oldest status + timeout
+        # (last_seen only grows, and a status clears its driver's flag itself), so the
+        # arrays are redone only once t passes that bound
+        silence_changed = False
+        if t > self._silent_bound:
+            np.subtract(t, self.last_seen, out=self._age)
+            np.greater(self._age, self.timeout_s, out=self._silent)
+            np.not_equal(self._silent, self._silent_prev, out=self._scratch)
+            silence_changed = bool(self._scratch.any())
+            self._silent_bound = float(self.last_seen.min()) + self.timeout_s
         neutral, self._neutral_sent = self._neutral_sent, False
         was_armed, self._armed = self._armed, service_armed
         foreign = Foreign.FRAME if self._foreign_frame else Foreign.NONE
         self._foreign_frame = False
-        np.not_equal(self._silent, self._silent_prev, out=self._scratch)
         if not (self._dirty or self._transient or neutral or was_armed != service_armed
-                or self._scratch.any()):  # fmt: skip
+                or silence_changed):  # fmt: skip
             # the fast path: ARM bits, allocation and problems as they were
             if foreign is Foreign.NONE and not self._all_arm:
                 foreign = self._foreign_state(t, service_armed)
@@ -344,9 +354,12 @@ class DriverMonitor:
             if ph is Phase.SEQUENCE or ph is Phase.ARMING or ph is Phase.HOLD_OFF:
                 transient = True
             if service_armed:
-                self._available[i] = ph is Phase.RUNNING and not silent and not hw
+                av = ph is Phase.RUNNING and not silent and not hw
             else:
-                self._available[i] = not silent and not hw
+                av = not silent and not hw
+            if self._available[i] != av:
+                self._available[i] = av
+                self.available_changes += 1
             mask |= int(self.problem[i]) << (3 * i)
         self.problem_code = mask
         self._transient = transient
