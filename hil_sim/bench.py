@@ -433,12 +433,15 @@ except (OSError, AttributeError, KeyError, ValueError):
     fifo = False
 done = []
 signal.signal(signal.SIGUSR1, lambda *_: done.append(1))
-last = time.monotonic(); worst = 0.0; n = 0
+last = time.monotonic(); worst = 0.0; n = 0; n2 = 0; lost = 0.0
 while not done:
     time.sleep(0.001)
     now = time.monotonic(); gap = now - last; last = now
     worst = max(worst, gap); n += gap > 0.02
-print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "fifo": fifo}))
+    if gap > 0.002:  # a 1-ms sleep that took over 2 ms: the machine stopped the sleeper
+        n2 += 1; lost += gap - 0.001
+print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "gaps_2ms": n2, "lost_ms": lost * 1e3,
+                  "fifo": fifo}))
 """
 
 
@@ -453,6 +456,39 @@ def steal_ms() -> float:
         return math.nan
 
 
+def _probed(run: Callable[[], dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any], float]:
+    """``run()`` beside the stall probe (SCHED_FIFO 10 below the loop's priority, when
+    permitted): (its result, the probe's figures, the steal time over it in ms)."""
+    steal0 = steal_ms()
+    prio = max(1, load_system_config().service.fifo_priority - 10)
+    probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
+                             env={**os.environ, "PRIO": str(prio)},
+                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, text=True)  # fmt: skip
+    try:
+        res = run()
+        probe.send_signal(signal.SIGUSR1)  # the run is over: report
+        got, _ = probe.communicate(timeout=30.0)
+    finally:
+        if probe.poll() is None:
+            probe.kill()
+            probe.wait(10.0)
+    stall = json.loads(got) if got.strip() else {}
+    return res, stall, steal_ms() - steal0
+
+
+def realtime(seconds: float) -> dict[str, Any]:
+    """The real-time loop at each of :data:`RATES`, the stall probe beside it: the gaps a
+    bare 1-ms sleeper saw over 2 ms, and the time it lost in them, tell the deadlines the
+    machine took from the ones the loop missed (keys ``machine_*_realtime``)."""
+    res, stall, steal = _probed(lambda: realtime_loop(RATES, seconds))
+    res["machine_gaps_2ms_realtime"] = float(stall.get("gaps_2ms", math.nan))
+    res["machine_lost_ms_realtime"] = float(stall.get("lost_ms", math.nan))
+    res["machine_stall_ms_max_realtime"] = float(stall.get("worst_ms", math.nan))
+    res["host_steal_ms_realtime"] = steal
+    return res
+
+
 def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     """The 200 Hz real-time run again, beside ``burners`` CPU-bound processes at the user's
     priority (started here, ended by their PIDs afterwards): keys with ``_loaded``. Beside
@@ -461,25 +497,12 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
-    probe = None
     try:
         time.sleep(0.5)  # let them take their share before the run starts
-        steal0 = steal_ms()
-        prio = max(1, load_system_config().service.fifo_priority - 10)
-        probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
-                                 env={**os.environ, "PRIO": str(prio)},
-                                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                 stderr=subprocess.DEVNULL, text=True)  # fmt: skip
-        res = realtime_loop((LOADED_RATE,), seconds)
-        probe.send_signal(signal.SIGUSR1)  # the loaded run is over: report
-        got, _ = probe.communicate(timeout=30.0)
-        stall = json.loads(got) if got.strip() else {}
-        steal = steal_ms() - steal0
+        res, stall, steal = _probed(lambda: realtime_loop((LOADED_RATE,), seconds))
     finally:
         for p in procs:
             p.kill()
-        if probe is not None and probe.poll() is None:
-            probe.kill()
         for p in procs:
             p.wait(10.0)
     out: dict[str, Any] = {f"{k}_loaded": v for k, v in res.items() if k.startswith("loop_")}
@@ -541,6 +564,12 @@ KEYS: list[tuple[str, str, str, str]] = [
           (f"loop_cycle_us_p50_{UDP_RATE}hz", "cycle time", "µs"),
           (f"loop_cycle_us_p99_{UDP_RATE}hz", "cycle time", "µs"),
       )],
+    ("machine_gaps_2ms_realtime", "1-ms sleeps of a bare sleeper that took over 2 ms, "
+     "beside the real-time runs (the machine stopped)", "", "report"),
+    ("machine_lost_ms_realtime", "the time it lost in them", "ms", "report"),
+    ("machine_stall_ms_max_realtime", "its longest wake-up gap", "ms", "report"),
+    ("host_steal_ms_realtime", "hypervisor steal time over the real-time runs", "ms",
+     "report"),
     ("machine_stall_ms_max_loaded", "longest wake-up gap of a bare 1-ms sleeper beside "
      "the loaded run (the machine stopped)", "ms", "report"),
     ("machine_stalls_loaded", "its wake-up gaps over 20 ms", "", "report"),
@@ -591,9 +620,9 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
     ("frame_to_can", lambda c: frame_to_can_us(c["frame"], c["frame_warmup"]),
      lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
      ("frame_to_can_us_median", "frame_to_can_us_p99")),
-    ("realtime", lambda c: realtime_loop(RATES, c["rt_s"]), _rt_text,
+    ("realtime", lambda c: realtime(c["rt_s"]), _rt_text,
      (*(k for k, *_ in KEYS if k.startswith("loop_") and not k.endswith(("_loaded", "_udp"))),
-      "peak_rss_MiB")),
+      *(k for k, *_ in KEYS if k.endswith("_realtime")), "peak_rss_MiB")),
     ("realtime_udp", lambda c: realtime_udp(c["rt_s"]),
      lambda c: f"{c['rt_s']:g} s armed at {UDP_RATE} Hz on udp_multicast",
      tuple(k for k, *_ in KEYS if k.endswith("_udp"))),

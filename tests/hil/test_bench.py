@@ -19,7 +19,8 @@ def test_bench_quick_json_has_every_key_finite() -> None:
     for key, *_ in KEYS:
         assert key in res, key
         assert isinstance(res[key], float) and math.isfinite(res[key]), (key, res[key])
-        if "missed" in key or key in ("machine_stalls_loaded", "host_steal_ms_loaded"):
+        if "missed" in key or key.startswith(("machine_stalls", "machine_gaps", "machine_lost",
+                                              "host_steal")):
             assert res[key] >= 0.0, key  # counts and a steal time: none is a fine answer
         else:
             assert res[key] > 0.0, key
