@@ -142,11 +142,14 @@ def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
 def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
     """Board frame written on the pty → THR_CMD_B received on the bus, within one cycle.
 
-    Per repetition: the board's attitude + accel frames are written on the pty's master
-    end (t0), the test waits with ``select`` until the service's end is readable, calls
-    ``ControlService.cycle()`` and blocks on the sniffer bus until THR_CMD_B arrives
-    (t1). t1 − t0 is the software path frame → estimate → control → CAN frame out; it
-    does not include waiting for the next cycle of the periodic loop (up to one period).
+    Per repetition: the board's attitude + accel frames, encoded beforehand (the board's
+    firmware has them ready when its UART sends them), are written on the pty's master
+    end in one write (t0; until 2026-12-15's fifth session t0 was taken before the
+    emulated board encoded them, ≈ 35 µs of Python here). The test waits with ``select``
+    until the service's end is readable, calls ``ControlService.cycle()`` and blocks on
+    the sniffer bus until THR_CMD_B arrives (t1). t1 − t0 is the software path frame →
+    estimate → control → CAN frame out; it does not include waiting for the next cycle of
+    the periodic loop (up to one period).
     """
     import select
 
@@ -167,10 +170,12 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
         for i in range(warmup + n):
             t = h.clock.t
             h._sniff(t)  # the bus is empty before the frame goes out
+            # encoded first, as the board's firmware has them when its UART sends them; the
+            # accelerometer varied as the attitude is (a constant one trips the frozen check)
+            data = (h.board.frame(Attitude(0.001 * (i % 7), 0.0), t)
+                    + h.board.frame(Accel(1e-4 * (i % 5), 0.0, -9.80665), t))  # fmt: skip
             t0 = clock()
-            h.board.send(Attitude(0.001 * (i % 7), 0.0), t)
-            # varied as the attitude is: a constant reading trips the frozen-sensor check
-            h.board.send(Accel(1e-4 * (i % 5), 0.0, -9.80665), t)
+            h.board.write(data)
             select.select([slave], [], [], 0.5)
             svc.cycle()
             while True:

@@ -85,13 +85,22 @@ class PtyBoard:
         self.clock_jump_s = 0.0
         os.write(self.master, b"\x00")
 
-    def send(self, msg: BoardMessage, t: float) -> None:
+    def frame(self, msg: BoardMessage, t: float) -> bytes:
+        """``msg`` encoded as the board sends it at ``t`` (s): its sequence number and its
+        clock's timestamp taken; not written."""
         us = self.board_us(t)
         if len(self.measured) > 4096:
             self.measured.clear()
         self.measured[us] = t
         data = encode(msg, self.seq, us)
         self.seq = (self.seq + 1) & 0xFFFF
+        return data
+
+    def send(self, msg: BoardMessage, t: float) -> None:
+        self.write(self.frame(msg, t))
+
+    def write(self, data: bytes) -> None:
+        """Encoded frames onto the pty, counted in :attr:`written`."""
         os.write(self.master, data)
         self.written += len(data)
 
