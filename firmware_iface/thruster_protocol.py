@@ -656,9 +656,61 @@ class DriverStatusEncoder:
                    float(m.get_signal_by_name(name).maximum or 0.0))
             for name in ("SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE")
         }
+        # the precompiled layout of each node's frame (IntelLayout: cantools' conversions)
+        self._layouts: dict[int, tuple[int, IntelLayout, dict[str, tuple[int, int]],
+                                       tuple[tuple[int, int], ...]]] = {}
+        for n, msg in self._msgs.items():
+            lay = IntelLayout(msg)
+            pos = {f[0]: (f[1], (1 << f[2]) - 1) for f in lay.fields}
+            bits = tuple((pos[sig][0], flag.value) for sig, flag in _FAULT_SIGNALS)
+            self._layouts[n] = (int(msg.frame_id), lay, pos, bits)
+        self._self_test()
 
     def encode(self, status: DriverStatus) -> CanFrame:
-        """The THR_STATUS_n frame of ``status.node``."""
+        """The THR_STATUS_n frame of ``status.node``, packed by the precompiled layout (the
+        same bytes as :meth:`encode_cantools`: checked at start-up and by the tests)."""
+        entry = self._layouts.get(status.node)
+        if entry is None:
+            raise EncodeError(f"node {status.node} not in 1..{NUM_THRUSTERS}")
+        frame_id, lay, pos, bits = entry
+        limits = self._limits
+        word = 0
+        for name, value in (("SPEED", status.speed_rps), ("CURRENT", status.current_A),
+                            ("VOLTAGE", status.voltage_V), ("TEMPERATURE", status.temperature_C)):
+            v = float(value)
+            if not math.isfinite(v):
+                raise EncodeError(f"T{status.node} {name} = {value!r} is not finite")
+            lo, hi = limits[name]
+            start, mask = pos[name]
+            word |= (lay.raw(name, min(max(v, lo), hi)) & mask) << start
+        fv = DriverFault(status.faults).value
+        for start, flag in bits:
+            if fv & flag:
+                word |= 1 << start
+        start, mask = pos["DRV_STATE"]
+        word |= (int(DriverState(status.state)) & mask) << start
+        start, mask = pos["COUNTER"]
+        word |= (int(status.counter) % COUNTER_MODULUS & mask) << start
+        return CanFrame(frame_id, word.to_bytes(lay.length_bytes, "little"))
+
+    def _self_test(self) -> None:
+        """The precompiled encoder against cantools on a few statuses (at start-up)."""
+        cases = (
+            DriverStatus(1, 0.0, 0.0, 0.0, 0.0, DriverFault.NONE, DriverState.BOOT, 0),
+            DriverStatus(4, -12.345, -3.21, 24.07, 37.5, DriverFault.OVERTEMPERATURE,
+                         DriverState.ARMED, 15),
+            DriverStatus(8, 327.67, 40.94, 81.9, 215.0, ~DriverFault.NONE,
+                         DriverState.FAULT, 9),
+            DriverStatus(6, -327.68, -40.96, 0.01, -40.0, DriverFault.WATCHDOG,
+                         DriverState.WATCHDOG, 3),
+        )
+        for st in cases:
+            if self.encode(st) != self.encode_cantools(st):
+                raise DatabaseError(f"THR_STATUS_{st.node}: the precompiled encoder disagrees "
+                                    "with cantools on this DBC")
+
+    def encode_cantools(self, status: DriverStatus) -> CanFrame:
+        """:meth:`encode` through cantools' own encoder (the reference)."""
         msg = self._msgs.get(status.node)
         if msg is None:
             raise EncodeError(f"node {status.node} not in 1..{NUM_THRUSTERS}")
@@ -1055,6 +1107,17 @@ class DriverCommandGate:
             or now_s - self._hb_t > self.heartbeat_timeout_s
         ):
             self._trip()
+
+    def next_event_s(self) -> float:
+        """The earliest time (s) at which :meth:`update` may change the state by itself: the
+        end of BOOT, or (ARMED) the command watchdog's or the heartbeat's timeout; inf when
+        only a frame, :meth:`reset` or :meth:`raise_fault` can change it."""
+        if self.state is DriverState.BOOT:
+            return self._boot_until_s
+        if self.state is DriverState.ARMED:
+            return min(self._last_valid_s + self.watchdog_s,
+                       self._hb_t + self.heartbeat_timeout_s)  # fmt: skip
+        return math.inf
 
     def setpoint_rps(self, now_s: float) -> float:
         """Propeller speed the driver regulates to at ``now_s`` (rev/s); 0 unless ARMED."""

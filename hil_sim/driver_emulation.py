@@ -32,6 +32,7 @@ from firmware_iface.thruster_protocol import (
     HEARTBEAT_PERIOD_S,
     STATUS_PERIOD_S,
     CanFrame,
+    CommandVerdict,
     DriverCommandGate,
     DriverFault,
     DriverState,
@@ -78,6 +79,11 @@ def _rotors_nb(speed: FloatArray, setpoint: FloatArray, alpha: FloatArray, ct_fw
         thrust[i] = min(max(f, f_min[i]), f_max[i])
 
 
+#: a gate's timer is looked at from this long before it is due (s): ``now − t > timeout``
+#: and ``now > t + timeout`` may differ in the last bit
+_EVENT_MARGIN_S = 1e-9
+
+
 class DriverEmulation:
     """All drivers on one bus. Call :meth:`step` every simulation step.
 
@@ -117,7 +123,10 @@ class DriverEmulation:
         self.send_errors = 0
         self.resets = dict.fromkeys(self.nodes, 0)  # power-ups after the first
         self.last_commands: list[ThrusterCommand] = []
-        self.verdicts: dict[str, int] = {}
+        self._verdicts: dict[CommandVerdict, int] = {}
+        # no gate's set-point changes before this time (s) unless a frame, a reset, a power
+        # change or a hardware fault comes: step() skips the gates' update until then
+        self._gates_quiet_until = -math.inf
         self._alpha = np.zeros(self.n)  # 1 − exp(−dt/τ) for the last dt seen
         self._alpha_dt = math.nan
         _rotors_nb(np.zeros(self.n), self._alpha, self._alpha, self.ct_fwd, self.ct_rev,
@@ -138,18 +147,29 @@ class DriverEmulation:
                 self.last_commands.append(m)
             self._take(m, now)
 
+    @property
+    def verdicts(self) -> dict[str, int]:
+        """How many command frames each driver judged so, by verdict."""
+        return {v.value: n for v, n in self._verdicts.items()}
+
     def _take(self, m: object, now: float) -> None:
+        f = self.faults
+        deaf_any = bool(f.silent or f.powered_off or f.spoofed)
         if isinstance(m, ThrusterCommand):
             self.commands_seen += 1
+            self._gates_quiet_until = -math.inf
+            gates = self.gates
+            verdicts = self._verdicts
             for node in range(m.first_node, m.first_node + 4):
-                gate = self.gates.get(node)
-                if gate is None or self._deaf(node):
+                gate = gates.get(node)
+                if gate is None or (deaf_any and self._deaf(node)):
                     continue
                 v = gate.on_command(m, now)
-                self.verdicts[v.value] = self.verdicts.get(v.value, 0) + 1
+                verdicts[v] = verdicts.get(v, 0) + 1
         elif isinstance(m, TopsideHeartbeat):
+            self._gates_quiet_until = -math.inf
             for node, gate in self.gates.items():
-                if not self._deaf(node):
+                if not (deaf_any and self._deaf(node)):
                     gate.on_heartbeat(m, now)
 
     def inject(self, frame: CanFrame, now: float) -> None:
@@ -162,8 +182,11 @@ class DriverEmulation:
         off = self.faults.powered_off
         if not self._powered:
             self._powered = True
+            self._gates_quiet_until = -math.inf
             for gate in self.gates.values():
                 gate.reset(now, self.boot_s)
+        if off != self._off:
+            self._gates_quiet_until = -math.inf
         if off or self._off:
             for node in self._off - off:  # power back: a reset
                 self.gates[node].reset(now, self.boot_s)
@@ -179,13 +202,19 @@ class DriverEmulation:
         self._receive(now)
         hardware = self.faults.hardware
         sp = self.setpoint_rps
-        off = self.faults.powered_off
-        for i, node, gate in self._gate_list:
-            if hardware:
-                hw = hardware.get(node)
-                if hw is not None and not (gate.faults & hw):
-                    gate.raise_fault(hw)
-            sp[i] = 0.0 if node in off else gate.setpoint_rps(now)
+        if hardware or now >= self._gates_quiet_until - _EVENT_MARGIN_S:
+            # the set-points as the gates have them now (unchanged until the next frame or
+            # the earliest of their own timers, which is when this runs again)
+            off = self.faults.powered_off
+            quiet = math.inf
+            for i, node, gate in self._gate_list:
+                if hardware:
+                    hw = hardware.get(node)
+                    if hw is not None and not (gate.faults & hw):
+                        gate.raise_fault(hw)
+                sp[i] = 0.0 if node in off else gate.setpoint_rps(now)
+                quiet = min(quiet, gate.next_event_s())
+            self._gates_quiet_until = quiet
         if dt > 0.0:
             if dt != self._alpha_dt:
                 self._alpha_dt = dt

@@ -171,3 +171,25 @@ def test_packer_refuses_a_speed_that_is_not_finite(bad: float) -> None:
     packer = CommandFramePacker(_DB)
     with pytest.raises(tp.CommandRangeError, match="T3 speed"):
         packer.pack([0.0, 0.0, bad, 0.0, 0.0, 0.0, 0.0, 0.0], [True] * 8, 0)
+
+
+_STATUS_ENC = tp.DriverStatusEncoder(_DB)
+# the DBC's ranges and beyond them (saturated), and values on the 0.01 / 0.02 rounding steps
+_meas = st.one_of(st.floats(min_value=-500.0, max_value=500.0, allow_nan=False),
+                  st.integers(min_value=-40000, max_value=40000).map(lambda k: k * 0.005))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(min_value=1, max_value=8), _meas, _meas, _meas, _meas,
+       st.integers(min_value=0, max_value=(1 << len(tp._FAULT_SIGNALS)) - 1),
+       st.sampled_from(list(DriverState)), st.integers(min_value=0, max_value=40))
+def test_status_encoder_equals_cantools(node: int, speed: float, current: float, voltage: float,
+                                        temp: float, fault_bits: int, state: DriverState,
+                                        counter: int) -> None:  # fmt: skip
+    """The emulated drivers' precompiled THR_STATUS encoder gives cantools' bytes."""
+    faults = DriverFault.NONE
+    for k, (_sig, flag) in enumerate(tp._FAULT_SIGNALS):
+        if fault_bits >> k & 1:
+            faults |= flag
+    s = tp.DriverStatus(node, speed, current, voltage, temp, faults, state, counter)
+    assert _STATUS_ENC.encode(s) == _STATUS_ENC.encode_cantools(s)
