@@ -915,6 +915,10 @@ class CommandVerdict(enum.Enum):
     IGNORED = "ignored"  # the driver is in BOOT: the frame is not looked at (no reference)
 
 
+#: the drivers' range check of a commanded speed (rev/s; the float tolerance of the scale)
+_SPEED_CHECK_RPS = SPEED_CMD_MAX_RPS + 1e-6
+
+
 class CommandValidator:
     """Per-driver counter and checksum check of THR_CMD_A/B (docs/protocol.md §2.5)."""
 
@@ -937,10 +941,11 @@ class CommandValidator:
         if cmd.arbitration_id != self.frame_id:
             raise ValueError(f"T{self.node} listens to 0x{self.frame_id:03X}, "
                              f"not 0x{cmd.arbitration_id:03X}")
-        if not cmd.checksum_ok or any(
-            not -SPEED_CMD_MAX_RPS - 1e-6 <= v <= SPEED_CMD_MAX_RPS + 1e-6 for v in cmd.speeds_rps
-        ):
+        if not cmd.checksum_ok:
             return CommandVerdict.REJECT_CHECKSUM
+        for v in cmd.speeds_rps:
+            if not -_SPEED_CHECK_RPS <= v <= _SPEED_CHECK_RPS:
+                return CommandVerdict.REJECT_CHECKSUM
         last, self._last = self._last, cmd.counter
         if last is None:
             return CommandVerdict.SYNC
@@ -979,6 +984,9 @@ class StatusValidator:
             return True
         self.rejected += 1
         return False
+
+
+_NOT_CMD_REJECTED = ~DriverFault.CMD_REJECTED
 
 
 class DriverCommandGate:
@@ -1049,7 +1057,8 @@ class DriverCommandGate:
             if verdict is not CommandVerdict.SYNC:
                 self.faults |= DriverFault.CMD_REJECTED
             return verdict
-        self.faults &= ~DriverFault.CMD_REJECTED
+        if self.faults:  # (Flag arithmetic is slow in Python: the usual NONE skips it)
+            self.faults &= _NOT_CMD_REJECTED
         if not cmd.arm_for(self.node):
             self._stop()
             if self.state is DriverState.FAULT and self.faults & _HARDWARE_FAULTS:
