@@ -269,12 +269,57 @@ def realtime_udp(seconds: float) -> dict[str, Any]:
     return out
 
 
+def _start_simulator(mode: str, link: Path,
+                     duration_s: float) -> tuple[str, str, Callable[[], None]]:  # fmt: skip
+    """``rov-hil serve`` (default scenario, its vehicle at the surface) for one run: in its
+    own process on a socket pair ("pair") or on udp_multicast ("process"), or as a thread
+    on ``virtual`` ("thread"). Returns the service's (interface, channel) and a stop."""
+    import threading
+
+    if mode in ("pair", "process"):
+        fds: tuple[int, ...] = ()
+        if mode == "pair":
+            from firmware_iface.pair_bus import socket_pair
+
+            ends = socket_pair()
+            fds = (ends[0].fileno(),)
+            iface, channel, sim_can = "socketpair", str(ends[1].detach()), f"socketpair:{fds[0]}"
+        else:
+            iface, channel = "udp_multicast", MCAST_GROUP
+            sim_can = f"{iface}:{channel}"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
+             "--can", sim_can, "--pty-link", str(link), "--duration", str(duration_s)],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, pass_fds=fds,
+        )  # fmt: skip
+        if mode == "pair":
+            ends[0].close()  # the simulator holds its end now
+        assert proc.stdout is not None
+        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
+
+        def stop() -> None:
+            proc.terminate()
+            proc.wait(10.0)
+
+        return iface, channel, stop
+    from hil_sim.serve import serve
+
+    sim_stop = threading.Event()
+    iface, channel = "virtual", f"bench-rt-{os.getpid()}-{link.name}"
+    ready = threading.Event()
+    threading.Thread(target=serve, args=("default", iface, channel),
+                     kwargs={"pty_link": link, "duration_s": duration_s, "ready": ready,
+                             "stop": sim_stop}, daemon=True).start()  # fmt: skip
+    ready.wait(30.0)
+    return iface, channel, sim_stop.set
+
+
 def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
-    """In the child: the simulator (process or thread), then the service at each rate."""
+    """In the child: for each rate a new simulator (the vehicle at the surface: the run
+    dives to the scenario's waypoints), then the service at that rate."""
     import dataclasses
     import resource
     import tempfile
-    import threading
 
     from controller.service.loop import ControlService
     from controller.service.realtime import MonotonicClock, tune_process
@@ -286,50 +331,14 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
 
     sc = load_scenario("default")
     base = service_config(load_system_config(), sc)
-    total = len(rates) * (seconds + 14.0) + 10.0  # each run: up to seconds + 12 s (_rt_one)
     tmp = Path(tempfile.mkdtemp(prefix="rov-bench-rt-"))
-    link = tmp / "board"
-    proc: subprocess.Popen[str] | None = None
-    sim_stop = threading.Event()
-    if mode == "pair":
-        from firmware_iface.pair_bus import socket_pair
-
-        ends = socket_pair()
-        iface, channel = "socketpair", str(ends[1].fileno())
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
-             "--can", f"socketpair:{ends[0].fileno()}", "--pty-link", str(link),
-             "--duration", str(total)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-            pass_fds=(ends[0].fileno(),),
-        )  # fmt: skip
-        ends[0].close()  # the simulator holds its end now
-        assert proc.stdout is not None
-        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
-    elif mode == "process":
-        iface, channel = "udp_multicast", MCAST_GROUP
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
-             "--can", f"{iface}:{channel}", "--pty-link", str(link), "--duration", str(total)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-        )  # fmt: skip
-        assert proc.stdout is not None
-        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
-    else:
-        from hil_sim.serve import serve
-
-        iface, channel = "virtual", f"bench-rt-{os.getpid()}"
-        ready = threading.Event()
-        threading.Thread(target=serve, args=("default", iface, channel),
-                         kwargs={"pty_link": link, "duration_s": total, "ready": ready,
-                                 "stop": sim_stop}, daemon=True).start()  # fmt: skip
-        ready.wait(30.0)
     out: dict[str, Any] = {"mode": {"pair": "process, socketpair", "process":
                                "process, udp_multicast"}.get(mode, mode)}  # fmt: skip
-    try:
-        for rate in rates:
-            if mode == "pair":  # each run's bus closes its fd: a copy of our end for each
-                channel = str(os.dup(ends[1].fileno()))
+    for rate in rates:
+        link = tmp / f"board-{rate}"
+        # the run: up to seconds + 12 s (_rt_one)
+        iface, channel, stop = _start_simulator(mode, link, seconds + 20.0)
+        try:
             cfg = dataclasses.replace(
                 base,
                 service=dataclasses.replace(base.service, rate_hz=float(rate)),
@@ -338,11 +347,8 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
             out.update(_rt_one(cfg, str(link), rate, seconds, sc, VehicleMode.TRACK,
                                make_reference, MonotonicClock, tune_process, ControlService,
                                CanLink, SerialLink))  # fmt: skip
-    finally:
-        sim_stop.set()
-        if proc is not None:
-            proc.terminate()
-            proc.wait(10.0)
+        finally:
+            stop()
     out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
