@@ -752,6 +752,11 @@ def _field(word: int, f: _Field) -> float:
     return raw * scale + offset
 
 
+#: DRV_STATE's raw value → DriverState (a KeyError for a value the protocol does not define:
+#: the frame is malformed, as DriverState(value)'s ValueError made it)
+_STATE_OF: dict[int, DriverState] = {int(s): s for s in DriverState}
+
+
 class BusDecoderStats:
     """Counters of a :class:`ThrusterBusDecoder`."""
 
@@ -803,6 +808,16 @@ class ThrusterBusDecoder:
             fault_bits = bits
         self._fault_bits = tuple(sorted(fault_bits, key=lambda b: b[0]))
         self._fault_any = sum(1 << b for b, _ in self._fault_bits)
+        # each status id: its node and its six fields' (start, mask, sign, scale, offset) in
+        # one flat tuple, unpacked at once in _decode_status
+        self._status_flat: dict[int, tuple[Any, ...]] = {
+            fid: (self._status_msgs[fid][0], *(x for f in fields for x in f))
+            for fid, fields in self._status_fields.items()}  # fmt: skip
+        for fid, fields in self._status_fields.items():
+            for name, f in zip(("DRV_STATE", "COUNTER"), fields[4:], strict=True):
+                if f[2:] != (0, 1, 0):  # read raw in _decode_status
+                    raise DatabaseError(f"{self._status_msgs[fid][1].name}.{name} must be a "
+                                        "raw unsigned field")
         # the topside frames' fields too: four speeds, four ARM bits, COUNTER, CHECKSUM
         self._cmd_fields = {
             fid: tuple(_field_of(IntelLayout(msg), name) for name in
@@ -832,28 +847,34 @@ class ThrusterBusDecoder:
         return None
 
     def _decode_status(self, arbitration_id: int, data: bytes) -> DriverStatus | None:
-        node, _msg = self._status_msgs[arbitration_id]
+        # the fields written out (what _field does for each: a status comes 160 times a
+        # second, and a call per field was half of its decoding)
+        (node, a0, m0, g0, k0, o0, a1, m1, g1, k1, o1, a2, m2, g2, k2, o2, a3, m3, g3, k3, o3,
+         a4, m4, _g4, _k4, _o4, a5, m5, _g5, _k5, _o5) = self._status_flat[arbitration_id]
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        word = int.from_bytes(data, "little")
-        speed, current, voltage, temp, state, counter = (
-            _field(word, f) for f in self._status_fields[arbitration_id])
+        w = int.from_bytes(data, "little")
+        r0 = (w >> a0) & m0
+        if g0 and r0 & g0:
+            r0 -= m0 + 1
+        r1 = (w >> a1) & m1
+        if g1 and r1 & g1:
+            r1 -= m1 + 1
+        r2 = (w >> a2) & m2
+        if g2 and r2 & g2:
+            r2 -= m2 + 1
+        r3 = (w >> a3) & m3
+        if g3 and r3 & g3:
+            r3 -= m3 + 1
         faults = DriverFault.NONE
-        if word & self._fault_any:
+        if w & self._fault_any:
             for bit, flag in self._fault_bits:
-                if word >> bit & 1:
+                if w >> bit & 1:
                     faults |= flag
-        status = DriverStatus(
-            node=node,
-            speed_rps=float(speed),
-            current_A=float(current),
-            voltage_V=float(voltage),
-            temperature_C=float(temp),
-            faults=faults,
-            state=DriverState(int(state)),
-            counter=int(counter),
-        )
+        status = DriverStatus(node, float(r0 * k0 + o0), float(r1 * k1 + o1),
+                              float(r2 * k2 + o2), float(r3 * k3 + o3), faults,
+                              _STATE_OF[(w >> a4) & m4], (w >> a5) & m5)  # fmt: skip
         self.stats.statuses += 1
         return status
 

@@ -207,7 +207,7 @@ class DriverMonitor:
         self.current_A[i] = st.current_A
         self.temperature_C[i] = st.temperature_C
         self.voltage_V[i] = st.voltage_V
-        hw = bool(st.faults & _HARDWARE)
+        hw = bool(st.faults) and bool(st.faults & _HARDWARE)  # (Flag & is slow: NONE skips it)
         # FAULT with no hardware bit left is recoverable (re-armable), not a lost thruster
         self._faulted[i] = hw
         if was_silent or not self._model_init[i]:
@@ -252,8 +252,8 @@ class DriverMonitor:
 
     def _check_speed(self, i: int, t: float) -> None:
         """The reported speed against the model, at a status."""
-        m = self.model_rps[i]
-        err = abs(self.speed_rps[i] - m)
+        m = float(self.model_rps[i])  # (Python floats: numpy scalars' arithmetic is slower)
+        err = abs(float(self.speed_rps[i]) - m)
         if err <= self.speed_tol_rps + self.speed_tol_frac * abs(m):
             self._depart_since[i] = math.inf
             self._spin_since[i] = math.inf
