@@ -287,20 +287,37 @@ def _start_simulator(mode: str, link: Path,
         else:
             iface, channel = "udp_multicast", MCAST_GROUP
             sim_can = f"{iface}:{channel}"
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
-             "--can", sim_can, "--pty-link", str(link), "--duration", str(duration_s)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, pass_fds=fds,
-        )  # fmt: skip
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default",
+                 "--can", sim_can, "--pty-link", str(link), "--duration", str(duration_s)],
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, pass_fds=fds,
+            )  # fmt: skip
+        except OSError:
+            if mode == "pair":
+                ends[0].close()
+                os.close(int(channel))
+            raise
         if mode == "pair":
             ends[0].close()  # the simulator holds its end now
-        assert proc.stdout is not None
-        proc.stdout.readline()  # "rov-hil serve: ... board on /dev/pts/N ..."
 
         def stop() -> None:
-            proc.terminate()
-            proc.wait(10.0)
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(10.0)
+            if proc.stdout is not None:
+                proc.stdout.close()
 
+        assert proc.stdout is not None
+        if not proc.stdout.readline():  # "rov-hil serve: ... board on /dev/pts/N ..."
+            stop()
+            if mode == "pair":
+                os.close(int(channel))
+            raise RuntimeError(f"the simulator (rov-hil serve) exited at start: {proc.returncode}")
         return iface, channel, stop
     from hil_sim.serve import serve
 

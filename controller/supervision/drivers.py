@@ -129,7 +129,7 @@ class DriverMonitor:
         self.statuses_rejected = 0  # status frames whose counter did not count
         self.validators = [StatusValidator() for _ in range(n)]
         self._silent = np.ones(n, dtype=bool)
-        self._silent_bound = -math.inf  # no driver falls silent by age before this time (s)
+        self._oldest_seen = -math.inf  # ≤ every last_seen when the arrays were last redone (s)
         self._age = np.zeros(n)
         self._faulted = np.zeros(n, dtype=bool)
         # arming sequence
@@ -184,7 +184,7 @@ class DriverMonitor:
         """A start-up grace of one timeout: nobody is silent before ``now + timeout_s``."""
         self.last_seen[:] = now
         self._silent[:] = False
-        self._silent_bound = -math.inf
+        self._oldest_seen = -math.inf
 
     def on_status(self, t: float, st: DriverStatus) -> None:
         """A THR_STATUS_n received at ``t`` (s)."""
@@ -278,16 +278,18 @@ class DriverMonitor:
     def update(self, t: float, service_armed: bool) -> None:
         """Silence, the arming sequence and the foreign-commander evidence at ``t`` (s);
         fills :attr:`arm_cmd` (this cycle's ARM bits) and :attr:`available`."""
-        # silence by age: nobody can have fallen silent before the oldest status + timeout
-        # (last_seen only grows, and a status clears its driver's flag itself), so the
-        # arrays are redone only once t passes that bound
+        # silence by age: nobody can have fallen silent while the oldest status is not older
+        # than the timeout (last_seen only grows, and a status clears its driver's flag
+        # itself), so the arrays are redone only once it is. The test is the arrays' own,
+        # t − oldest > timeout, so it rounds as they do (t > oldest + timeout did not: a
+        # status exactly one timeout old on the cycle grid went silent a cycle late)
         silence_changed = False
-        if t > self._silent_bound:
+        if t - self._oldest_seen > self.timeout_s:
             np.subtract(t, self.last_seen, out=self._age)
             np.greater(self._age, self.timeout_s, out=self._silent)
             np.not_equal(self._silent, self._silent_prev, out=self._scratch)
             silence_changed = bool(self._scratch.any())
-            self._silent_bound = float(self.last_seen.min()) + self.timeout_s
+            self._oldest_seen = float(self.last_seen.min())
         neutral, self._neutral_sent = self._neutral_sent, False
         was_armed, self._armed = self._armed, service_armed
         foreign = Foreign.FRAME if self._foreign_frame else Foreign.NONE

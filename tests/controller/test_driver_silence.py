@@ -1,0 +1,41 @@
+"""DriverMonitor's silence, with its per-cycle fast path, is exactly its definition: a driver
+is silent when no counted status came for longer than the timeout (t − last_seen > timeout),
+on every cycle, including a status exactly one timeout old on an accumulated cycle clock."""
+
+from __future__ import annotations
+
+import random
+
+from controller.supervision.drivers import DriverMonitor
+from firmware_iface.thruster_protocol import DriverFault, DriverState, DriverStatus
+
+
+def _status(node: int, counter: int) -> DriverStatus:
+    return DriverStatus(node, 0.0, 0.0, 24.0, 25.0, DriverFault.NONE, DriverState.DISARMED,
+                        counter % 16)  # fmt: skip
+
+
+def test_silence_is_its_definition_every_cycle() -> None:
+    nodes = tuple(range(1, 9))
+    timeout = 0.1
+    checked = silent_seen = 0
+    for seed in range(20):
+        rng = random.Random(seed)
+        mon = DriverMonitor(nodes, timeout)
+        counters = dict.fromkeys(nodes, 0)
+        t, dt = 0.0, 0.002  # 500 Hz, the clock accumulated as the HIL harness does
+        mon.start(t)
+        for _ in range(3000):
+            t += dt
+            for n in nodes:
+                # each driver sends with gaps, some of them beyond the timeout
+                if rng.random() < (0.02 if n % 3 else 0.1):
+                    counters[n] += 1
+                    mon.on_status(t, _status(n, counters[n]))
+            mon.update(t, False)
+            for i, _n in enumerate(nodes):
+                assert bool(mon.silent[i]) == (t - mon.last_seen[i] > timeout), (seed, t, i)
+                checked += 1
+                silent_seen += bool(mon.silent[i])
+    assert silent_seen > 1000  # the stream really had silences
+    assert checked == 20 * 3000 * 8
