@@ -269,7 +269,7 @@ def realtime_udp(seconds: float) -> dict[str, Any]:
     return out
 
 
-def _start_simulator(mode: str, link: Path,
+def start_simulator(mode: str, link: Path,
                      duration_s: float) -> tuple[str, str, Callable[[], None]]:  # fmt: skip
     """``rov-hil serve`` (default scenario, its vehicle at the surface) for one run: in its
     own process on a socket pair ("pair") or on udp_multicast ("process"), or as a thread
@@ -354,7 +354,7 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
     for rate in rates:
         link = tmp / f"board-{rate}"
         # the run: up to seconds + 12 s (_rt_one)
-        iface, channel, stop = _start_simulator(mode, link, seconds + 20.0)
+        iface, channel, stop = start_simulator(mode, link, seconds + 20.0)
         try:
             cfg = dataclasses.replace(
                 base,

@@ -184,7 +184,7 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
     from controller.supervision.modes import VehicleMode
     from firmware_iface.can_link import CanLink
     from firmware_iface.serial_link import SerialLink
-    from hil_sim.bench import MCAST_GROUP
+    from hil_sim.bench import start_simulator
     from hil_sim.demo import service_config
     from hil_sim.scenario import load_scenario
 
@@ -193,26 +193,8 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
     tmp = Path(tempfile.mkdtemp(prefix="rov-bench-gcs-"))
     link_path = tmp / "board"
     total = len(CONDITIONS) * (seconds + 4.0) + 30.0
-    proc: subprocess.Popen[str] | None = None
-    sim_stop = threading.Event()
-    if mode == "process":
-        iface, channel = "udp_multicast", MCAST_GROUP
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "hil_sim.cli", "serve", "--scenario", "default", "--can",
-             f"{iface}:{channel}", "--pty-link", str(link_path), "--duration", str(total)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-        )  # fmt: skip
-        assert proc.stdout is not None
-        proc.stdout.readline()
-    else:
-        from hil_sim.serve import serve
-
-        iface, channel = "virtual", f"bench-gcs-{os.getpid()}"
-        ready = threading.Event()
-        threading.Thread(target=serve, args=("default", iface, channel),
-                         kwargs={"pty_link": link_path, "duration_s": total, "ready": ready,
-                                 "stop": sim_stop}, daemon=True).start()  # fmt: skip
-        ready.wait(30.0)
+    # the simulator: its own process on udp_multicast ("process"), or a thread
+    iface, channel, stop_simulator = start_simulator(mode, link_path, total)
     port = _free_port()
     cfg = dataclasses.replace(
         base,
@@ -336,10 +318,7 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
         bridges[0].close()
         link.shutdown()
         serial.close()
-        sim_stop.set()
-        if proc is not None:
-            proc.terminate()
-            proc.wait(10.0)
+        stop_simulator()
     if errors:
         raise RuntimeError("; ".join(errors))
     out["gcs_sched_fifo"] = float(fifo if sched and sched[0] == os.SCHED_FIFO else 0)
