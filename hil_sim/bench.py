@@ -26,6 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from controller import version
@@ -97,15 +98,26 @@ def _percentiles(samples_ns: np.ndarray) -> tuple[float, float]:
 # ---------------------------------------------------------------------- the service cycle
 
 
-def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
+#: the harness's CAN buses: the socket pair stands for SocketCAN (one system call a frame,
+#: nothing handed back to its sender); python-can's ``virtual`` deep-copies every frame for
+#: every receiver, a test bus's cost, kept as the ``*_virtual`` keys (every figure up to
+#: the sixth session of 2026-12-15 was on it)
+HARNESS_BUSES = ("socketpair", "virtual")
+
+
+def _suffix(bus: str) -> str:
+    return "" if bus == "socketpair" else f"_{bus}"
+
+
+def service_cycle_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, float]:
     """ControlService.cycle() in the lockstep harness, armed in TRACK (µs: p50, p99).
 
     The harness: a scripted board on a real pty (attitude, accel, position at 100 Hz,
-    pressure, heading at 50 Hz), emulated drivers (no sniffer) on a python-can
-    ``virtual`` bus, the service on a stepped clock at its 200 Hz. Only the cycle call
-    is timed; the board's writes, the pty hand-over and the drivers are not.
+    pressure, heading at 50 Hz), emulated drivers (no sniffer) on a CAN bus (``bus``, see
+    :data:`HARNESS_BUSES`), the service on a stepped clock at its 200 Hz. Only the cycle
+    call is timed; the board's writes, the pty hand-over and the drivers are not.
     """
-    harness = Harness(sniff=False)
+    harness = Harness(sniff=False, bus=bus)
     try:
         h = harness
         h.settle(1.0)
@@ -134,29 +146,32 @@ def service_cycle_us(n: int, warmup: int) -> dict[str, float]:
             h.clock.t = t + dt
         assert svc.modes.armed, "the service disarmed during the benchmark"
         p50, p99 = _percentiles(samples)
-        return {"cycle_us_median": p50, "cycle_us_p99": p99}
+        sfx = _suffix(bus)
+        return {f"cycle_us_median{sfx}": p50, f"cycle_us_p99{sfx}": p99}
     finally:
         h.close()
 
 
-def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
-    """Board frame written on the pty → THR_CMD_B received on the bus, within one cycle.
+def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, float]:
+    """Board frame written on the pty → THR_CMD_B received by the drivers, within one cycle.
 
     Per repetition: the board's attitude + accel frames, encoded beforehand (the board's
     firmware has them ready when its UART sends them), are written on the pty's master
     end in one write (t0; until 2026-12-15's fifth session t0 was taken before the
     emulated board encoded them, ≈ 35 µs of Python here). The test waits with ``select``
     until the service's end is readable, calls ``ControlService.cycle()`` and blocks on
-    the sniffer bus until THR_CMD_B arrives (t1). t1 − t0 is the software path frame →
-    estimate → control → CAN frame out; it does not include waiting for the next cycle of
-    the periodic loop (up to one period).
+    the bus until THR_CMD_B arrives (t1): on the socket pair (the default) at the drivers'
+    end (the frames read are handed to the emulated drivers after t1), on ``virtual`` on a
+    sniffer bus (a third receiver: one more deep copy a frame).
+    t1 − t0 is the software path frame → estimate → control → CAN frame out; it does not
+    include waiting for the next cycle of the periodic loop (up to one period).
     """
     import select
 
     from firmware_iface.board_protocol import Accel, Attitude
     from firmware_iface.thruster_protocol import CMD_B_ID
 
-    h = Harness()
+    h = Harness(sniff=bus == "virtual", bus=bus)
     try:
         h.settle(1.0)
         h.arm("track")
@@ -166,7 +181,9 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
         clock = time.perf_counter_ns
         slave = h.board.slave
         sniffer = h.sniffer
-        assert sniffer is not None
+        drivers = h.drivers
+        rx = sniffer if sniffer is not None else h.driver_bus
+        taken: list[can.Message] = []
         for i in range(warmup + n):
             t = h.clock.t
             h._sniff(t)  # the bus is empty before the frame goes out
@@ -178,27 +195,40 @@ def frame_to_can_us(n: int, warmup: int) -> dict[str, float]:
             h.board.write(data)
             select.select([slave], [], [], 0.5)
             svc.cycle()
+            taken.clear()
             while True:
-                m = sniffer.recv(timeout=0.5)
+                m = rx.recv(timeout=0.5)
                 if m is None:
                     raise RuntimeError("no THR_CMD_B after the cycle")
+                taken.append(m)
                 if m.arbitration_id == CMD_B_ID:
                     break
             t1 = clock()
             if i >= warmup:
                 samples[i - warmup] = t1 - t0
+            if sniffer is None:  # the drivers' own bus: hand them what was read off it
+                for m in taken:
+                    drivers.take(m, t)
             if i % 2 == 0:  # pressure and heading at 50 Hz keep every stream fresh
                 h.truth.send["attitude"] = h.truth.send["accel"] = False
                 h._board_frames(t)
                 h.truth.send["attitude"] = h.truth.send["accel"] = True
                 h.k += 1
-            h.drivers.step(t, dt)
+            drivers.step(t, dt)
             h.clock.t = t + dt
         assert svc.modes.armed, "the service disarmed during the benchmark"
         p50, p99 = _percentiles(samples)
-        return {"frame_to_can_us_median": p50, "frame_to_can_us_p99": p99}
+        sfx = _suffix(bus)
+        return {f"frame_to_can_us_median{sfx}": p50, f"frame_to_can_us_p99{sfx}": p99}
     finally:
         h.close()
+
+
+def _on_buses(fn: Callable[[str], dict[str, float]]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for bus in HARNESS_BUSES:
+        out.update(fn(bus))
+    return out
 
 
 # ---------------------------------------------------------------------- lockstep HIL
@@ -553,8 +583,13 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("plant_step_us_median", "one RK4 step of the 6-DOF plant", "µs", "≤ 15"),
     ("controller_step_us_median", "RAFSMC 6 DOF + Jᵀ + allocation + force→speed", "µs",
      "≤ 100"),
-    ("cycle_us_median", "ControlService.cycle(), harness, TRACK", "µs", "≤ 60"),
-    ("cycle_us_p99", "ControlService.cycle(), harness, TRACK", "µs", "≤ 400"),
+    ("cycle_us_median", "ControlService.cycle(), harness (socket-pair CAN), TRACK", "µs",
+     "≤ 60"),
+    ("cycle_us_p99", "ControlService.cycle(), harness (socket-pair CAN), TRACK", "µs", "≤ 400"),
+    ("cycle_us_median_virtual", "the same on python-can virtual (a deep copy a frame)", "µs",
+     "report"),
+    ("cycle_us_p99_virtual", "the same on python-can virtual (a deep copy a frame)", "µs",
+     "report"),
     ("serial_decode_MBps", "sans-I/O serial decoder, the service's path (arrays)", "MB/s",
      "≥ 20"),
     ("serial_decode_objects_MBps", "the same, a message object per frame (feed)", "MB/s",
@@ -563,6 +598,10 @@ KEYS: list[tuple[str, str, str, str]] = [
      "report"),
     ("frame_to_can_us_p99", "pty frame written → THR_CMD_B on the bus, same cycle", "µs",
      "≤ 300"),
+    ("frame_to_can_us_median_virtual", "the same on python-can virtual (a sniffer reads)",
+     "µs", "report"),
+    ("frame_to_can_us_p99_virtual", "the same on python-can virtual (a sniffer reads)", "µs",
+     "report"),
     *[item for r in RATES for item in (
         (f"loop_lateness_us_p50_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
          "report"),
@@ -639,15 +678,17 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
         c["controller"], c["controller_warmup"])},
      lambda c: f"{c['controller']} steps after {c['controller_warmup']}",
      ("controller_step_us_median",)),
-    ("cycle", lambda c: service_cycle_us(c["cycle"], c["cycle_warmup"]),
-     lambda c: f"{c['cycle']} cycles at 200 Hz, armed, after {c['cycle_warmup']}",
-     ("cycle_us_median", "cycle_us_p99")),
+    ("cycle", lambda c: _on_buses(lambda b: service_cycle_us(c["cycle"], c["cycle_warmup"], b)),
+     lambda c: f"{c['cycle']} cycles at 200 Hz, armed, after {c['cycle_warmup']}, per bus",
+     ("cycle_us_median", "cycle_us_p99", "cycle_us_median_virtual", "cycle_us_p99_virtual")),
     ("serial", lambda c: _serial(c["serial_s"]),
      lambda c: f"{c['serial_s']} s of frames",
      ("serial_decode_MBps", "serial_decode_objects_MBps")),
-    ("frame_to_can", lambda c: frame_to_can_us(c["frame"], c["frame_warmup"]),
-     lambda c: f"{c['frame']} frames after {c['frame_warmup']}",
-     ("frame_to_can_us_median", "frame_to_can_us_p99")),
+    ("frame_to_can", lambda c: _on_buses(lambda b: frame_to_can_us(c["frame"],
+                                                                    c["frame_warmup"], b)),
+     lambda c: f"{c['frame']} frames after {c['frame_warmup']}, per bus",
+     ("frame_to_can_us_median", "frame_to_can_us_p99", "frame_to_can_us_median_virtual",
+      "frame_to_can_us_p99_virtual")),
     ("realtime", lambda c: realtime(c["rt_s"]), _rt_text,
      (*(k for k, *_ in KEYS if k.startswith("loop_") and not k.endswith(("_loaded", "_udp"))),
       *(k for k, *_ in KEYS if k.endswith("_realtime")), "peak_rss_MiB")),

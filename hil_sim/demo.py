@@ -59,6 +59,7 @@ from controller.service.records import CanTrafficLog, RunRecorder
 from controller.supervision.failsafes import FailsafeEvent
 from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
+from firmware_iface.pair_bus import SocketPairBus
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import DriverState
 from hil_sim.plant import Plant
@@ -204,6 +205,10 @@ def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
     )
 
 
+#: the CAN buses :class:`HilRun` can run its service and simulator on, in one process
+IN_PROCESS_BUSES = ("socketpair", "virtual")
+
+
 class HilRun:
     """One scenario run: simulator + service wired over a pty and a CAN bus."""
 
@@ -220,11 +225,16 @@ class HilRun:
         can_log: bool = True,
         mavlink: bool | None = None,
         mavlink_tlog: bool = True,
+        bus: str = "socketpair",
     ) -> None:
         """``system``: the vehicle config (default: the scenario's controller file or the
         shipped one); ``mavlink``: the ground-station link on (True) or off (False), or
         as the config says in real time (None); ``mavlink_tlog``: the bridge writes
-        ``vehicle.tlog`` into ``out_dir`` unless the config names its own."""
+        ``vehicle.tlog`` into ``out_dir`` unless the config names its own; ``bus``: the CAN
+        bus between service and simulator, ``"socketpair"`` (a point-to-point socket pair,
+        one system call a frame, as SocketCAN) or ``"virtual"`` (python-can's)."""
+        if bus not in IN_PROCESS_BUSES:
+            raise ValueError(f"HilRun: bus {bus!r}: one of {', '.join(IN_PROCESS_BUSES)}")
         self.sc = scenario
         self.duration = duration_s if duration_s is not None else scenario.duration_s
         self.out = out_dir
@@ -242,10 +252,16 @@ class HilRun:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.pty_path = os.ttyname(self.slave)
-        # CAN: python-can's virtual bus (one process)
-        channel = f"hil-{os.getpid()}-{next(_ids)}"
-        self.driver_bus = can.Bus(interface="virtual", channel=channel)
-        svc_bus: can.BusABC = can.Bus(interface="virtual", channel=channel)
+        # CAN in one process: a socket pair (one system call a frame, nothing handed back
+        # to its sender, as SocketCAN), or python-can's virtual bus (a deep copy a frame)
+        svc_bus: can.BusABC
+        self.driver_bus: can.BusABC
+        if bus == "socketpair":
+            svc_bus, self.driver_bus = SocketPairBus.pair()
+        else:
+            channel = f"hil-{os.getpid()}-{next(_ids)}"
+            self.driver_bus = can.Bus(interface="virtual", channel=channel)
+            svc_bus = can.Bus(interface="virtual", channel=channel)
         self.can_log = CanTrafficLog(out_dir / "can.log") if can_log else None
         if self.can_log is not None:
             self.can_log.start()

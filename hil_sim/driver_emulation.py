@@ -142,10 +142,15 @@ class DriverEmulation:
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
                 return
-            m = self.decoder.decode(msg.arbitration_id, bytes(msg.data))
-            if isinstance(m, ThrusterCommand):
-                self.last_commands.append(m)
-            self._take(m, now)
+            self.take(msg, now)
+
+    def take(self, msg: can.Message, now: float) -> None:
+        """One frame off the bus at ``now`` (s), as every driver sees it (a benchmark that
+        reads the bus itself hands its frames on here before :meth:`step`)."""
+        m = self.decoder.decode(msg.arbitration_id, bytes(msg.data))
+        if isinstance(m, ThrusterCommand):
+            self.last_commands.append(m)
+        self._take(m, now)
 
     @property
     def verdicts(self) -> dict[str, int]:

@@ -35,6 +35,7 @@ from firmware_iface.board_protocol import (
     encode,
 )
 from firmware_iface.can_link import CanLink
+from firmware_iface.pair_bus import SocketPairBus
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
 from hil_sim.driver_emulation import DriverEmulation, RogueCommander
@@ -144,10 +145,19 @@ class Harness:
     """Service + board + drivers, advanced in lockstep by :meth:`step`."""
 
     def __init__(
-        self, cfg: SystemConfig | None = None, *, sniff: bool = True, **service_overrides: Any
+        self, cfg: SystemConfig | None = None, *, sniff: bool = True, bus: str = "virtual",
+        **service_overrides: Any,
     ) -> None:
         """``sniff``: a third bus that records the commands (tests); off for benchmarks,
-        where it would double python-can virtual's per-receiver copy of every frame."""
+        where it would double python-can virtual's per-receiver copy of every frame.
+        ``bus``: ``"virtual"`` (python-can's, every node on one channel: the sniffer and a
+        rogue commander need it) or ``"socketpair"`` (a point-to-point socket pair, one
+        system call a frame as on SocketCAN; no sniffer, no rogue commander)."""
+        if bus not in ("virtual", "socketpair"):
+            raise ValueError(f"Harness: bus {bus!r}: 'virtual' or 'socketpair'")
+        if bus == "socketpair" and sniff:
+            raise ValueError("Harness: a socket pair is point to point: no sniffer on it "
+                             "(sniff=False)")
         base = cfg or load_system_config()
         channel = f"svc-{os.getpid()}-{next(_ids)}"
         svc_cfg = dataclasses.replace(
@@ -161,9 +171,17 @@ class Harness:
         self.clock = StepClock()
         self.board = PtyBoard()
         self.serial = SerialLink(self.board.path, 921600)
-        self.can = CanLink("virtual", channel, send_timeout_s=0.01)
-        self.driver_bus = can.Bus(interface="virtual", channel=channel)
-        self.sniffer = can.Bus(interface="virtual", channel=channel) if sniff else None
+        self.bus_kind = bus
+        self.sniffer: can.BusABC | None = None
+        if bus == "socketpair":
+            svc_end, drv_end = SocketPairBus.pair()
+            self.can = CanLink(bus=svc_end, send_timeout_s=0.01)
+            self.driver_bus: can.BusABC = drv_end
+        else:
+            self.can = CanLink("virtual", channel, send_timeout_s=0.01)
+            self.driver_bus = can.Bus(interface="virtual", channel=channel)
+            if sniff:
+                self.sniffer = can.Bus(interface="virtual", channel=channel)
         self.drivers = DriverEmulation(self.driver_bus, self.cfg.vehicle.thrusters)
         #: a second topside on the bus while set (the foreign-commander rows)
         self.rogue: RogueCommander | None = None
