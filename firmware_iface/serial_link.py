@@ -18,6 +18,7 @@ import enum
 import logging
 import os
 import select
+import termios
 from types import TracebackType
 from typing import NamedTuple
 
@@ -119,6 +120,16 @@ class SerialLink:
         # read(2) per poll; pyserial's read() adds an ioctl and a select() around it
         fd = getattr(port, "fd", None) if type(port).__module__ == "serial.serialposix" else None
         self._fd = fd if isinstance(fd, int) and fd >= 0 else -1
+        if self._fd >= 0:
+            # VMIN = 1 (pyserial's timeout=0 sets 0): on a non-blocking tty an empty read is
+            # then EAGAIN, one system call, where VMIN = 0 reads 0 bytes, empty or hung up
+            # alike, and _read has to ask select() which. A hang-up still reads 0 bytes (or
+            # fails with EIO), and if anything sets VMIN back, _read's select() still tells.
+            with contextlib.suppress(termios.error, OSError):
+                attrs = termios.tcgetattr(self._fd)
+                attrs[6][termios.VMIN] = 1
+                attrs[6][termios.VTIME] = 0
+                termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
         return port
 
     @property

@@ -288,9 +288,13 @@ class ControlService:
         # drivers answering, neutral) or a command or failsafe action ran (_mode_dirty)
         self._mode_dirty = True
         self._upd_mode = VehicleMode.DISARMED
-        self._upd_valid: list[bool] = []
+        self._upd_valid = b""  # the validity's bytes at the last update
         self._upd_answering = False
         self._upd_neutral = False
+        self._ref_mode: VehicleMode | None = None  # the mode _ref_on was looked up for
+        self._ref_on = False
+        self._none_armed = bytes(len(self._arm_sent))  # every ARM bit 0
+        self._pilot_timeout_s = cfg.failsafe.pilot_input_timeout_s
 
     # ------------------------------------------------------------------ commands (any thread)
 
@@ -495,7 +499,7 @@ class ControlService:
         up = self.board.link_up
         self._fs_seen = seen = now - self.last_board_frame_t
         bad = (not up) or seen > BOARD_LINK_TIMEOUT_S
-        if bad or Failsafe.BOARD_LINK in active:
+        if bad or (active and Failsafe.BOARD_LINK in active):
             observe(now, Failsafe.BOARD_LINK, bad, self._text_board_link)
         st = est.status
         armed = self.modes.armed
@@ -505,27 +509,27 @@ class ControlService:
             s_ = st[src]
             # a stream never seen is no failsafe while disarmed: arming refuses it anyway
             bad = s_ in _LOST or (armed and s_ is SourceStatus.NEVER_SEEN)
-            if bad or f in active:
+            if bad or (active and f in active):
                 observe(now, f, bad, texts[k])
         bad = st[3] in _LOST
-        if bad or Failsafe.ACCEL in active:
+        if bad or (active and Failsafe.ACCEL in active):
             observe(now, Failsafe.ACCEL, bad, self._text_accel)
         bad = st[5] in _LOST
-        if bad or Failsafe.POSITION in active:
+        if bad or (active and Failsafe.POSITION in active):
             observe(now, Failsafe.POSITION, bad, self._text_position)
         drivers = self.drivers
         code = drivers.problem_code
-        if code or Failsafe.DRIVER in active:
+        if code or (active and Failsafe.DRIVER in active):
             observe(now, Failsafe.DRIVER, code != 0, drivers.problem_text)
         if code != self._driver_code:
             if code and self._driver_code:  # another driver or another problem
                 fs.restate(now, Failsafe.DRIVER, drivers.problem_text())
             self._driver_code = code
         bad = drivers.foreign is not Foreign.NONE
-        if bad or Failsafe.FOREIGN_COMMANDER in active:
+        if bad or (active and Failsafe.FOREIGN_COMMANDER in active):
             observe(now, Failsafe.FOREIGN_COMMANDER, bad, drivers.foreign_text)
         bad = self._send_failures >= CAN_FAIL_LIMIT
-        if bad or Failsafe.CAN_SEND in active:
+        if bad or (active and Failsafe.CAN_SEND in active):
             observe(now, Failsafe.CAN_SEND, bad, self._text_can_send)
         if self._reported:
             for rf, detail in self._reported.items():
@@ -538,11 +542,11 @@ class ControlService:
         z = est.eta[2]
         if z > limit - self._max_depth_hyst_m and est.valid[2]:
             self._fs_z = z = float(z)
-            bad = z > limit or (Failsafe.MAX_DEPTH in active and
-                                z > limit - self._max_depth_hyst_m)
+            bad = z > limit or (bool(active) and Failsafe.MAX_DEPTH in active
+                                and z > limit - self._max_depth_hyst_m)
         else:
             bad = False
-        if bad or Failsafe.MAX_DEPTH in active:
+        if bad or (active and Failsafe.MAX_DEPTH in active):
             observe(now, Failsafe.MAX_DEPTH, bad, self._text_max_depth)
 
     # the failsafes' texts, built only when one is raised (bound once in __init__)
@@ -596,7 +600,10 @@ class ControlService:
             self._mode_dirty = True
             self._failsafe_actions(now, raised)
         mode = self.modes.mode
-        if MODES[mode].reference is not ModeReference.NONE:
+        if mode is not self._ref_mode:  # (an enum's hash is a Python call: once a mode)
+            self._ref_mode = mode
+            self._ref_on = MODES[mode].reference is not ModeReference.NONE
+        if self._ref_on:
             self.reference.sample(now, self.eta_d, self.eta_d_dot, self.eta_d_ddot)
         else:
             self.eta_d[:] = est.eta
@@ -610,7 +617,7 @@ class ControlService:
                 if action_in(f, mode, self._actions) is FailsafeAction.ASCEND:
                     ascend = True
         neutral_dof = np.logical_not(est.valid, out=self._neutral_dof)
-        pilot_fresh = now - self.pilot_t <= self.cfg.failsafe.pilot_input_timeout_s
+        pilot_fresh = now - self.pilot_t <= self._pilot_timeout_s
         status = self.pipeline.compute(
             now,
             dt,
@@ -652,7 +659,7 @@ class ControlService:
         mode = self.modes.mode
         answering = self.drivers.any_answering()
         neutral = bool(self.failsafes.active) and self._neutral_now(mode)
-        v = valid.tolist()
+        v = valid.tobytes()
         if not (self._mode_dirty or mode is not self._upd_mode or v != self._upd_valid
                 or answering != self._upd_answering or neutral != self._upd_neutral):
             return
@@ -759,7 +766,8 @@ class ControlService:
             if self._stop.is_set():
                 return
             res = self.can.send_command(sent, arm)
-            self.armed_on_bus = bool(arm.any()) and res is SendResult.OK
+            # arm.any(), 15× faster: a bool array's bytes are 0 or 1
+            self.armed_on_bus = arm.tobytes() != self._none_armed and res is SendResult.OK
         if now >= self._next_heartbeat - _HB_EPS_S:  # (run() sends it on time when it can)
             self._heartbeat(now)
         ok = res is SendResult.OK

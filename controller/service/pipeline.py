@@ -220,6 +220,10 @@ class ControlPipeline:
         self._filter_hz = w[P_FILTER_HZ]
         self._tau_f = w[P_FILTER]  # filter state, N | N·m
         self._mode_closed = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
+        # the last mode's masks, looked up again only when the mode changes (an enum's hash
+        # is a Python call)
+        self._masks_mode: VehicleMode | None = None
+        self._masks = (self._mode_closed[VehicleMode.DISARMED], pilot_dofs(VehicleMode.DISARMED))
         self.warm_up()
 
     def warm_up(self) -> None:
@@ -267,9 +271,13 @@ class ControlPipeline:
             # before; the kernel does the same with libm's when called alone (batch runs)
             w[P_MISC, M_ALPHA_DT] = dt
             np.subtract(1.0, np.exp(w[P_FILTER_HZ] * (-2.0 * np.pi * dt)), out=w[P_ALPHA])
+        if mode is not self._masks_mode:
+            self._masks_mode = mode
+            self._masks = (self._mode_closed[mode], pilot_dofs(mode))
+        closed_mask, pilot_mask = self._masks
         code = pipeline_nb(
             law.KERNEL, dt, mode is VehicleMode.DISARMED, neutral_all, ascend, pilot_fresh,
-            self._mode_closed[mode], pilot_dofs(mode), eta, eta_dot, valid, eta_d, eta_d_dot,
+            closed_mask, pilot_mask, eta, eta_dot, valid, eta_d, eta_d_dot,
             eta_d_ddot, pilot, neutral_dof, law.gains, law.scalars, law.rules, law.vectors,
             law.counts, self.work, self._JT, self.closed, self.speeds, a._level_pinv, a.B,
             a.work, a.available, a.scales, a.achieved,

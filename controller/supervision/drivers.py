@@ -129,6 +129,8 @@ class DriverMonitor:
         self.statuses_rejected = 0  # status frames whose counter did not count
         self.validators = [StatusValidator() for _ in range(n)]
         self._silent = np.ones(n, dtype=bool)
+        self._all_true = np.ones(n, dtype=bool).tobytes()  # a bool array's all(): its bytes
+        self._any_answering = False  # not _silent.all(), kept wherever _silent is written
         self._oldest_seen = -math.inf  # ≤ every last_seen when the arrays were last redone (s)
         self._age = np.zeros(n)
         self._faulted = np.zeros(n, dtype=bool)
@@ -184,6 +186,7 @@ class DriverMonitor:
         """A start-up grace of one timeout: nobody is silent before ``now + timeout_s``."""
         self.last_seen[:] = now
         self._silent[:] = False
+        self._any_answering = True
         self._oldest_seen = -math.inf
 
     def on_status(self, t: float, st: DriverStatus) -> None:
@@ -200,6 +203,7 @@ class DriverMonitor:
                 self._ready[i], self._spin_since[i])  # fmt: skip
         self.last_seen[i] = t
         self._silent[i] = False
+        self._any_answering = True
         state = st.state
         self.state[i] = state
         self.faults[i] = st.faults
@@ -287,6 +291,7 @@ class DriverMonitor:
         if t - self._oldest_seen > self.timeout_s:
             np.subtract(t, self.last_seen, out=self._age)
             np.greater(self._age, self.timeout_s, out=self._silent)
+            self._any_answering = not self._silent.all()
             np.not_equal(self._silent, self._silent_prev, out=self._scratch)
             silence_changed = bool(self._scratch.any())
             self._oldest_seen = float(self.last_seen.min())
@@ -390,7 +395,7 @@ class DriverMonitor:
         and ARM bits; ``sent``: the frames went out. Advances the speed model by ``dt`` (s)."""
         if sent:
             self._cmd_rps[:] = speeds_rps
-            if not self._transient and arm.all():
+            if not self._transient and arm.tobytes() == self._all_true:  # arm.all(), 15× faster
                 self._off_since.fill(math.inf)  # everybody armed: nothing to count
                 self._off_set = False
             elif self._transient or not self._off_set or arm.any():
@@ -433,7 +438,7 @@ class DriverMonitor:
         return not self._silent.any()
 
     def any_answering(self) -> bool:
-        return not self._silent.all()
+        return self._any_answering
 
     def all_armed(self) -> bool:
         """Every driver runs under the service's command."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import termios
 import time
 import tty
 from collections.abc import Iterator
@@ -97,13 +98,15 @@ def test_vanishing_port_reports_link_down(pty_pair: tuple[int, str]) -> None:
 def test_bytes_arriving_after_an_empty_read_are_no_hang_up(
     pty_pair: tuple[int, str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A POSIX port reads 0 bytes when empty and when hung up alike; the link then asks
+    """With VMIN = 0 (pyserial's own setting, back if anything reconfigures the port) a
+    POSIX port reads 0 bytes when empty and when hung up alike; the link then asks
     select(). A frame landing between the empty read and select() makes the port readable
     without a hang-up: it is read, and the link stays up (review finding: it went DOWN)."""
     import firmware_iface.serial_link as sl
 
     master, path = pty_pair
     link = SerialLink(path)
+    _set_vmin(link, 0)
     real_select = sl.select.select
     frame = bp.encode(bp.Attitude(0.1, 0.0), 0, 0)
 
@@ -119,6 +122,48 @@ def test_bytes_arriving_after_an_empty_read_are_no_hang_up(
         assert link.state is LinkState.UP and link.stats.read_errors == 0, link.last_error
         got += poll_until(link, 1 - len(got)) if not got else []
         assert [f.frame for f in got] == bp.BoardDecoder().feed(frame)
+    finally:
+        link.close()
+
+
+def _set_vmin(link: SerialLink, vmin: int) -> None:
+    fd = link._fd
+    attrs = termios.tcgetattr(fd)
+    attrs[6][termios.VMIN] = vmin
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+
+def test_an_empty_port_is_one_read_and_a_hang_up_is_still_seen(
+    pty_pair: tuple[int, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The link sets VMIN = 1: an empty non-blocking read is EAGAIN, so an empty poll is
+    one read(2) and no select(); a hang-up still takes the link DOWN."""
+    import firmware_iface.serial_link as sl
+
+    master, path = pty_pair
+    link = SerialLink(path)
+    assert termios.tcgetattr(link._fd)[6][termios.VMIN] == 1
+    calls: list[object] = []
+    real_select = sl.select.select
+
+    def counted(*a: object) -> object:
+        calls.append(a)
+        return real_select(*a)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sl.select, "select", counted)
+    try:
+        assert link.poll(0.0) == [] and link.poll_arrays() == 0
+        assert calls == [] and link.state is LinkState.UP
+        frame = bp.encode(bp.Attitude(0.1, 0.0), 0, 0)
+        os.write(master, frame)
+        got = poll_until(link, 1)
+        assert [f.frame for f in got] == bp.BoardDecoder().feed(frame)
+        os.close(master)  # the other end goes: a hang-up
+        deadline = time.monotonic() + 2.0
+        while link.state is LinkState.UP and time.monotonic() < deadline:
+            link.poll(0.0)
+            time.sleep(0.01)
+        assert link.state is LinkState.DOWN and link.stats.link_down_events == 1
     finally:
         link.close()
 
