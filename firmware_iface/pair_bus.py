@@ -42,6 +42,10 @@ _HEADER = struct.Struct("<dIBBBx")
 _MAX_DATA = 64  # CAN FD
 _DATAGRAM = _HEADER.size + _MAX_DATA
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module does not name it)
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("@qq")  # struct timespec: tv_sec, tv_nsec
+_ANCILLARY = socket.CMSG_SPACE(_TIMESPEC.size)
 #: the socket buffer of each end (bytes): the kernel doubles it and counts its own overhead
 #: per datagram (≈ 0.7 KiB), so one direction holds ≈ 170 classic frames (measured here):
 #: 85 cycles of the service's two command frames, 0.4 s at 200 Hz
@@ -66,6 +70,9 @@ class SocketPairBus(can.BusABC):
             (an int, or its decimal text as given on a command line). The bus owns it and
             closes it on :meth:`shutdown`.
         receive_own_messages: this end's own frames come back from :meth:`recv` too.
+        kernel_timestamps: a received frame's timestamp is the kernel's (the moment the
+            datagram was queued, ``SO_TIMESTAMPNS``, ``time.time()``'s clock), as SocketCAN
+            stamps a frame, not the sender's ``time.time()`` before it sent.
     """
 
     def __init__(
@@ -73,6 +80,7 @@ class SocketPairBus(can.BusABC):
         channel: socket.socket | int | str | None = None,
         *,
         receive_own_messages: bool = False,
+        kernel_timestamps: bool = False,
         can_filters: can.typechecking.CanFilters | None = None,
         **kwargs: Any,
     ) -> None:
@@ -90,6 +98,13 @@ class SocketPairBus(can.BusABC):
             raise can.CanInitializationError(
                 f"socketpair: channel {channel!r} is not an AF_UNIX SOCK_SEQPACKET socket")
         sock.setblocking(False)
+        self._kernel_ts = kernel_timestamps
+        if kernel_timestamps:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            except OSError as exc:
+                raise can.CanInitializationError(
+                    f"socketpair: no kernel timestamps here: {exc}") from exc
         self._sock = sock
         self._fd = sock.fileno()
         self.channel_info = f"socketpair fd {self._fd}"
@@ -178,7 +193,7 @@ class SocketPairBus(can.BusABC):
             return self._own_queue.popleft(), False
         sock = self._sock
         try:
-            data = sock.recv(_DATAGRAM)
+            data, kts = self._recv1(sock)
         except BlockingIOError:
             if timeout is not None and timeout <= 0.0:
                 return None, False
@@ -189,7 +204,7 @@ class SocketPairBus(can.BusABC):
             if not r:
                 return None, False
             try:
-                data = sock.recv(_DATAGRAM)
+                data, kts = self._recv1(sock)
             except BlockingIOError:
                 return None, False
             except OSError as exc:
@@ -201,6 +216,8 @@ class SocketPairBus(can.BusABC):
         if len(data) < _HEADER.size:
             raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
         ts, arb, flags, dlc, n = _HEADER.unpack_from(data)
+        if kts is not None:
+            ts = kts
         msg = can.Message(timestamp=ts, arbitration_id=arb, is_extended_id=bool(flags & _EXT),
                           is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
                           dlc=dlc, data=data[_HEADER.size:_HEADER.size + n] if n else None,
@@ -208,6 +225,18 @@ class SocketPairBus(can.BusABC):
                           error_state_indicator=bool(flags & _ESI), channel=self._fd,
                           is_rx=True, check=False)  # fmt: skip
         return msg, False
+
+    def _recv1(self, sock: socket.socket) -> tuple[bytes, float | None]:
+        """One datagram (raises BlockingIOError when none waits) and, with kernel
+        timestamps on, the kernel's stamp of it (s)."""
+        if not self._kernel_ts:
+            return sock.recv(_DATAGRAM), None
+        data, anc, _flags, _addr = sock.recvmsg(_DATAGRAM, _ANCILLARY)
+        for level, kind, payload in anc:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+                sec, nsec = _TIMESPEC.unpack_from(payload)
+                return data, sec + nsec * 1e-9
+        return data, None
 
     def shutdown(self) -> None:
         """Close this end (the peer then gets CanOperationError). Idempotent."""

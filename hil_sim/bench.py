@@ -153,18 +153,20 @@ def service_cycle_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, 
 
 
 def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, float]:
-    """Board frame written on the pty → THR_CMD_B received by the drivers, within one cycle.
+    """Board frame written on the pty → THR_CMD_B on the CAN bus, within one cycle.
 
     Per repetition: the board's attitude + accel frames, encoded beforehand (the board's
     firmware has them ready when its UART sends them), are written on the pty's master
-    end in one write (t0; until 2026-12-15's fifth session t0 was taken before the
-    emulated board encoded them, ≈ 35 µs of Python here). The test waits with ``select``
-    until the service's end is readable, calls ``ControlService.cycle()`` and blocks on
-    the bus until THR_CMD_B arrives (t1): on the socket pair (the default) at the drivers'
-    end (the frames read are handed to the emulated drivers after t1), on ``virtual`` on a
-    sniffer bus (a third receiver: one more deep copy a frame).
-    t1 − t0 is the software path frame → estimate → control → CAN frame out; it does not
-    include waiting for the next cycle of the periodic loop (up to one period).
+    end in one write (t0, ``time.time()``; until 2026-12-15's fifth session t0 was taken
+    before the emulated board encoded them, ≈ 35 µs of Python here). The test waits with
+    ``select`` until the service's end is readable and calls ``ControlService.cycle()``;
+    t1 is the bus's own timestamp of THR_CMD_B: on the socket pair (the default) the
+    kernel's, when the datagram was queued (``SO_TIMESTAMPNS`` at the drivers' end, as
+    SocketCAN stamps a frame); on ``virtual`` python-can's ``time.time()`` in its send
+    (a sniffer bus reads it). What the cycle does after its commands are out (the drivers'
+    statuses since the sixth session) is not in t1 − t0, nor is waiting for the next cycle
+    of the periodic loop (up to one period): it is the software path frame → estimate →
+    control → CAN frame out.
     """
     import select
 
@@ -178,7 +180,7 @@ def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, f
         svc = h.service
         dt = svc.dt
         samples = np.empty(n)
-        clock = time.perf_counter_ns
+        wall = time.time
         slave = h.board.slave
         sniffer = h.sniffer
         drivers = h.drivers
@@ -191,7 +193,7 @@ def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, f
             # accelerometer varied as the attitude is (a constant one trips the frozen check)
             data = (h.board.frame(Attitude(0.001 * (i % 7), 0.0), t)
                     + h.board.frame(Accel(1e-4 * (i % 5), 0.0, -9.80665), t))  # fmt: skip
-            t0 = clock()
+            t0 = wall()
             h.board.write(data)
             select.select([slave], [], [], 0.5)
             svc.cycle()
@@ -203,9 +205,8 @@ def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, f
                 taken.append(m)
                 if m.arbitration_id == CMD_B_ID:
                     break
-            t1 = clock()
             if i >= warmup:
-                samples[i - warmup] = t1 - t0
+                samples[i - warmup] = (m.timestamp - t0) * 1e9  # ns, as _percentiles takes
             if sniffer is None:  # the drivers' own bus: hand them what was read off it
                 for m in taken:
                     drivers.take(m, t)
@@ -217,6 +218,8 @@ def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, f
             drivers.step(t, dt)
             h.clock.t = t + dt
         assert svc.modes.armed, "the service disarmed during the benchmark"
+        if not (samples > 0.0).all():
+            raise RuntimeError("a THR_CMD_B stamped before its board frame was written")
         p50, p99 = _percentiles(samples)
         sfx = _suffix(bus)
         return {f"frame_to_can_us_median{sfx}": p50, f"frame_to_can_us_p99{sfx}": p99}

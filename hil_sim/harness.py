@@ -35,7 +35,7 @@ from firmware_iface.board_protocol import (
     encode,
 )
 from firmware_iface.can_link import CanLink
-from firmware_iface.pair_bus import SocketPairBus
+from firmware_iface.pair_bus import SocketPairBus, socket_pair
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import CMD_A_ID, CMD_B_ID, ThrusterBusDecoder, ThrusterCommand
 from hil_sim.driver_emulation import DriverEmulation, RogueCommander
@@ -174,7 +174,9 @@ class Harness:
         self.bus_kind = bus
         self.sniffer: can.BusABC | None = None
         if bus == "socketpair":
-            svc_end, drv_end = SocketPairBus.pair()
+            a, b = socket_pair()
+            # the drivers' end stamps what it receives in the kernel, as SocketCAN does
+            svc_end, drv_end = SocketPairBus(a), SocketPairBus(b, kernel_timestamps=True)
             self.can = CanLink(bus=svc_end, send_timeout_s=0.01)
             self.driver_bus: can.BusABC = drv_end
         else:

@@ -473,13 +473,22 @@ class ControlService:
         if self.board_input.last_frame_t > self.last_board_frame_t:
             self.last_board_frame_t = self.board_input.last_frame_t
 
-    def _poll_can(self, now: float) -> None:
+    def _receive_can(self, now: float) -> None:
+        """The drivers' frames that came in since the last call, stamped ``now`` (s): run
+        after this cycle's commands are out (a status burst, eight drivers' 20-Hz statuses
+        at once, costs ≈ 100 µs that would otherwise lie between the board's frame and the
+        motors' command); the next cycle's :meth:`_update_drivers` acts on them."""
         drivers = self.drivers
         for host_t, msg in self.can.poll(now):
             if isinstance(msg, DriverStatus):
                 drivers.on_status(host_t, msg)
             else:  # a command or heartbeat on the bus: CanLink drops its own, so not ours
                 drivers.on_foreign_frame(host_t, msg)
+
+    def _update_drivers(self, now: float) -> None:
+        """Silence, arming sequence, foreign commander and availability at ``now`` (s), from
+        every frame received up to the end of the last cycle."""
+        drivers = self.drivers
         drivers.update(now, self.modes.armed)
         if drivers.available_changes != self._available_changes:
             self._available_changes = drivers.available_changes
@@ -589,7 +598,7 @@ class ControlService:
         self._last_cycle_t = now
         self._run_commands(now)
         self._poll_board(now)
-        self._poll_can(now)
+        self._update_drivers(now)
         est = self.estimator.estimate(now)
         self._maybe_capture_surface(now)
         self._evaluate_failsafes(now)
@@ -644,6 +653,7 @@ class ControlService:
         self._send(now, self.modes.armed)
         # the estimator's process model: the wrench these speeds ask of the water from now
         self.estimator.on_command(now, self.pipeline.wrench if self.armed_on_bus else self._zero6)
+        self._receive_can(now)  # the drivers' statuses: after the commands (the next cycle acts)
         self._record(now, status, lateness_us)
         self._drain_events()
         for cycle_hook in self.cycle_hooks:

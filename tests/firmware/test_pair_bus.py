@@ -221,3 +221,31 @@ def test_across_processes_and_under_can_link() -> None:
         link.shutdown()
         if child.poll() is None:
             child.kill()
+
+
+def test_kernel_timestamps_stamp_when_the_frame_was_queued() -> None:
+    """kernel_timestamps: a frame's timestamp is the kernel's (queued), not the sender's;
+    the sender's stamp stays the default. Frames sent before and after a sleep are
+    stamped that far apart though both are read later, together."""
+    sa, sb = socket_pair()
+    a, b = SocketPairBus(sa), SocketPairBus(sb, kernel_timestamps=True)
+    try:
+        t0 = time.time()
+        a.send(can.Message(arbitration_id=0x10, data=b"\x01", is_extended_id=False))
+        time.sleep(0.05)
+        t1 = time.time()
+        a.send(can.Message(arbitration_id=0x11, data=b"\x02", is_extended_id=False))
+        time.sleep(0.05)
+        first, second = b.recv(TIMEOUT), b.recv(TIMEOUT)
+        assert first is not None and second is not None
+        assert [first.arbitration_id, second.arbitration_id] == [0x10, 0x11]
+        assert t0 <= first.timestamp < t0 + 0.02, (first.timestamp - t0)
+        assert t1 <= second.timestamp < t1 + 0.02, (second.timestamp - t1)
+        assert bytes(second.data) == b"\x02"
+        b.send(can.Message(arbitration_id=0x12, data=b"", is_extended_id=False))
+        t2 = time.time()
+        back = a.recv(TIMEOUT)  # the default end: the sender's time.time() before it sent
+        assert back is not None and back.timestamp <= t2
+    finally:
+        a.shutdown()
+        b.shutdown()
