@@ -29,6 +29,7 @@ from controller.config import (
     CanLogFormat,
     ConfigError,
     Override,
+    RecordWriter,
     SystemConfig,
     load_system_config,
 )
@@ -118,7 +119,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controller.service.logging_bus import LoggingBus
     from controller.service.loop import RECORD_COLUMNS, RECORD_UNITS, ControlService
     from controller.service.realtime import MonotonicClock, merge, tune_process
-    from controller.service.records import CanTrafficLog, RunRecorder, new_run_dir
+    from controller.service.records import (
+        CanTrafficLog,
+        ProcessRunRecorder,
+        RunRecorder,
+        new_run_dir,
+    )
     from controller.service.systemd import SdNotifier
     from firmware_iface.can_link import CanLink
     from firmware_iface.serial_link import SerialLink
@@ -133,9 +139,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if cfg.mavlink.enabled and not cfg.mavlink.tlog:  # the tlog goes with the record
             tlog = str(run_dir / "vehicle.tlog")
             cfg = dataclasses.replace(cfg, mavlink=dataclasses.replace(cfg.mavlink, tlog=tlog))
-        recorder = RunRecorder(run_dir / "run.csv", RECORD_COLUMNS, units=RECORD_UNITS,
-                               ring_rows=cfg.records.ring_rows,
-                               flush_period_s=cfg.records.flush_period_s)  # fmt: skip
+        # the rows formatted in a process of their own (off the loop's GIL) by default
+        rec_cls = (ProcessRunRecorder if cfg.records.writer is RecordWriter.PROCESS
+                   else RunRecorder)  # fmt: skip
+        recorder = rec_cls(run_dir / "run.csv", RECORD_COLUMNS, units=RECORD_UNITS,
+                           ring_rows=cfg.records.ring_rows,
+                           flush_period_s=cfg.records.flush_period_s)  # fmt: skip
         recorder.start()
         log.info("run record: %s", recorder.path)
         if cfg.records.can_log is not CanLogFormat.NONE:

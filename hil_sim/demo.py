@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from controller.config import (
     CONFIG_DIR,
     DEFAULT_VEHICLE_CONFIG,
+    RecordWriter,
     SystemConfig,
     load_system_config,
 )
@@ -55,7 +56,7 @@ from controller.service.realtime import (
     merge,
     tune_process,
 )
-from controller.service.records import CanTrafficLog, RunRecorder
+from controller.service.records import CanTrafficLog, ProcessRunRecorder, RunRecorder
 from controller.supervision.failsafes import FailsafeEvent
 from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
@@ -205,6 +206,10 @@ def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
     )
 
 
+#: a lockstep run hands its record's rows to the writer this many at a time (≈ 180 KB:
+#: well inside the writer process's pipe, so the loop never waits for it)
+LOCKSTEP_HAND_OVER_ROWS = 256
+
 #: the CAN buses :class:`HilRun` can run its service and simulator on, in one process
 IN_PROCESS_BUSES = ("socketpair", "virtual")
 
@@ -274,12 +279,15 @@ class HilRun:
         svc_bus = FaultyBus(svc_bus, lambda: self.sim.can_send_failing)
         self.serial = SerialLink(self.pty_path, self.system.serial.baudrate)
         self.can = CanLink(bus=svc_bus, send_timeout_s=self.system.can.send_timeout_s)
-        # lockstep: the loop itself flushes when the ring is half full (no writer thread
-        # competing for the GIL); real time: the writer thread
+        # lockstep: the loop itself hands the rows over every LOCKSTEP_HAND_OVER_ROWS (no
+        # writer thread competing for the GIL; the writer process formats them on the
+        # other core meanwhile); real time: the writer thread, every flush period
         flush_s = 3600.0 if lockstep else self.system.records.flush_period_s
-        self.recorder = RunRecorder(out_dir / "run.csv", RECORD_COLUMNS,
-                                    ring_rows=self.system.records.ring_rows,
-                                    flush_period_s=flush_s)  # fmt: skip
+        rec_cls = (ProcessRunRecorder if self.system.records.writer is RecordWriter.PROCESS
+                   else RunRecorder)  # fmt: skip
+        self.recorder: RunRecorder = rec_cls(out_dir / "run.csv", RECORD_COLUMNS,
+                                             ring_rows=self.system.records.ring_rows,
+                                             flush_period_s=flush_s)  # fmt: skip
         self.recorder.start()
         self.service = ControlService(self.system, self.serial, self.can, self.clock,
                                       recorder=self.recorder)  # fmt: skip
@@ -442,6 +450,7 @@ class HilRun:
         dt_p = dt_c / n_sub
         n = round(self.duration / dt_c)
         report_every = max(1, n // 10)
+        hand_over_rows = min(LOCKSTEP_HAND_OVER_ROWS, self.recorder.ring_rows // 2)
         for k in range(n):
             before = self.sim.board.bytes_sent + self.sim.board.garbage_sent
             for _ in range(n_sub):
@@ -457,8 +466,8 @@ class HilRun:
             deadline, woke = sched.wait()
             svc.cycle(0.0)
             sched.done(deadline, woke)
-            if self.recorder.pending_rows > self.recorder.ring_rows // 2:
-                self.recorder.flush()  # lockstep outruns the writer thread: help it
+            if self.recorder.pending_rows >= hand_over_rows:
+                self.recorder.hand_over()  # lockstep outruns the writer thread: help it
             if self.progress and k % report_every == 0:
                 self._report(self.sim.t)
 

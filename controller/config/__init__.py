@@ -28,6 +28,7 @@ from controller.config.service import (
     FailsafeConfig,
     PilotConfig,
     RecordsConfig,
+    RecordWriter,
     SerialConfig,
     ServiceConfig,
 )
@@ -62,6 +63,7 @@ __all__ = [
     "PidConfig",
     "PilotConfig",
     "RafsmcConfig",
+    "RecordWriter",
     "RecordsConfig",
     "RestoringConfig",
     "SerialConfig",

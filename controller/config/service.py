@@ -177,9 +177,17 @@ class CanLogFormat(enum.Enum):
     CANDUMP = "log"  # can.log (candump -L)
 
 
+class RecordWriter(enum.Enum):
+    """Where the run record's rows are formatted and written."""
+
+    PROCESS = "process"  # a process of its own (controller.service.record_writer): no GIL
+    THREAD = "thread"  # a thread of the service's process (holds the GIL while it formats)
+
+
 @dataclass(frozen=True)
 class RecordsConfig:
-    """Run record and CAN log (written by a background thread, never by the loop)."""
+    """Run record and CAN log (written by a background thread or process, never by the
+    loop)."""
 
     # "" disables the records; else a folder: each run writes a new DIR/<UTC time>/ holding
     # run.csv (and the CAN log), never overwriting a previous run's
@@ -187,6 +195,9 @@ class RecordsConfig:
     can_log: CanLogFormat = CanLogFormat.NONE  # the CAN log's format in the run folder
     flush_period_s: float = bounded(0.5, gt=0.0)
     ring_rows: int = bounded(8192, ge=64)  # rows buffered between the loop and the writer
+    # the rows are formatted in a process of their own ("process", off the loop's GIL) or
+    # in a thread of the service ("thread")
+    writer: RecordWriter = RecordWriter.PROCESS
 
     def __post_init__(self) -> None:
         if self.can_log is not CanLogFormat.NONE and not self.directory:

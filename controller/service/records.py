@@ -55,16 +55,21 @@ from __future__ import annotations
 import collections
 import contextlib
 import errno
+import fcntl
+import json
 import keyword
 import logging
 import os
+import select
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO, Final, Self
+from typing import Any, BinaryIO, Final, Self
 
 import can
 import numpy as np
@@ -77,11 +82,14 @@ __all__ = [
     "CHUNK_VALUES",
     "GIL_YIELD_S",
     "CanTrafficLog",
+    "ProcessRunRecorder",
     "RunRecorder",
     "new_run_dir",
 ]
 
 _log = logging.getLogger("rov.records")
+
+_F_SETPIPE_SZ: Final = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's, if Python lacks it
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -342,6 +350,11 @@ class RunRecorder(_PeriodicWriter):
         with self._io_lock:
             self._drain(yield_gil=False)
 
+    def hand_over(self) -> None:
+        """Empty the ring now (a lockstep run's loop, which outruns the writer thread):
+        here the rows are formatted and written by the caller, as :meth:`flush`."""
+        self.flush()
+
     def close(self) -> None:
         """Stop the writer, write every row still buffered, close the file. Idempotent.
 
@@ -434,6 +447,242 @@ class RunRecorder(_PeriodicWriter):
                 os.ftruncate(file.fileno(), self._good_size)
             with contextlib.suppress(OSError):
                 file.close()
+
+
+class ProcessRunRecorder(RunRecorder):
+    """A :class:`RunRecorder` whose rows are formatted in a process of their own
+    (:mod:`controller.service.record_writer`), not on the loop's GIL.
+
+    The loop's side is the same ring (``record`` copies a row, never blocks). The writer
+    thread wakes every ``flush_period_s`` and hands the ring's new rows to the writer
+    process as bytes down a pipe: ``os.write`` copies them with the GIL released, so the
+    thread holds the GIL only for its bookkeeping (≈ 10 µs a wake-up), where the
+    in-process writer holds it ≈ 26 µs a row to format 88 floats. The process writes the
+    file (the parent opens it and writes the header: an unwritable path is counted at
+    :meth:`start`, as before), and reports what it wrote; a write error there is logged
+    here once, counted, and the recorder then drops every row, as the in-process one does.
+    If the process cannot be started, or dies, the rows are counted as dropped and the
+    error is logged (the loop never sees it).
+
+    :meth:`flush` returns once the process has written every row recorded before it;
+    :meth:`hand_over` only passes them on (a lockstep run's loop, which formats nothing
+    itself while the process works on the other core).
+    """
+
+    #: F_SETPIPE_SZ (Linux): the pipe to the writer is made this large (bytes) if allowed
+    PIPE_BYTES: Final = 1 << 20
+
+    def __init__(self, path: Path, columns: Sequence[str], **kwargs: Any) -> None:
+        super().__init__(path, columns, **kwargs)
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._data_w = -1
+        self._status_r = -1
+        self._status_buf = b""
+        self._sent_rows = 0  # rows handed to the process
+        self._child = {"rows": 0, "dropped": 0, "errors": 0}
+        self._child_error = ""
+        self._child_lost = False  # the process died or could not start (counted once)
+        self._status_lock = threading.Lock()  # the status pipe: the writer and any reader
+
+    # -- counters: the process's and ours ---------------------------------------------------
+
+    @property
+    def rows_written(self) -> int:
+        self._read_status()
+        return self._child["rows"]
+
+    @property
+    def dropped_rows(self) -> int:
+        self._read_status()
+        return self._dropped_full + self._dropped_io + self._child["dropped"]
+
+    @property
+    def write_errors(self) -> int:
+        self._read_status()
+        return self._write_errors + self._child["errors"]
+
+    @property
+    def failed(self) -> bool:
+        self._read_status()
+        return self._failed
+
+    # -- lifecycle --------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        if self._opened:
+            return
+        super()._open()  # the file and its header, here (an error is counted here)
+        if self._file is None:
+            return
+        try:
+            self._spawn()
+        except OSError as exc:
+            self._lost(f"the record writer process did not start: {exc}")
+
+    def _spawn(self) -> None:
+        assert self._file is not None
+        data_r, data_w = os.pipe()
+        status_r, status_w = os.pipe()
+        try:
+            with contextlib.suppress(OSError):
+                fcntl.fcntl(data_w, _F_SETPIPE_SZ, self.PIPE_BYTES)
+            file_fd = self._file.fileno()
+            spec = {"n_cols": len(self._columns), "data_fd": data_r, "file_fd": file_fd,
+                    "status_fd": status_w, "good_size": self._good_size}  # fmt: skip
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "controller.service.record_writer", json.dumps(spec)],
+                pass_fds=(data_r, file_fd, status_w), stdin=subprocess.DEVNULL,
+                close_fds=True,
+            )  # fmt: skip
+        except BaseException:
+            for fd in (data_r, data_w, status_r, status_w):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            raise
+        os.close(data_r)
+        os.close(status_w)
+        os.set_blocking(status_r, False)
+        self._data_w, self._status_r = data_w, status_r
+
+    def _lost(self, why: str) -> None:
+        """The process is gone (or never came): everything not written is dropped."""
+        if self._child_lost:
+            return
+        self._child_lost = True
+        self._write_errors += 1
+        self._failed = True
+        self._accepting = False
+        _log.error("run record %s: %s; dropping every further row (%d written)", self.path,
+                   why, self._child["rows"])  # fmt: skip
+        if self._data_w >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self._data_w)
+            self._data_w = -1
+
+    def _read_status(self, block_s: float = 0.0) -> None:
+        """Take the process's newest report (waiting up to ``block_s`` s for one)."""
+        with self._status_lock:
+            self._read_status_locked(block_s)
+
+    def _read_status_locked(self, block_s: float) -> None:
+        fd = self._status_r
+        if fd < 0:
+            return
+        if block_s > 0.0:
+            select.select([fd], [], [], block_s)
+        while True:
+            try:
+                chunk = os.read(fd, 65536)
+            except BlockingIOError:
+                break
+            except OSError:
+                chunk = b""
+            if not chunk:  # the process closed its end: it has exited
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+                self._status_r = -1
+                break
+            self._status_buf += chunk
+        *lines, self._status_buf = self._status_buf.split(b"\n")
+        if not lines:
+            return
+        try:
+            last = json.loads(lines[-1])
+            self._child = {k: int(last[k]) for k in ("rows", "dropped", "errors")}
+        except (ValueError, KeyError, TypeError):  # not the writer's line: keep the last one
+            return
+        if last["error"] and not self._child_error:
+            self._child_error = str(last["error"])
+            self._failed = True
+            self._accepting = False
+            _log.error("run record %s: write failed in the writer process (%s); dropping "
+                       "every further row (%d written)", self.path, self._child_error,
+                       self._child["rows"])  # fmt: skip
+
+    def _drain(self, yield_gil: bool = True) -> None:
+        """Hand the ring's new rows to the process (``os.write`` of the ring's own bytes,
+        with the GIL released while the kernel copies them)."""
+        self._open()
+        self._read_status()
+        head = self._head
+        tail = self._tail
+        n_ring = self.ring_rows
+        while tail < head:
+            start = tail % n_ring
+            n = min(head - tail, n_ring - start)
+            if self._data_w < 0 or self._failed:  # failed, lost, or closed
+                self._dropped_io += n
+                tail += n
+                self._tail = tail
+                continue
+            view = self._buf[start : start + n].data.cast("B")  # the ring's own bytes
+            try:
+                while view:
+                    w = os.write(self._data_w, view)
+                    view = view[w:]
+            except OSError as exc:  # BrokenPipeError: the process died
+                code = self._proc.poll() if self._proc is not None else None
+                self._lost(f"the record writer process is gone (exit status {code}): {exc}")
+                continue  # the rows not handed over are dropped on the next turn
+            finally:
+                view.release()
+            tail += n
+            self._tail = tail
+            self._sent_rows += n
+
+    def hand_over(self) -> None:
+        """Pass every row in the ring to the process now, without waiting for it to write
+        them (it works on them while the caller goes on)."""
+        with self._io_lock:
+            self._drain(yield_gil=False)
+
+    def flush(self) -> None:
+        """Pass every row in the ring to the process and wait until it has written them
+        (at most 10 s)."""
+        with self._io_lock:
+            self._drain(yield_gil=False)
+            deadline = time.monotonic() + 10.0
+            while (self._status_r >= 0 and not self._failed
+                   and self._child["rows"] + self._child["dropped"] < self._sent_rows
+                   and time.monotonic() < deadline):  # fmt: skip
+                self._read_status(block_s=0.05)
+
+    def close(self) -> None:
+        """Stop the writer thread, hand over every row, let the process write them and
+        exit (at most 30 s; then it is killed and what it did not report is dropped)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._io_lock:
+            self._drain(yield_gil=False)
+            self._accepting = False
+            if self._data_w >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(self._data_w)
+                self._data_w = -1
+            proc = self._proc
+            if proc is not None:
+                try:
+                    code = proc.wait(30.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    code = proc.wait()
+                while self._status_r >= 0:
+                    self._read_status(block_s=0.1)
+                if code != 0 and not self._child_lost:
+                    self._lost(f"the record writer process exited with status {code}")
+                lost = self._sent_rows - self._child["rows"] - self._child["dropped"]
+                if lost > 0:
+                    self._dropped_io += lost
+            if self._file is not None:
+                try:
+                    self._file.close()
+                except OSError as exc:  # pragma: no cover - raw files have no buffer
+                    self._fail(exc)
+                self._file = None
 
 
 # A CAN frame as logged: the fields of can.Message, with the data copied.
@@ -662,9 +911,10 @@ class CanTrafficLog(_PeriodicWriter):
                 writer.stop()
 
 
-def _bench(seconds: float = 3.0, rate_hz: float = 1000.0, n_cols: int = 32) -> None:
+def _bench(seconds: float = 3.0, rate_hz: float = 1000.0, n_cols: int = 88) -> None:
     """Cost of record() and log() in a paced loop while the writers run, and the loop's
-    wake-up lateness with and without them (GIL contention from the writer threads)."""
+    wake-up lateness with and without them (GIL contention from the writer threads), the
+    rows formatted by a thread (RunRecorder) or by a process (ProcessRunRecorder)."""
     import tempfile
     import time
 
@@ -675,9 +925,10 @@ def _bench(seconds: float = 3.0, rate_hz: float = 1000.0, n_cols: int = 32) -> N
             f"p99.9 {a[int(len(a) * 0.999)]:7.2f}  max {a[-1]:8.2f} µs"
         )
 
-    def run(with_writers: bool, d: Path) -> None:
+    def run(with_writers: bool, d: Path, rec_cls: type[RunRecorder] = RunRecorder) -> None:
+        d.mkdir()
         cols = [f"c{i}" for i in range(n_cols)]
-        rec = RunRecorder(d / "run.csv", cols, flush_period_s=0.1)
+        rec = rec_cls(d / "run.csv", cols, flush_period_s=0.1)
         can_log = CanTrafficLog(d / "can.log", flush_period_s=0.1)
         if with_writers:
             rec.start()
@@ -710,7 +961,7 @@ def _bench(seconds: float = 3.0, rate_hz: float = 1000.0, n_cols: int = 32) -> N
             t_log.append((t2 - t1) // 4)
         rec.close()
         can_log.close()
-        label = "with writers" if with_writers else "no writers  "
+        label = f"with writers ({rec_cls.__name__})" if with_writers else "no writers  "
         print(f"{label} wake-up lateness: {pct(late)}")
         if with_writers:
             print(f"record() ({n_cols} columns):     {pct(t_rec)}")
@@ -741,8 +992,9 @@ def _bench(seconds: float = 3.0, rate_hz: float = 1000.0, n_cols: int = 32) -> N
             f"log() {(t2 - t1) / n_warm / 1e3:.2f} µs"
         )
         print(f"{rate_hz:.0f} Hz loop for {seconds:.0f} s, writers flushing every 0.1 s")
-        run(False, Path(tmp))
-        run(True, Path(tmp))
+        run(False, d / "none")
+        run(True, d / "thread", RunRecorder)
+        run(True, d / "process", ProcessRunRecorder)
 
 
 if __name__ == "__main__":

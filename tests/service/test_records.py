@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
 import os
@@ -17,11 +18,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from controller.service.records import CanTrafficLog, RunRecorder
+from controller.service.records import CanTrafficLog, ProcessRunRecorder, RunRecorder
 
 COLS = ("t", "depth", "yaw", "tau_z")
 UNITS = {"t": "s", "depth": "m", "yaw": "rad", "tau_z": "N"}
 NEVER_S = 1e9  # a flush period the writer never reaches during a test
+#: both writers: a thread in this process, and a process of its own (the same file, byte
+#: for byte: every test below marked with it holds both to the same contract)
+RECORDERS = pytest.mark.parametrize("Rec", [RunRecorder, ProcessRunRecorder],
+                                    ids=["thread", "process"])  # fmt: skip
 
 
 def load(path: Path) -> np.ndarray:
@@ -42,7 +47,10 @@ def no_thread_leak() -> Any:
 # -- RunRecorder ------------------------------------------------------------------------
 
 
-def test_rows_recorded_fast_arrive_complete_and_in_order(tmp_path: Path) -> None:
+@RECORDERS
+def test_rows_recorded_fast_arrive_complete_and_in_order(
+    Rec: type[RunRecorder], tmp_path: Path
+) -> None:
     path = tmp_path / "run.csv"
     n = 20_000
     rng = np.random.default_rng(7)
@@ -51,7 +59,7 @@ def test_rows_recorded_fast_arrive_complete_and_in_order(tmp_path: Path) -> None
     refused = 0
     # A small ring that wraps hundreds of times; the producer backs off when it is full,
     # so every row must arrive once, in order, and every refusal must be counted.
-    with RunRecorder(path, COLS, units=UNITS, ring_rows=64, flush_period_s=0.001) as rec:
+    with Rec(path, COLS, units=UNITS, ring_rows=64, flush_period_s=0.001) as rec:
         for row in expected:
             while not rec.record(row):
                 refused += 1
@@ -62,9 +70,10 @@ def test_rows_recorded_fast_arrive_complete_and_in_order(tmp_path: Path) -> None
     np.testing.assert_array_equal(load(path), expected)  # exact: repr round-trips
 
 
-def test_ring_wraps_in_order_without_a_thread(tmp_path: Path) -> None:
+@RECORDERS
+def test_ring_wraps_in_order_without_a_thread(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    rec = RunRecorder(path, ("a", "b"), ring_rows=4)
+    rec = Rec(path, ("a", "b"), ring_rows=4)
     got = []
     for k in range(7):
         for j in range(3):
@@ -78,11 +87,14 @@ def test_ring_wraps_in_order_without_a_thread(tmp_path: Path) -> None:
     assert rec.rows_written == 21
 
 
-def test_full_ring_drops_and_counts_without_blocking(tmp_path: Path) -> None:
+@RECORDERS
+def test_full_ring_drops_and_counts_without_blocking(
+    Rec: type[RunRecorder], tmp_path: Path
+) -> None:
     path = tmp_path / "run.csv"
     ring = 100
     n = 10_000
-    rec = RunRecorder(path, COLS, ring_rows=ring, flush_period_s=NEVER_S)
+    rec = Rec(path, COLS, ring_rows=ring, flush_period_s=NEVER_S)
     rec.start()  # the writer sleeps for NEVER_S: it is "behind" for the whole test
     row = np.zeros(len(COLS))
     accepted = []
@@ -99,9 +111,10 @@ def test_full_ring_drops_and_counts_without_blocking(tmp_path: Path) -> None:
     np.testing.assert_array_equal(load(path)[:, 0], np.arange(ring, dtype=np.float64))
 
 
-def test_close_flushes_everything_and_is_idempotent(tmp_path: Path) -> None:
+@RECORDERS
+def test_close_flushes_everything_and_is_idempotent(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    rec = RunRecorder(path, COLS, flush_period_s=NEVER_S)
+    rec = Rec(path, COLS, flush_period_s=NEVER_S)
     rec.start()
     rows = np.arange(40, dtype=np.float64).reshape(10, 4)
     for row in rows:
@@ -119,18 +132,22 @@ def test_close_flushes_everything_and_is_idempotent(tmp_path: Path) -> None:
         rec.start()
 
 
-def test_context_manager_closes_when_the_block_raises(tmp_path: Path) -> None:
+@RECORDERS
+def test_context_manager_closes_when_the_block_raises(
+    Rec: type[RunRecorder], tmp_path: Path
+) -> None:
     path = tmp_path / "run.csv"
-    with pytest.raises(ValueError), RunRecorder(path, COLS) as rec:
+    with pytest.raises(ValueError), Rec(path, COLS) as rec:
         rec.record(np.ones(4))
         rec.record(np.ones(3))  # a bug in the caller
     np.testing.assert_array_equal(load(path), np.ones((1, 4)))
     assert rec.rows_written == 1
 
 
-def test_close_without_start_writes_the_file(tmp_path: Path) -> None:
+@RECORDERS
+def test_close_without_start_writes_the_file(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "never_started.csv"
-    rec = RunRecorder(path, ("a",))
+    rec = Rec(path, ("a",))
     rec.record(np.array([2.5]))
     rec.close()
     np.testing.assert_array_equal(load(path), [[2.5]])
@@ -154,19 +171,21 @@ def test_a_row_that_is_not_an_array_is_a_type_error(tmp_path: Path) -> None:
     rec.close()
 
 
-def test_other_dtypes_are_converted_to_float64(tmp_path: Path) -> None:
+@RECORDERS
+def test_other_dtypes_are_converted_to_float64(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    with RunRecorder(path, ("a", "b")) as rec:
+    with Rec(path, ("a", "b")) as rec:
         rec.record(np.array([1, 2], dtype=np.int32))
         rec.record(np.array([0.1, 0.5], dtype=np.float32))
     np.testing.assert_array_equal(load(path), [[1.0, 2.0], [np.float32(0.1), 0.5]])
 
 
-def test_special_floats_round_trip(tmp_path: Path) -> None:
+@RECORDERS
+def test_special_floats_round_trip(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
     row = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 1.7976931348623157e308, 0.1, 1 / 3])
     cols = [f"c{i}" for i in range(len(row))]
-    with RunRecorder(path, cols) as rec:
+    with Rec(path, cols) as rec:
         rec.record(row)
     back = load(path)[0]
     np.testing.assert_array_equal(back, row)  # NaN == NaN here
@@ -177,13 +196,15 @@ def test_special_floats_round_trip(tmp_path: Path) -> None:
     )
 
 
+@RECORDERS
 @settings(max_examples=60, deadline=None)
 @given(arrays(np.float64, (5, 3), elements=st.floats(allow_nan=True, allow_infinity=True)))
 def test_any_float64_round_trips_exactly(
+    Rec: type[RunRecorder],
     tmp_path_factory: pytest.TempPathFactory, rows: np.ndarray
 ) -> None:
     path = tmp_path_factory.mktemp("rt") / "run.csv"
-    rec = RunRecorder(path, ("a", "b", "c"))
+    rec = Rec(path, ("a", "b", "c"))
     for row in rows:
         rec.record(row)
     rec.close()
@@ -193,9 +214,10 @@ def test_any_float64_round_trips_exactly(
     assert np.array_equal(np.signbit(back[real]), np.signbit(rows[real]))
 
 
-def test_header_names_and_units_line(tmp_path: Path) -> None:
+@RECORDERS
+def test_header_names_and_units_line(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    with RunRecorder(path, COLS, units={"depth": "m", "t": "s"}) as rec:
+    with Rec(path, COLS, units={"depth": "m", "t": "s"}) as rec:
         rec.record(np.array([0.0, 1.5, 0.25, -3.0]))
     lines = path.read_text().splitlines()
     assert lines[0] == "t,depth,yaw,tau_z"
@@ -205,9 +227,10 @@ def test_header_names_and_units_line(tmp_path: Path) -> None:
     assert float(data["depth"]) == 1.5
 
 
-def test_no_units_no_comment_line(tmp_path: Path) -> None:
+@RECORDERS
+def test_no_units_no_comment_line(Rec: type[RunRecorder], tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    with RunRecorder(path, ("a",)) as rec:
+    with Rec(path, ("a",)) as rec:
         rec.record(np.array([1.0]))
     assert path.read_text() == "a\n1.0\n"
 
@@ -241,12 +264,14 @@ def test_bad_sizes_are_rejected(tmp_path: Path, kw: str, value: float) -> None:
         RunRecorder(tmp_path / "run.csv", COLS, **kwargs)
 
 
+@RECORDERS
 def test_unwritable_path_counts_an_error_and_never_raises(
+    Rec: type[RunRecorder],
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "no_such_dir" / "run.csv"
     caplog.set_level(logging.ERROR, logger="rov.records")
-    with RunRecorder(path, COLS, flush_period_s=0.001) as rec:
+    with Rec(path, COLS, flush_period_s=0.001) as rec:
         assert rec.write_errors == 1  # known right after start()
         assert rec.failed
         for _ in range(50):
@@ -261,10 +286,12 @@ def test_unwritable_path_counts_an_error_and_never_raises(
     assert not path.exists()
 
 
+@RECORDERS
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
-def test_disk_full_counts_an_error(caplog: pytest.LogCaptureFixture) -> None:
+def test_disk_full_counts_an_error(
+    Rec: type[RunRecorder], caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.ERROR, logger="rov.records")
-    rec = RunRecorder(Path("/dev/full"), COLS)  # every write: ENOSPC
+    rec = Rec(Path("/dev/full"), COLS)  # every write: ENOSPC
     rec.start()
     assert rec.write_errors == 1
     assert not rec.record(np.zeros(4))
@@ -502,3 +529,109 @@ def test_an_existing_record_is_never_overwritten(
             assert rec.failed and rec.write_errors == 1
         assert path.read_text() == "the previous run\n"
     assert len(caplog.records) == 2
+
+
+# -- ProcessRunRecorder: what only a writer process can do ---------------------------------
+
+
+def test_the_writer_process_formats_and_exits(tmp_path: Path) -> None:
+    path = tmp_path / "run.csv"
+    rec = ProcessRunRecorder(path, COLS, units=UNITS, flush_period_s=0.005)
+    rec.start()
+    proc = rec._proc
+    assert proc is not None and proc.poll() is None
+    assert proc.pid != os.getpid()
+    rows = np.arange(400, dtype=np.float64).reshape(100, 4) / 7.0
+    for row in rows:
+        assert rec.record(row)
+    rec.flush()  # returns once the process has written them
+    assert rec.rows_written == 100
+    rec.close()
+    assert proc.poll() == 0  # gone, cleanly
+    np.testing.assert_array_equal(load(path), rows)
+    assert rec.dropped_rows == 0 and rec.write_errors == 0
+
+
+def test_a_writer_process_that_dies_is_counted_and_never_raises(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "run.csv"
+    caplog.set_level(logging.ERROR, logger="rov.records")
+    rec = ProcessRunRecorder(path, COLS, flush_period_s=0.002)
+    rec.start()
+    good = np.arange(40, dtype=np.float64).reshape(10, 4)
+    for row in good:
+        rec.record(row)
+    rec.flush()
+    assert rec._proc is not None
+    rec._proc.kill()
+    rec._proc.wait()
+    accepted = sum(rec.record(np.full(4, 9.0)) for _ in range(50))
+    deadline = time.monotonic() + 5.0
+    while not rec.failed and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert rec.failed
+    refused = sum(not rec.record(np.full(4, 9.0)) for _ in range(5))
+    rec.close()
+    assert refused == 5
+    assert rec.rows_written == 10
+    assert accepted + refused > 0 and rec.dropped_rows == 50 + 5  # every later row, counted
+    assert rec.write_errors == 1
+    errors = [r for r in caplog.records if r.levelno == logging.ERROR]
+    assert len(errors) == 1 and "writer process" in errors[0].getMessage()
+    np.testing.assert_array_equal(load(path), good)
+
+
+def test_a_write_error_in_the_writer_process_is_logged_here_once(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The record goes to a FIFO (a pipe is written to, not refused) whose reader leaves
+    after the first rows: the process's next write fails (EPIPE), it reports it, and this
+    side logs it once, counts it, and drops every later row."""
+    caplog.set_level(logging.ERROR, logger="rov.records")
+    path = tmp_path / "run.fifo"
+    os.mkfifo(path)
+    got: list[bytes] = []
+    reader_fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # so the writer's open returns
+    rec = ProcessRunRecorder(path, COLS, flush_period_s=0.002)
+    rec.start()
+    rec.record(np.ones(4))
+    rec.flush()
+    deadline = time.monotonic() + 5.0
+    while b"\n1.0,1.0,1.0,1.0\n" not in b"".join(got) and time.monotonic() < deadline:
+        with contextlib.suppress(BlockingIOError):
+            got.append(os.read(reader_fd, 4096))
+        time.sleep(0.005)
+    os.close(reader_fd)  # the reader leaves
+    for _ in range(20):
+        rec.record(np.full(4, 2.0))
+        time.sleep(0.002)
+    deadline = time.monotonic() + 5.0
+    while not rec.failed and time.monotonic() < deadline:
+        time.sleep(0.01)
+    rec.close()
+    assert b"".join(got).startswith(b"t,depth,yaw,tau_z\n")
+    assert rec.failed and rec.write_errors == 1
+    assert rec.rows_written == 1
+    assert rec.dropped_rows == 20
+    errors = [r for r in caplog.records if r.levelno == logging.ERROR]
+    assert len(errors) == 1 and "Broken pipe" in errors[0].getMessage()
+
+
+def test_a_writer_process_that_cannot_start_is_counted(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import controller.service.records as records
+
+    def no_process(*a: object, **k: object) -> None:
+        raise OSError(errno.EAGAIN, "Resource temporarily unavailable")
+
+    caplog.set_level(logging.ERROR, logger="rov.records")
+    monkeypatch.setattr(records.subprocess, "Popen", no_process)
+    rec = ProcessRunRecorder(tmp_path / "run.csv", COLS)
+    rec.start()
+    assert rec.failed and rec.write_errors == 1
+    assert not rec.record(np.zeros(4))  # never raises
+    rec.close()
+    assert rec.dropped_rows == 1 and rec.rows_written == 0
+    assert "did not start" in caplog.records[0].getMessage()

@@ -1,0 +1,110 @@
+"""The run record's writer process: it formats the rows the loop recorded, off the loop's GIL.
+
+:class:`~controller.service.records.ProcessRunRecorder` starts it as
+``python -m controller.service.record_writer SPEC`` and passes it three descriptors:
+
+* ``data_fd``: the read end of a pipe carrying the rows, ``n_cols`` native float64 each,
+  back to back (a read may end inside a row: the rest is kept for the next read);
+* ``file_fd``: the record file, opened by the parent (it refuses an existing file and
+  writes the header itself, so an unwritable path is known at ``start()``), at its end;
+* ``status_fd``: the write end of a pipe back, one JSON line after each batch and at the
+  end: ``{"rows": rows written, "dropped": rows lost to a write error, "errors": write
+  errors, "error": the first error's text or ""}``.
+
+A row is written as the in-process writer writes it (``repr`` of each float: the shortest
+text that reads back to the same float64). After the first write error the file is cut
+back to its last whole row, nothing more is written and every later row is counted as
+dropped; the process keeps reading so the parent never blocks. It exits at the end of the
+data (the parent closed its end), or when the parent is gone.
+
+It imports only the standard library (no numpy: a start-up of ≈ 30 ms).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+from array import array
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _status(fd: int, rows: int, dropped: int, errors: int, error: str) -> bool:
+    line = json.dumps({"rows": rows, "dropped": dropped, "errors": errors, "error": error})
+    try:
+        _write_all(fd, (line + "\n").encode("utf-8"))
+    except OSError:  # the parent is gone: nobody to write for
+        return False
+    return True
+
+
+def run(spec: dict[str, int]) -> int:
+    n_cols = int(spec["n_cols"])
+    data_fd, file_fd, status_fd = int(spec["data_fd"]), int(spec["file_fd"]), int(spec["status_fd"])
+    good = int(spec["good_size"])  # bytes of the file known written (the header)
+    row_bytes = 8 * n_cols
+    row_fmt = ",".join(["%r"] * n_cols) + "\n"
+    read_size = row_bytes * max(1, (256 * 1024) // row_bytes)
+    pending = b""
+    rows = dropped = errors = 0
+    error = ""
+    while True:
+        try:
+            chunk = os.read(data_fd, read_size)
+        except OSError as exc:  # cannot happen on a pipe we hold; stop cleanly
+            error = error or f"reading the rows: {exc}"
+            break
+        if not chunk:
+            break  # the parent closed its end: the run is over
+        data = pending + chunk if pending else chunk
+        k = len(data) // row_bytes
+        pending = data[k * row_bytes:]
+        if not k:
+            continue
+        if error:
+            dropped += k
+        else:
+            values = array("d")
+            values.frombytes(data[: k * row_bytes])
+            text = (row_fmt * k) % tuple(values.tolist())
+            try:
+                _write_all(file_fd, text.encode("ascii"))
+                good += len(text)
+                rows += k
+            except OSError as exc:
+                errors += 1
+                error = f"{type(exc).__name__}: {exc}"
+                dropped += k
+                with contextlib.suppress(OSError):  # best effort: leave only whole rows
+                    os.ftruncate(file_fd, good)
+        if not _status(status_fd, rows, dropped, errors, error):
+            return 1
+    if pending:  # a row cut short: the parent stopped mid-row (it never does)
+        dropped += 1
+    try:
+        os.close(file_fd)
+    except OSError as exc:
+        errors += 1
+        error = error or f"closing the file: {exc}"
+    _status(status_fd, rows, dropped, errors, error)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m controller.service.record_writer SPEC_JSON (started by "
+              "ProcessRunRecorder, not by hand)", file=sys.stderr)  # fmt: skip
+        return 2
+    return run(json.loads(args[0]))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
