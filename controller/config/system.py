@@ -67,7 +67,7 @@ STREAM_RATES_HZ: dict[str, dict[str, float]] = {
 NOMINAL_BAUD = 921_600
 #: A stream is stale after at least this many nominal periods (docs/protocol.md §1.7).
 STALE_PERIODS = 5
-#: A driver is lost after at least this many status periods, plus one control period.
+#: A driver is lost after at least this many status periods, plus two control periods.
 DRIVER_LOST_PERIODS = 3
 
 
@@ -86,13 +86,16 @@ def _cross_check(c: SystemConfig) -> None:
                 f"{c.serial.baudrate} Bd (docs/protocol.md §1.7): one late frame would make "
                 "it stale",
             )
-    need = DRIVER_LOST_PERIODS * STATUS_PERIOD_S + 1.0 / c.service.rate_hz
+    # two control periods: a status is stamped with the cycle that reads it, and read after
+    # that cycle's commands, so it takes effect in the next one (docs/service.md)
+    need = DRIVER_LOST_PERIODS * STATUS_PERIOD_S + 2.0 / c.service.rate_hz
     if c.failsafe.driver_timeout_s < need - 1e-12:
         raise ConfigValueError(
             "failsafe.driver_timeout_s",
             f"{c.failsafe.driver_timeout_s:g} s is shorter than {DRIVER_LOST_PERIODS} driver "
-            f"status periods ({STATUS_PERIOD_S:g} s) plus one control period at "
-            f"service.rate_hz = {c.service.rate_hz:g} Hz ({need:g} s)",
+            f"status periods ({STATUS_PERIOD_S:g} s) plus two control periods at "
+            f"service.rate_hz = {c.service.rate_hz:g} Hz ({need:g} s): a status is read "
+            "after the cycle's commands and acts in the next cycle",
         )
     if c.failsafe.driver_speed_fault_after_s < STATUS_PERIOD_S:
         raise ConfigValueError(

@@ -15,7 +15,11 @@ A row is written as the in-process writer writes it (``repr`` of each float: the
 text that reads back to the same float64). After the first write error the file is cut
 back to its last whole row, nothing more is written and every later row is counted as
 dropped; the process keeps reading so the parent never blocks. It exits at the end of the
-data (the parent closed its end), or when the parent is gone.
+data (the parent closed its end), or when the parent is gone: it ignores SIGINT and SIGTERM
+(a Ctrl-C, or systemd stopping the service's whole control group, reaches it as well as
+the service; the service then closes the pipe, and the rows still in it are written). Its
+reports are sent without blocking (a report the pipe has no room for is skipped: the next
+one carries the newest counts); the last one, at the end, waits for room.
 
 It imports only the standard library (no numpy: a start-up of ≈ 30 ms).
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import sys
 from array import array
 
@@ -37,17 +42,24 @@ def _write_all(fd: int, data: bytes) -> None:
 
 
 def _status(fd: int, rows: int, dropped: int, errors: int, error: str) -> bool:
-    line = json.dumps({"rows": rows, "dropped": dropped, "errors": errors, "error": error})
+    """One report (a line well under PIPE_BUF: written whole or not at all). False if the
+    parent is gone."""
+    line = json.dumps({"rows": rows, "dropped": dropped, "errors": errors, "error": error[:500]})
     try:
-        _write_all(fd, (line + "\n").encode("utf-8"))
+        os.write(fd, (line + "\n").encode("utf-8"))
+    except BlockingIOError:  # the parent is busy: the next report carries the counts
+        return True
     except OSError:  # the parent is gone: nobody to write for
         return False
     return True
 
 
 def run(spec: dict[str, int]) -> int:
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the service's stop is the end of the data
+        signal.signal(sig, signal.SIG_IGN)
     n_cols = int(spec["n_cols"])
     data_fd, file_fd, status_fd = int(spec["data_fd"]), int(spec["file_fd"]), int(spec["status_fd"])
+    os.set_blocking(status_fd, False)
     good = int(spec["good_size"])  # bytes of the file known written (the header)
     row_bytes = 8 * n_cols
     row_fmt = ",".join(["%r"] * n_cols) + "\n"
@@ -93,6 +105,7 @@ def run(spec: dict[str, int]) -> int:
     except OSError as exc:
         errors += 1
         error = error or f"closing the file: {exc}"
+    os.set_blocking(status_fd, True)  # the last report: the parent reads until the end
     _status(status_fd, rows, dropped, errors, error)
     return 0
 

@@ -59,6 +59,7 @@ import fcntl
 import json
 import keyword
 import logging
+import math
 import os
 import select
 import subprocess
@@ -462,15 +463,23 @@ class ProcessRunRecorder(RunRecorder):
     :meth:`start`, as before), and reports what it wrote; a write error there is logged
     here once, counted, and the recorder then drops every row, as the in-process one does.
     If the process cannot be started, or dies, the rows are counted as dropped and the
-    error is logged (the loop never sees it).
+    error is logged (the loop never sees it). The process is started in a session of its
+    own and ignores SIGINT and SIGTERM: a Ctrl-C or systemd's stop reaches the service,
+    whose :meth:`close` then hands over the last rows and lets the process finish.
 
-    :meth:`flush` returns once the process has written every row recorded before it;
-    :meth:`hand_over` only passes them on (a lockstep run's loop, which formats nothing
-    itself while the process works on the other core).
+    The pipe is written without blocking; while it is full the writer waits for room and
+    reads the process's reports meanwhile (so neither side can wait on the other).
+    :meth:`flush` returns once the process has written every row recorded before it (or
+    after 10 s); :meth:`hand_over` only passes them on (a lockstep run's loop, which
+    formats nothing itself while the process works on the other core); :meth:`close` gives
+    the process 30 s in all to take and write the rest, then kills it and counts what it
+    did not write as dropped.
     """
 
     #: F_SETPIPE_SZ (Linux): the pipe to the writer is made this large (bytes) if allowed
     PIPE_BYTES: Final = 1 << 20
+    FLUSH_WAIT_S: Final = 10.0
+    CLOSE_WAIT_S: Final = 30.0
 
     def __init__(self, path: Path, columns: Sequence[str], **kwargs: Any) -> None:
         super().__init__(path, columns, **kwargs)
@@ -478,7 +487,8 @@ class ProcessRunRecorder(RunRecorder):
         self._data_w = -1
         self._status_r = -1
         self._status_buf = b""
-        self._sent_rows = 0  # rows handed to the process
+        self._sent_rows = 0  # rows handed to the process (a row cut short counts)
+        self._row_bytes: Final = 8 * len(self._columns)
         self._child = {"rows": 0, "dropped": 0, "errors": 0}
         self._child_error = ""
         self._child_lost = False  # the process died or could not start (counted once)
@@ -521,6 +531,8 @@ class ProcessRunRecorder(RunRecorder):
 
     def _spawn(self) -> None:
         assert self._file is not None
+        from controller.service import record_writer
+
         data_r, data_w = os.pipe()
         status_r, status_w = os.pipe()
         try:
@@ -529,10 +541,13 @@ class ProcessRunRecorder(RunRecorder):
             file_fd = self._file.fileno()
             spec = {"n_cols": len(self._columns), "data_fd": data_r, "file_fd": file_fd,
                     "status_fd": status_w, "good_size": self._good_size}  # fmt: skip
+            # the module's own file, standard library only (-I: no environment, no user
+            # site): the child runs exactly this file, whatever its sys.path would find
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "controller.service.record_writer", json.dumps(spec)],
+                [sys.executable, "-I", os.path.abspath(record_writer.__file__),
+                 json.dumps(spec)],
                 pass_fds=(data_r, file_fd, status_w), stdin=subprocess.DEVNULL,
-                close_fds=True,
+                close_fds=True, start_new_session=True,
             )  # fmt: skip
         except BaseException:
             for fd in (data_r, data_w, status_r, status_w):
@@ -542,6 +557,7 @@ class ProcessRunRecorder(RunRecorder):
         os.close(data_r)
         os.close(status_w)
         os.set_blocking(status_r, False)
+        os.set_blocking(data_w, False)
         self._data_w, self._status_r = data_w, status_r
 
     def _lost(self, why: str) -> None:
@@ -569,7 +585,9 @@ class ProcessRunRecorder(RunRecorder):
         if fd < 0:
             return
         if block_s > 0.0:
-            select.select([fd], [], [], block_s)
+            p = select.poll()
+            p.register(fd, select.POLLIN)
+            p.poll(block_s * 1e3)
         while True:
             try:
                 chunk = os.read(fd, 65536)
@@ -599,14 +617,45 @@ class ProcessRunRecorder(RunRecorder):
                        "every further row (%d written)", self.path, self._child_error,
                        self._child["rows"])  # fmt: skip
 
-    def _drain(self, yield_gil: bool = True) -> None:
+    def _send(self, view: memoryview, deadline: float) -> tuple[int, OSError | None]:
+        """Write ``view`` to the pipe; while it is full, wait for room (reading the
+        process's reports meanwhile) until ``deadline`` (monotonic s, inf: no limit; the
+        writer thread also gives up once the recorder is closing). Returns the bytes
+        written and the error that stopped it (the process is gone), if one did."""
+        fd = self._data_w
+        done = 0
+        total = view.nbytes
+        poller: select.poll | None = None
+        while done < total:
+            try:
+                done += os.write(fd, view[done:])
+                continue
+            except BlockingIOError:
+                pass
+            except OSError as exc:  # BrokenPipeError: the process died
+                return done, exc
+            left = deadline - time.monotonic()
+            if left <= 0.0 or (math.isinf(deadline) and self._stop.is_set()):
+                return done, None
+            if poller is None:
+                poller = select.poll()
+                poller.register(fd, select.POLLOUT)
+                if self._status_r >= 0:
+                    poller.register(self._status_r, select.POLLIN)
+            poller.poll(min(left, 0.1) * 1e3)
+            self._read_status()  # the process may wait for room for its report
+        return done, None
+
+    def _drain(self, yield_gil: bool = True, deadline: float = math.inf) -> None:
         """Hand the ring's new rows to the process (``os.write`` of the ring's own bytes,
-        with the GIL released while the kernel copies them)."""
+        with the GIL released while the kernel copies them), until ``deadline``
+        (monotonic s): rows not handed over by then stay in the ring."""
         self._open()
         self._read_status()
         head = self._head
         tail = self._tail
         n_ring = self.ring_rows
+        rb = self._row_bytes
         while tail < head:
             start = tail % n_ring
             n = min(head - tail, n_ring - start)
@@ -616,19 +665,21 @@ class ProcessRunRecorder(RunRecorder):
                 self._tail = tail
                 continue
             view = self._buf[start : start + n].data.cast("B")  # the ring's own bytes
-            try:
-                while view:
-                    w = os.write(self._data_w, view)
-                    view = view[w:]
-            except OSError as exc:  # BrokenPipeError: the process died
-                code = self._proc.poll() if self._proc is not None else None
-                self._lost(f"the record writer process is gone (exit status {code}): {exc}")
-                continue  # the rows not handed over are dropped on the next turn
-            finally:
-                view.release()
-            tail += n
+            done, err = self._send(view, deadline)
+            # whole rows that went out are the process's, a row cut short too (it counts
+            # it dropped at the end of the data); the rest stays in the ring (a deadline)
+            # or is dropped on the next turn (the process is gone)
+            whole, part = divmod(done, rb)
+            sent = whole + (1 if part else 0)
+            tail += sent
             self._tail = tail
-            self._sent_rows += n
+            self._sent_rows += sent
+            if err is not None:
+                code = self._proc.poll() if self._proc is not None else None
+                self._lost(f"the record writer process is gone (exit status {code}): {err}")
+                continue
+            if sent < n:
+                return
 
     def hand_over(self) -> None:
         """Pass every row in the ring to the process now, without waiting for it to write
@@ -638,10 +689,10 @@ class ProcessRunRecorder(RunRecorder):
 
     def flush(self) -> None:
         """Pass every row in the ring to the process and wait until it has written them
-        (at most 10 s)."""
+        (at most :data:`FLUSH_WAIT_S` in all)."""
+        deadline = time.monotonic() + self.FLUSH_WAIT_S
         with self._io_lock:
-            self._drain(yield_gil=False)
-            deadline = time.monotonic() + 10.0
+            self._drain(yield_gil=False, deadline=deadline)
             while (self._status_r >= 0 and not self._failed
                    and self._child["rows"] + self._child["dropped"] < self._sent_rows
                    and time.monotonic() < deadline):  # fmt: skip
@@ -649,33 +700,39 @@ class ProcessRunRecorder(RunRecorder):
 
     def close(self) -> None:
         """Stop the writer thread, hand over every row, let the process write them and
-        exit (at most 30 s; then it is killed and what it did not report is dropped)."""
+        exit: :data:`CLOSE_WAIT_S` in all, then it is killed and what it did not report
+        written is counted as dropped."""
         if self._closed:
             return
         self._closed = True
         self._stop.set()
         if self._thread is not None:
             self._thread.join()
+        deadline = time.monotonic() + self.CLOSE_WAIT_S
         with self._io_lock:
-            self._drain(yield_gil=False)
+            self._drain(yield_gil=False, deadline=deadline)
             self._accepting = False
+            left = self._head - self._tail  # not handed over in time
+            if left > 0:
+                self._dropped_io += left
+                self._tail = self._head
             if self._data_w >= 0:
                 with contextlib.suppress(OSError):
-                    os.close(self._data_w)
+                    os.close(self._data_w)  # the end of the data: the process finishes
                 self._data_w = -1
             proc = self._proc
             if proc is not None:
                 try:
-                    code = proc.wait(30.0)
+                    code = proc.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     code = proc.wait()
-                while self._status_r >= 0:
+                while self._status_r >= 0:  # its last report, then the end of the pipe
                     self._read_status(block_s=0.1)
                 if code != 0 and not self._child_lost:
                     self._lost(f"the record writer process exited with status {code}")
                 lost = self._sent_rows - self._child["rows"] - self._child["dropped"]
-                if lost > 0:
+                if lost > 0:  # handed over, never reported written: dropped
                     self._dropped_io += lost
             if self._file is not None:
                 try:

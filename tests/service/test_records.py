@@ -635,3 +635,95 @@ def test_a_writer_process_that_cannot_start_is_counted(
     rec.close()
     assert rec.dropped_rows == 1 and rec.rows_written == 0
     assert "did not start" in caplog.records[0].getMessage()
+
+
+def _wait_ignoring(pid: int, sigs: tuple[int, ...], timeout_s: float = 10.0) -> None:
+    """Until the process ignores ``sigs`` (its SigIgn mask in /proc)."""
+    want = sum(1 << (int(s) - 1) for s in sigs)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigIgn:") and int(line.split()[1], 16) & want == want:
+                return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} does not ignore {sigs}")
+
+
+def test_a_stop_signal_does_not_take_the_writer_process_down(tmp_path: Path) -> None:
+    """systemd stops a service by SIGTERM to its whole control group, a Ctrl-C reaches the
+    whole foreground group: the writer process ignores both and finishes at the end of
+    the data, so the record keeps every row up to the service's own close (review: the
+    last 0.3-0.5 s of every run were lost)."""
+    import signal
+
+    path = tmp_path / "run.csv"
+    rec = ProcessRunRecorder(path, COLS, flush_period_s=0.002)
+    rec.start()
+    assert rec._proc is not None
+    rows = np.arange(800, dtype=np.float64).reshape(200, 4)
+    for row in rows[:100]:
+        assert rec.record(row)
+    _wait_ignoring(rec._proc.pid, (signal.SIGINT, signal.SIGTERM))  # its start-up is done
+    os.kill(rec._proc.pid, signal.SIGTERM)
+    os.kill(rec._proc.pid, signal.SIGINT)
+    time.sleep(0.05)
+    assert rec._proc.poll() is None  # still there
+    for row in rows[100:]:  # the service's shutdown cycles
+        assert rec.record(row)
+    rec.close()
+    assert rec.rows_written == 200 and rec.dropped_rows == 0 and rec.write_errors == 0
+    np.testing.assert_array_equal(load(path), rows)
+
+
+def test_close_is_bounded_when_the_writer_process_makes_no_progress(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A writer process that is stopped (or stuck on a dead disk) with the pipe full: close()
+    gives it CLOSE_WAIT_S in all, then kills it and counts every row it did not write."""
+    import signal
+
+    caplog.set_level(logging.ERROR, logger="rov.records")
+    monkeypatch.setattr(ProcessRunRecorder, "CLOSE_WAIT_S", 1.0)
+    rec = ProcessRunRecorder(tmp_path / "run.csv", [f"c{i}" for i in range(88)],
+                             flush_period_s=NEVER_S)  # fmt: skip
+    rec.start()
+    assert rec._proc is not None
+    os.kill(rec._proc.pid, signal.SIGSTOP)
+    n = 3000  # 2 MB: more than the pipe holds
+    for k in range(n):
+        rec.record(np.full(88, float(k)))
+    t0 = time.monotonic()
+    rec.close()
+    assert time.monotonic() - t0 < 10.0
+    assert rec._proc.poll() is not None
+    assert rec.rows_written == 0 and rec.dropped_rows == n
+    assert rec.write_errors == 1 and rec.failed
+    assert "exited with status" in caplog.records[0].getMessage()
+
+
+def test_rows_are_never_counted_twice_when_the_writer_process_dies(tmp_path: Path) -> None:
+    """Killed while the pipe holds rows: every recorded row is either in the file (and in
+    rows_written) or in dropped_rows, never both (review: a write cut short by the death was
+    counted dropped as a whole)."""
+    import signal
+
+    path = tmp_path / "run.csv"
+    rec = ProcessRunRecorder(path, [f"c{i}" for i in range(88)], flush_period_s=NEVER_S)
+    rec.start()
+    assert rec._proc is not None
+    _wait_ignoring(rec._proc.pid, (signal.SIGINT, signal.SIGTERM))  # started
+    os.kill(rec._proc.pid, signal.SIGSTOP)  # it falls behind (a slow disk, a busy core)
+    n = 6000  # 4 MB: four times the pipe
+    for k in range(n):
+        assert rec.record(np.full(88, float(k)))
+    flusher = threading.Thread(target=rec.flush)  # fills the pipe, then waits for room
+    flusher.start()
+    time.sleep(0.3)
+    os.kill(rec._proc.pid, signal.SIGCONT)
+    time.sleep(0.02)  # it writes some of them …
+    rec._proc.kill()  # … and dies
+    flusher.join(15.0)
+    rec.close()
+    in_file = len(path.read_text().splitlines()) - 1  # the header
+    assert in_file == rec.rows_written
+    assert rec.rows_written + rec.dropped_rows == n
