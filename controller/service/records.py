@@ -363,21 +363,30 @@ class RunRecorder(_PeriodicWriter):
         (see the class notes) and the caller is the one waiting. A lockstep run leaves its
         whole record to this call, thousands of chunks: paused, each cost a sleep of
         ≈ 0.1 ms here (0.45 s of a 20-s lockstep demo's 3.7 s)."""
-        if self._closed:
+        if not self._stop_writer():
             return
+        with self._io_lock:
+            self._drain(yield_gil=False)
+            self._accepting = False
+            self._close_file()
+
+    def _stop_writer(self) -> bool:
+        """Mark the recorder closed and stop its writer thread; False if it already was."""
+        if self._closed:
+            return False
         self._closed = True
         self._stop.set()
         if self._thread is not None:
             self._thread.join()
-        with self._io_lock:
-            self._drain(yield_gil=False)
-            self._accepting = False
-            if self._file is not None:
-                try:
-                    self._file.close()
-                except OSError as exc:  # pragma: no cover - raw files have no buffer
-                    self._fail(exc)
-                self._file = None
+        return True
+
+    def _close_file(self) -> None:
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError as exc:  # pragma: no cover - raw files have no buffer
+                self._fail(exc)
+            self._file = None
 
     # -- writer side (holds _io_lock) -------------------------------------------------------
 
@@ -702,12 +711,8 @@ class ProcessRunRecorder(RunRecorder):
         """Stop the writer thread, hand over every row, let the process write them and
         exit: :data:`CLOSE_WAIT_S` in all, then it is killed and what it did not report
         written is counted as dropped."""
-        if self._closed:
+        if not self._stop_writer():
             return
-        self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
         deadline = time.monotonic() + self.CLOSE_WAIT_S
         with self._io_lock:
             self._drain(yield_gil=False, deadline=deadline)
@@ -734,12 +739,7 @@ class ProcessRunRecorder(RunRecorder):
                 lost = self._sent_rows - self._child["rows"] - self._child["dropped"]
                 if lost > 0:  # handed over, never reported written: dropped
                     self._dropped_io += lost
-            if self._file is not None:
-                try:
-                    self._file.close()
-                except OSError as exc:  # pragma: no cover - raw files have no buffer
-                    self._fail(exc)
-                self._file = None
+            self._close_file()
 
 
 # A CAN frame as logged: the fields of can.Message, with the data copied.
