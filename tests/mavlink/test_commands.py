@@ -140,10 +140,16 @@ def test_a_setpoint_in_track_moves_the_target(rig: Rig) -> None:
     since = time.monotonic()
     rig.gcs.send(rig.gcs.mav.set_position_target_local_ned_encode(
         0, 1, 1, M.MAV_FRAME_LOCAL_NED, Z_ONLY, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
-    rig.run(2.0)
-    zs = [m.z for m in rig.gcs.messages("POSITION_TARGET_LOCAL_NED", since)]
-    assert zs[-1] > 2.1 and all(b >= a - 1e-6 for a, b in itertools.pairwise(zs))
-    assert rig.svc.eta_d[2] == pytest.approx(zs[-1], abs=0.05)
+    # until the target has moved 10 cm (≈ 2 s simulated; the pacer drops cycles when the
+    # machine is slower than real time, so a fixed 2 s of wall time was not always enough)
+    def zs() -> list[float]:
+        return [m.z for m in rig.gcs.messages("POSITION_TARGET_LOCAL_NED", since)]
+
+    rig.until(lambda: zs() and zs()[-1] > 2.1, timeout=15.0, what="the target past 2.1 m")
+    rig.run(0.3)
+    z = zs()
+    assert z[-1] > 2.1 and all(b >= a - 1e-6 for a, b in itertools.pairwise(z))
+    assert rig.svc.eta_d[2] == pytest.approx(z[-1], abs=0.05)
     pt = rig.gcs.messages("POSITION_TARGET_LOCAL_NED", since)[-1]
     assert pt.coordinate_frame == M.MAV_FRAME_LOCAL_NED
     assert pt.type_mask & M.POSITION_TARGET_TYPEMASK_AZ_IGNORE  # accelerations not given
