@@ -29,7 +29,6 @@ from controller.config import (
     CanLogFormat,
     ConfigError,
     Override,
-    RecordWriter,
     SystemConfig,
     load_system_config,
 )
@@ -121,8 +120,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controller.service.realtime import MonotonicClock, merge, tune_process
     from controller.service.records import (
         CanTrafficLog,
-        ProcessRunRecorder,
         RunRecorder,
+        make_run_recorder,
         new_run_dir,
     )
     from controller.service.systemd import SdNotifier
@@ -139,12 +138,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if cfg.mavlink.enabled and not cfg.mavlink.tlog:  # the tlog goes with the record
             tlog = str(run_dir / "vehicle.tlog")
             cfg = dataclasses.replace(cfg, mavlink=dataclasses.replace(cfg.mavlink, tlog=tlog))
-        # the rows formatted in a process of their own (off the loop's GIL) by default
-        rec_cls = (ProcessRunRecorder if cfg.records.writer is RecordWriter.PROCESS
-                   else RunRecorder)  # fmt: skip
-        recorder = rec_cls(run_dir / "run.csv", RECORD_COLUMNS, units=RECORD_UNITS,
-                           ring_rows=cfg.records.ring_rows,
-                           flush_period_s=cfg.records.flush_period_s)  # fmt: skip
+        recorder = make_run_recorder(cfg.records.writer, run_dir / "run.csv", RECORD_COLUMNS,
+                                     units=RECORD_UNITS, ring_rows=cfg.records.ring_rows,
+                                     flush_period_s=cfg.records.flush_period_s)  # fmt: skip
         recorder.start()
         log.info("run record: %s", recorder.path)
         if cfg.records.can_log is not CanLogFormat.NONE:

@@ -35,7 +35,7 @@ from controller.config import load_system_config
 from controller.control.laws import make_control_law
 from controller.kinematics import jacobian_transpose_into
 from hil_sim.batch.bench import BATCH_GROUP, BATCH_KEY
-from hil_sim.harness import Harness
+from hil_sim.harness import IN_PROCESS_BUSES, Harness
 from hil_sim.progress import Progress
 
 
@@ -98,11 +98,9 @@ def _percentiles(samples_ns: np.ndarray) -> tuple[float, float]:
 # ---------------------------------------------------------------------- the service cycle
 
 
-#: the harness's CAN buses: the socket pair stands for SocketCAN (one system call a frame,
-#: nothing handed back to its sender); python-can's ``virtual`` deep-copies every frame for
-#: every receiver, a test bus's cost, kept as the ``*_virtual`` keys (every figure up to
-#: the sixth session of 2026-12-15 was on it)
-HARNESS_BUSES = ("socketpair", "virtual")
+# the harness's CAN buses (IN_PROCESS_BUSES): the socket pair stands for SocketCAN;
+# python-can's ``virtual`` deep-copies every frame for every receiver, a test bus's cost,
+# kept as the ``*_virtual`` keys (every figure up to 2026-12-15's sixth session was on it)
 
 
 def _suffix(bus: str) -> str:
@@ -113,9 +111,10 @@ def service_cycle_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, 
     """ControlService.cycle() in the lockstep harness, armed in TRACK (µs: p50, p99).
 
     The harness: a scripted board on a real pty (attitude, accel, position at 100 Hz,
-    pressure, heading at 50 Hz), emulated drivers (no sniffer) on a CAN bus (``bus``, see
-    :data:`HARNESS_BUSES`), the service on a stepped clock at its 200 Hz. Only the cycle
-    call is timed; the board's writes, the pty hand-over and the drivers are not.
+    pressure, heading at 50 Hz), emulated drivers (no sniffer) on a CAN bus (``bus``, one
+    of :data:`~hil_sim.harness.IN_PROCESS_BUSES`), the service on a stepped clock at its
+    200 Hz. Only the cycle call is timed; the board's writes, the pty hand-over and the
+    drivers are not.
     """
     harness = Harness(sniff=False, bus=bus)
     try:
@@ -229,7 +228,7 @@ def frame_to_can_us(n: int, warmup: int, bus: str = "socketpair") -> dict[str, f
 
 def _on_buses(fn: Callable[[str], dict[str, float]]) -> dict[str, float]:
     out: dict[str, float] = {}
-    for bus in HARNESS_BUSES:
+    for bus in IN_PROCESS_BUSES:
         out.update(fn(bus))
     return out
 

@@ -40,7 +40,6 @@ from numpy.typing import NDArray
 from controller.config import (
     CONFIG_DIR,
     DEFAULT_VEHICLE_CONFIG,
-    RecordWriter,
     SystemConfig,
     load_system_config,
 )
@@ -56,13 +55,14 @@ from controller.service.realtime import (
     merge,
     tune_process,
 )
-from controller.service.records import CanTrafficLog, ProcessRunRecorder, RunRecorder
+from controller.service.records import CanTrafficLog, make_run_recorder
 from controller.supervision.failsafes import FailsafeEvent
 from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
 from firmware_iface.pair_bus import SocketPairBus
 from firmware_iface.serial_link import SerialLink
 from firmware_iface.thruster_protocol import DriverState
+from hil_sim.harness import IN_PROCESS_BUSES
 from hil_sim.plant import Plant
 from hil_sim.scenario import (
     HilConfig,
@@ -210,10 +210,6 @@ def service_config(system: SystemConfig, sc: ScenarioConfig) -> SystemConfig:
 #: well inside the writer process's pipe, so the loop never waits for it)
 LOCKSTEP_HAND_OVER_ROWS = 256
 
-#: the CAN buses :class:`HilRun` can run its service and simulator on, in one process
-IN_PROCESS_BUSES = ("socketpair", "virtual")
-
-
 class HilRun:
     """One scenario run: simulator + service wired over a pty and a CAN bus."""
 
@@ -236,8 +232,7 @@ class HilRun:
         shipped one); ``mavlink``: the ground-station link on (True) or off (False), or
         as the config says in real time (None); ``mavlink_tlog``: the bridge writes
         ``vehicle.tlog`` into ``out_dir`` unless the config names its own; ``bus``: the CAN
-        bus between service and simulator, ``"socketpair"`` (a point-to-point socket pair,
-        one system call a frame, as SocketCAN) or ``"virtual"`` (python-can's)."""
+        bus between service and simulator, one of :data:`~hil_sim.harness.IN_PROCESS_BUSES`."""
         if bus not in IN_PROCESS_BUSES:
             raise ValueError(f"HilRun: bus {bus!r}: one of {', '.join(IN_PROCESS_BUSES)}")
         self.sc = scenario
@@ -283,11 +278,9 @@ class HilRun:
         # writer thread competing for the GIL; the writer process formats them on the
         # other core meanwhile); real time: the writer thread, every flush period
         flush_s = 3600.0 if lockstep else self.system.records.flush_period_s
-        rec_cls = (ProcessRunRecorder if self.system.records.writer is RecordWriter.PROCESS
-                   else RunRecorder)  # fmt: skip
-        self.recorder: RunRecorder = rec_cls(out_dir / "run.csv", RECORD_COLUMNS,
-                                             ring_rows=self.system.records.ring_rows,
-                                             flush_period_s=flush_s)  # fmt: skip
+        self.recorder = make_run_recorder(self.system.records.writer, out_dir / "run.csv",
+                                          RECORD_COLUMNS, ring_rows=self.system.records.ring_rows,
+                                          flush_period_s=flush_s)  # fmt: skip
         self.recorder.start()
         self.service = ControlService(self.system, self.serial, self.can, self.clock,
                                       recorder=self.recorder)  # fmt: skip

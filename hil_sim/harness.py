@@ -141,6 +141,12 @@ class Truth:
     noise: tuple[float, float, float, float, float] = (5.0, 2e-4, 5e-4, 5e-3, 5e-3)
 
 
+#: the CAN buses service and emulated drivers can share in one process: a point-to-point
+#: socket pair (one system call a frame, nothing handed back to its sender, as SocketCAN)
+#: or python-can's ``virtual`` (every node on one channel; a deep copy a frame per receiver)
+IN_PROCESS_BUSES = ("socketpair", "virtual")
+
+
 class Harness:
     """Service + board + drivers, advanced in lockstep by :meth:`step`."""
 
@@ -150,11 +156,10 @@ class Harness:
     ) -> None:
         """``sniff``: a third bus that records the commands (tests); off for benchmarks,
         where it would double python-can virtual's per-receiver copy of every frame.
-        ``bus``: ``"virtual"`` (python-can's, every node on one channel: the sniffer and a
-        rogue commander need it) or ``"socketpair"`` (a point-to-point socket pair, one
-        system call a frame as on SocketCAN; no sniffer, no rogue commander)."""
-        if bus not in ("virtual", "socketpair"):
-            raise ValueError(f"Harness: bus {bus!r}: 'virtual' or 'socketpair'")
+        ``bus``: one of :data:`IN_PROCESS_BUSES`; the sniffer needs ``"virtual"`` (a socket
+        pair has two ends)."""
+        if bus not in IN_PROCESS_BUSES:
+            raise ValueError(f"Harness: bus {bus!r}: one of {', '.join(IN_PROCESS_BUSES)}")
         if bus == "socketpair" and sniff:
             raise ValueError("Harness: a socket pair is point to point: no sniffer on it "
                              "(sniff=False)")
@@ -171,7 +176,6 @@ class Harness:
         self.clock = StepClock()
         self.board = PtyBoard()
         self.serial = SerialLink(self.board.path, 921600)
-        self.bus_kind = bus
         self.sniffer: can.BusABC | None = None
         if bus == "socketpair":
             a, b = socket_pair()

@@ -1,7 +1,8 @@
 """The run record's writer process: it formats the rows the loop recorded, off the loop's GIL.
 
 :class:`~controller.service.records.ProcessRunRecorder` starts it as
-``python -m controller.service.record_writer SPEC`` and passes it three descriptors:
+``python -I <this file> SPEC`` (the file itself, whatever the child's ``sys.path`` would
+find) and passes it three descriptors:
 
 * ``data_fd``: the read end of a pipe carrying the rows, ``n_cols`` native float64 each,
   back to back (a read may end inside a row: the rest is kept for the next read);
@@ -34,7 +35,14 @@ import sys
 from array import array
 
 
+def row_format(n_cols: int) -> str:
+    """The ``%`` format of one row: ``repr`` of each float, comma-separated (the in-process
+    writer, :class:`~controller.service.records.RunRecorder`, uses it too)."""
+    return ",".join(["%r"] * n_cols) + "\n"
+
+
 def _write_all(fd: int, data: bytes) -> None:
+    # (RunRecorder has its own: this module imports nothing of the package)
     view = memoryview(data)
     while view:
         n = os.write(fd, view)
@@ -62,7 +70,7 @@ def run(spec: dict[str, int]) -> int:
     os.set_blocking(status_fd, False)
     good = int(spec["good_size"])  # bytes of the file known written (the header)
     row_bytes = 8 * n_cols
-    row_fmt = ",".join(["%r"] * n_cols) + "\n"
+    row_fmt = row_format(n_cols)
     read_size = row_bytes * max(1, (256 * 1024) // row_bytes)
     pending = b""
     rows = dropped = errors = 0
@@ -113,8 +121,8 @@ def run(spec: dict[str, int]) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        print("usage: python -m controller.service.record_writer SPEC_JSON (started by "
-              "ProcessRunRecorder, not by hand)", file=sys.stderr)  # fmt: skip
+        print("usage: record_writer.py SPEC_JSON (started by ProcessRunRecorder, not by "
+              "hand)", file=sys.stderr)  # fmt: skip
         return 2
     return run(json.loads(args[0]))
 

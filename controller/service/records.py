@@ -77,6 +77,10 @@ import numpy as np
 import numpy.typing as npt
 from can.io.generic import FileIOMessageWriter, MessageWriter
 
+from controller.config import RecordWriter
+from controller.service import record_writer as _record_writer
+from controller.service.record_writer import row_format
+
 __all__ = [
     "CAN_CHUNK_FRAMES",
     "CAN_LOG_SUFFIXES",
@@ -85,6 +89,7 @@ __all__ = [
     "CanTrafficLog",
     "ProcessRunRecorder",
     "RunRecorder",
+    "make_run_recorder",
     "new_run_dir",
 ]
 
@@ -255,7 +260,7 @@ class RunRecorder(_PeriodicWriter):
         self._row_shape: Final = (n_cols,)
         self._buf: FloatArray = np.zeros((self.ring_rows, n_cols), dtype=np.float64)
         self._chunk_rows: Final = max(1, CHUNK_VALUES // n_cols)
-        self._row_fmt: Final = ",".join(["%r"] * n_cols) + "\n"
+        self._row_fmt: Final = row_format(n_cols)
         # Hot-path state: _head is written only by the producer, _tail only by the consumer.
         self._head = 0  # rows ever accepted
         self._tail = 0  # rows ever taken by the writer
@@ -540,8 +545,6 @@ class ProcessRunRecorder(RunRecorder):
 
     def _spawn(self) -> None:
         assert self._file is not None
-        from controller.service import record_writer
-
         data_r, data_w = os.pipe()
         status_r, status_w = os.pipe()
         try:
@@ -553,7 +556,7 @@ class ProcessRunRecorder(RunRecorder):
             # the module's own file, standard library only (-I: no environment, no user
             # site): the child runs exactly this file, whatever its sys.path would find
             self._proc = subprocess.Popen(
-                [sys.executable, "-I", os.path.abspath(record_writer.__file__),
+                [sys.executable, "-I", os.path.abspath(_record_writer.__file__),
                  json.dumps(spec)],
                 pass_fds=(data_r, file_fd, status_w), stdin=subprocess.DEVNULL,
                 close_fds=True, start_new_session=True,
@@ -740,6 +743,14 @@ class ProcessRunRecorder(RunRecorder):
                 if lost > 0:  # handed over, never reported written: dropped
                     self._dropped_io += lost
             self._close_file()
+
+
+def make_run_recorder(writer: RecordWriter, path: Path, columns: Sequence[str],
+                      **kwargs: Any) -> RunRecorder:
+    """The run recorder ``[records] writer`` asks for: :class:`ProcessRunRecorder`
+    ("process") or :class:`RunRecorder` ("thread"); ``kwargs`` as theirs."""
+    cls = ProcessRunRecorder if writer is RecordWriter.PROCESS else RunRecorder
+    return cls(path, columns, **kwargs)
 
 
 # A CAN frame as logged: the fields of can.Message, with the data copied.

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from hil_sim.demo import IN_PROCESS_BUSES, HilRun
-from hil_sim.harness import Harness
+from hil_sim.demo import HilRun
+from hil_sim.harness import IN_PROCESS_BUSES, Harness
 from hil_sim.scenario import load_scenario
 
 
@@ -33,7 +33,7 @@ def test_lockstep_record_is_the_same_on_either_bus(tmp_path: Path) -> None:
 def test_unknown_or_impossible_bus_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="bus 'can0'"):
         HilRun(load_scenario("default"), tmp_path, lockstep=True, bus="can0")
-    with pytest.raises(ValueError, match="'virtual' or 'socketpair'"):
+    with pytest.raises(ValueError, match="one of socketpair, virtual"):
         Harness(sniff=False, bus="udp")
     with pytest.raises(ValueError, match="no sniffer"):
         Harness(sniff=True, bus="socketpair")
