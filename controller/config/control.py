@@ -71,8 +71,19 @@ class RafsmcConfig:
     # f_nom the nominal model's (vehicle file) damping and Coriolis acceleration, so that
     # the approximator learns the model's error and the disturbance (docs/tuning.md)
     nominal_model: bool = False
+    # Not in the paper (docs/tuning.md): f̂ also takes the estimator's disturbance estimate
+    # d̂ (the acceleration the nominal model does not explain with the commanded wrench),
+    # low-passed at this cut-off per DOF, Hz; 0: off (the paper). Needs nominal_model and
+    # the estimator's command model.
+    disturbance_feedforward_hz: Vec6 = bounded((0.0,) * 6, length=6, ge=0.0, le=50.0)
 
     def __post_init__(self) -> None:
+        if any(self.disturbance_feedforward_hz) and not self.nominal_model:
+            raise ConfigValueError(
+                "disturbance_feedforward_hz",
+                "needs nominal_model = true: d̂ is what the nominal model does not explain, "
+                "f̂ = f_nom + d̂ + Ω(s)ᵀΘ̂_f",
+            )
         if self.adapt_in_boundary_layer and any(self.dead_zone):
             raise ConfigValueError(
                 "dead_zone", "is exclusive with adapt_in_boundary_layer (which uses φ)"

@@ -97,6 +97,20 @@ def _cross_check(c: SystemConfig) -> None:
             f"service.rate_hz = {c.service.rate_hz:g} Hz ({need:g} s): a status is read "
             "after the cycle's commands and acts in the next cycle",
         )
+    dob = c.controller.rafsmc.disturbance_feedforward_hz if c.controller.rafsmc else ()
+    if any(dob) and not c.estimator.command_model:
+        raise ConfigValueError(
+            "controller.rafsmc.disturbance_feedforward_hz",
+            "needs estimator.command_model = true: without the commanded wrench the "
+            "estimator's d is the whole acceleration, the law's own included",
+        )
+    for i, hz in enumerate(dob):
+        if hz > c.service.rate_hz / 10.0:
+            raise ConfigValueError(
+                f"controller.rafsmc.disturbance_feedforward_hz[{i}]",
+                f"{hz:g} Hz is above a tenth of service.rate_hz = {c.service.rate_hz:g} Hz: "
+                "the feed-forward would pass the estimator's noise and delay",
+            )
     if c.failsafe.driver_speed_fault_after_s < STATUS_PERIOD_S:
         raise ConfigValueError(
             "failsafe.driver_speed_fault_after_s",

@@ -83,7 +83,8 @@ G_KP = 28
 G_KI = 29
 G_KD = 30
 G_I_LIMIT = 31
-NG = 32
+G_DOB_HZ = 32  # RAFSMC: cut-off of the disturbance estimate's feed-forward, Hz (0: off)
+NG = 33
 
 # c: scalars
 C_EPS0 = 0
@@ -121,7 +122,9 @@ V_NU = 18  # scratch
 V_TMP = 19  # scratch
 V_KK = 20  # AFSMC2: the left firing rule per DOF (as a float)
 V_A = 21  # AFSMC2: the right rule's weight
-V_J = 22  # 6 × 6 scratch (rows V_J … V_J + 5)
+V_DHAT = 22  # the estimator's disturbance estimate d̂ (set by the caller), m/s² | rad/s²
+V_DHAT_F = 23  # d̂ low-passed: RAFSMC's feed-forward of it
+V_J = 24  # 6 × 6 scratch (rows V_J … V_J + 5)
 NV = V_J + 6
 
 # counters n
@@ -204,13 +207,22 @@ def rafsmc_nb(dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: Float
     n_sets = int(c[C_N_SETS])
     theta_f = th[0]
     theta_m = th[1]
+    dh = v[V_DHAT]
+    dhf = v[V_DHAT_F]
+    for i in range(N):
+        hz = g[G_DOB_HZ, i]
+        if hz > 0.0 and v[V_ACTIVE, i] > 0.0 and math.isfinite(dh[i]):
+            if dt > 0.0:
+                dhf[i] += (1.0 - math.exp(-2.0 * math.pi * hz * dt)) * (dh[i] - dhf[i])
+        else:
+            dhf[i] = 0.0
     for i in range(N):
         k_sw = g[G_K, i]
         lam = g[G_LAM, i]
         phi = g[G_PHI, i]
         si = v[V_S, i]
         kk, a = locate_scalar(si, g[G_S_RANGE, i], n_sets)
-        f_hat = fp[i] + theta_f[i, kk] * (1.0 - a) + theta_f[i, kk + 1] * a
+        f_hat = fp[i] + dhf[i] + theta_f[i, kk] * (1.0 - a) + theta_f[i, kk + 1] * a
         g_hat = theta_m[i, kk] * (1.0 - a) + theta_m[i, kk + 1] * a
         sat = si / phi
         sat = -1.0 if sat < -1.0 else (1.0 if sat > 1.0 else sat)

@@ -47,6 +47,7 @@ class Rafsmc(SlidingModeLaw):
         for key, row in _ROWS.items():
             g[row] = getattr(cfg, key)
         g[kn.G_S_RANGE] = cfg.fuzzy.s_range
+        g[kn.G_DOB_HZ] = cfg.disturbance_feedforward_hz
         c[kn.C_EPS0] = cfg.eps0
         c[kn.C_MU0] = cfg.mu0
         c[kn.C_THETA_F_MAX] = cfg.theta_f_max

@@ -106,6 +106,9 @@ class EstimatorOutput:
             may leave (−π, π].
         eta_dot: earth-frame rates (m/s, rad/s), shape (6,).
         valid: per-DOF validity (bool, shape (6,)) of both ``eta`` and ``eta_dot``.
+        disturbance: the filters' ``d`` (m/s², rad/s², earth frame, shape (6,)): the
+            acceleration the nominal model does not explain, with the commanded wrench
+            (the whole acceleration without a model); 0 on an invalid DOF.
         status: per-source :class:`SourceStatus`, indexed by :class:`Source`.
         rates_from_board: the board's rates are fresh and fused into φ̇, θ̇, ψ̇.
         accel_fused: the vertical acceleration is fused into the depth filter at ``t``.
@@ -124,6 +127,7 @@ class EstimatorOutput:
         "accel_fused",
         "accel_ned",
         "counters",
+        "disturbance",
         "eta",
         "eta_dot",
         "rates_from_board",
@@ -136,11 +140,13 @@ class EstimatorOutput:
     )
 
     def __init__(self, counters: npt.NDArray[np.int64], raw: FloatArray, accel_ned: FloatArray,
-                 eta: FloatArray, eta_dot: FloatArray, valid: BoolArray) -> None:  # fmt: skip
+                 eta: FloatArray, eta_dot: FloatArray, valid: BoolArray,
+                 disturbance: FloatArray) -> None:  # fmt: skip
         self.t = math.nan
         self.eta: FloatArray = eta
         self.eta_dot: FloatArray = eta_dot
         self.valid: BoolArray = valid
+        self.disturbance: FloatArray = disturbance
         self.status: list[SourceStatus] = [SourceStatus.NEVER_SEEN] * len(Source)
         self.rates_from_board = False
         self.accel_fused = False
@@ -222,13 +228,14 @@ class StateEstimator:
         self.state: K.EstimatorState = K.new_state(
             cfg, None if m is None else m.mass, None if m is None else m.d_lin,
             None if m is None else m.d_quad, 0.0 if m is None else m.lag_s)  # fmt: skip
-        #: the kernels' output tuple ``(eta, eta_dot, valid, ostat)``
+        #: the kernels' output tuple ``(eta, eta_dot, valid, ostat, disturbance)``
         self.out_arrays: K.EstimatorOut = K.new_output()
         E = self.state
         self._F, self._N, self._S, self._Q = E[0], E[1], E[2], E[3]
         self._Xf, self._ring = E[6], E[13]
-        eta, eta_dot, valid, self._ostat = self.out_arrays
-        self._out = EstimatorOutput(E[4], E[5], E[12][K.V3_ACCEL_NED], eta, eta_dot, valid)
+        eta, eta_dot, valid, self._ostat, dist = self.out_arrays
+        self._out = EstimatorOutput(E[4], E[5], E[12][K.V3_ACCEL_NED], eta, eta_dot, valid,
+                                    dist)  # fmt: skip
         self._out.surface_pressure_Pa = cfg.surface_pressure_Pa
 
     # ------------------------------------------------------------------ counters

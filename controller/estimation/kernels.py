@@ -87,7 +87,7 @@ _X, _Y, _Z, _ROLL, _PITCH, _YAW = range(6)
 EstimatorState = tuple[FloatArray, IntArray, FloatArray, IntArray, IntArray, FloatArray,
                        FloatArray, FloatArray, FloatArray, BoolArray, FloatArray, FloatArray,
                        FloatArray, FloatArray]  # fmt: skip
-EstimatorOut = tuple[FloatArray, FloatArray, BoolArray, IntArray]
+EstimatorOut = tuple[FloatArray, FloatArray, BoolArray, IntArray, FloatArray]
 
 
 def new_state(cfg: EstimatorConfig, mass: FloatArray | None, d_lin: FloatArray | None,
@@ -155,9 +155,9 @@ def new_state(cfg: EstimatorConfig, mass: FloatArray | None, d_lin: FloatArray |
 
 
 def new_output() -> EstimatorOut:
-    """The output arrays ``(eta, eta_dot, valid, ostat)``."""
+    """The output arrays ``(eta, eta_dot, valid, ostat, disturbance)``."""
     return (np.zeros(6), np.zeros(6), np.zeros(6, dtype=np.bool_),
-            np.full(O_SIZE, ST_NEVER_SEEN, dtype=np.int64))  # fmt: skip
+            np.full(O_SIZE, ST_NEVER_SEEN, dtype=np.int64), np.zeros(6))  # fmt: skip
 
 
 # ------------------------------------------------------------------------ bookkeeping
@@ -663,8 +663,10 @@ def est_sample_nb(E: EstimatorState, kind: int, t: float, a: float, b: float, c:
 @njit(cache=True, inline="always")
 def est_estimate_flat(N: IntArray, S: FloatArray, Q: IntArray, X: FloatArray, t_f: FloatArray,
                       init: BoolArray, Mo: FloatArray, eta: FloatArray, eta_dot: FloatArray,
-                      v: BoolArray, st: IntArray, t: float) -> None:  # fmt: skip
-    """:meth:`StateEstimator.estimate`: the state at loop time ``t`` (s) into the outputs."""
+                      v: BoolArray, st: IntArray, dist: FloatArray,
+                      t: float) -> None:  # fmt: skip
+    """:meth:`StateEstimator.estimate`: the state at loop time ``t`` (s) into the outputs;
+    ``dist`` the filters' ``d`` (0 on an invalid DOF)."""
     for s in range(6):
         if Q[s, Q_SEEN] == 0:
             st[s] = ST_NEVER_SEEN
@@ -690,13 +692,16 @@ def est_estimate_flat(N: IntArray, S: FloatArray, Q: IntArray, X: FloatArray, t_
         if not init[i]:
             v[i] = False
     _extrapolate4_nb(t, v, t_f, X, Mo[MO_A_M], eta, eta_dot)
+    for i in range(6):
+        dist[i] = X[i, 2] if v[i] else 0.0
     st[O_RATES_FROM_BOARD] = 1 if att and st[_RT] == ST_OK else 0
 
 
 @njit(cache=True)
 def est_estimate_nb(E: EstimatorState, O: EstimatorOut, t: float) -> None:
     """:func:`est_estimate_flat` on the state and output tuples."""
-    est_estimate_flat(E[1], E[2], E[3], E[6], E[8], E[9], E[10], O[0], O[1], O[2], O[3], t)
+    est_estimate_flat(E[1], E[2], E[3], E[6], E[8], E[9], E[10], O[0], O[1], O[2], O[3], O[4],
+                      t)  # fmt: skip
 
 
 def warm_estimator_kernels(cfg: EstimatorConfig) -> None:

@@ -642,6 +642,7 @@ class ControlService:
             neutral_dof,
             neutral_all,
             ascend,
+            est.disturbance,
         )
         if status in (CycleStatus.NON_FINITE, CycleStatus.SINGULAR):
             self.failsafes.raise_once(

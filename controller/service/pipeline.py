@@ -1,6 +1,6 @@
 """One control cycle's computation, pure: estimate + reference + mode → propeller speeds.
 
-    τ̄ = law(η, η̇, η_d, η̇_d, η̈_d) on the closed-loop DOF     (earth frame)
+    τ̄ = law(η, η̇, η_d, η̇_d, η̈_d, d̂) on the closed-loop DOF  (earth frame)
     τ̄ ← low-pass(τ̄)  (the configured command filter, per DOF)
     τ  = Jᵀ(η) τ̄ + pilot wrench on the pilot's DOF           (body frame)
     f  = allocate(τ)  within each thruster's limits          (N)
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from controller.allocation import ThrustAllocator
 from controller.allocation.allocator import W_SPEEDS, allocate_nb
 from controller.config import SystemConfig
-from controller.control.kernels import V_TAU, law_step_nb
+from controller.control.kernels import V_DHAT, V_TAU, law_step_nb
 from controller.control.laws import make_control_law
 from controller.kinematics import STATUS_OK, jacobian_transpose_into_nb
 from controller.supervision.modes import MODES, VehicleMode, pilot_dofs
@@ -103,6 +103,7 @@ def pipeline_nb(
     eta_d: FloatArray,
     eta_d_dot: FloatArray,
     eta_d_ddot: FloatArray,
+    disturbance: FloatArray,
     pilot: FloatArray,
     neutral_dof: BoolArray,
     g: FloatArray,
@@ -123,6 +124,8 @@ def pipeline_nb(
 ) -> int:
     """law → filter → Jᵀ → pilot → allocation → speeds, one cycle; returns an ``S_*`` code.
 
+    ``disturbance``: the estimator's d̂ (m/s², rad/s², earth frame), handed to the law
+    (RAFSMC's disturbance feed-forward; the other laws ignore it).
     ``kind``, ``g`` … ``n``: the law (:mod:`controller.control.kernels`); ``w`` the
     pipeline's :attr:`ControlPipeline.work`; ``level_pinv`` … ``achieved`` the allocator's
     (:func:`controller.allocation.allocator.allocate_nb`). ``speeds`` (rev/s) is filled.
@@ -142,6 +145,9 @@ def pipeline_nb(
         closed[i] = mode_closed[i] and valid[i] and not neutral_dof[i]
         any_closed = any_closed or closed[i]
     if any_closed:
+        dh = v[V_DHAT]
+        for i in range(6):
+            dh[i] = disturbance[i]
         law_step_nb(kind, dt, eta, eta_dot, eta_d, eta_d_dot, eta_d_ddot, closed, g, c, th, v, n)
         tau = v[V_TAU]
         for i in range(6):
@@ -217,6 +223,7 @@ class ControlPipeline:
         self.wrench = w[P_WRENCH]
         self.closed = np.zeros(6, dtype=bool)  # DOF closed-loop this cycle
         self._JT = np.zeros((6, 6))
+        self._zero6 = np.zeros(6)
         self._filter_hz = w[P_FILTER_HZ]
         self._tau_f = w[P_FILTER]  # filter state, N | N·m
         self._mode_closed = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
@@ -231,7 +238,7 @@ class ControlPipeline:
         call, which leaves every state as it was (zero speeds, nothing closed)."""
         z = np.zeros(6)
         self.compute(0.0, 0.0, VehicleMode.DISARMED, z, z, np.ones(6, dtype=bool), z, z, z, z,
-                     False, np.zeros(6, dtype=bool), False, False)  # fmt: skip
+                     False, np.zeros(6, dtype=bool), False, False, z)  # fmt: skip
 
     def reset(self) -> None:
         self.law.reset()
@@ -257,13 +264,16 @@ class ControlPipeline:
         neutral_dof: BoolArray,
         neutral_all: bool,
         ascend: bool,
+        disturbance: FloatArray | None = None,
     ) -> CycleStatus:
         """Fill :attr:`speeds` (rev/s) for this cycle and say how it ended.
 
         ``pilot`` holds the pilot's inputs in [-1, 1] per body DOF (surge … yaw);
         ``neutral_dof`` masks DOF a failsafe took out of closed loop; ``ascend`` (max-depth
         failsafe) overrides heave with an upward force and ignores a pilot's dive input.
-        One compiled call (:func:`pipeline_nb`).
+        ``disturbance``: the estimator's d̂ (:attr:`EstimatorOutput.disturbance
+        <controller.estimation.EstimatorOutput>`; None: zero). One compiled call
+        (:func:`pipeline_nb`).
         """
         law, a, w = self.law, self.alloc, self.work
         if dt != w[P_MISC, M_ALPHA_DT] and dt > 0.0:
@@ -278,7 +288,8 @@ class ControlPipeline:
         code = pipeline_nb(
             law.KERNEL, dt, mode is VehicleMode.DISARMED, neutral_all, ascend, pilot_fresh,
             closed_mask, pilot_mask, eta, eta_dot, valid, eta_d, eta_d_dot,
-            eta_d_ddot, pilot, neutral_dof, law.gains, law.scalars, law.rules, law.vectors,
+            eta_d_ddot, self._zero6 if disturbance is None else disturbance, pilot, neutral_dof,
+            law.gains, law.scalars, law.rules, law.vectors,
             law.counts, self.work, self._JT, self.closed, self.speeds, a._level_pinv, a.B,
             a.work, a.available, a.scales, a.achieved,
         )  # fmt: skip

@@ -121,7 +121,7 @@ def _back_nb(k: int, sc: FloatArray, ph: Any, E: Any, O: Any, md: Any, ref: Any,
             eta_d_dot[i] = 0.0
             eta_d_ddot[i] = 0.0
     pipeline_nb(kind, dt, disarmed[0], False, False, False, mode_closed, pilot_mask, eta,
-                eta_dot, valid, eta_d, eta_d_dot, eta_d_ddot, pilot, no_neutral, g, c, th, v,
+                eta_dot, valid, eta_d, eta_d_dot, eta_d_ddot, O[4], pilot, no_neutral, g, c, th, v,
                 n, w, JT, closed, speeds, level_pinv, Bm, aw, available, scales,
                 achieved)  # fmt: skip
     for j in range(speeds.shape[0]):

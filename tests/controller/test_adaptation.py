@@ -104,7 +104,7 @@ def test_paper_cases_keep_the_paper_s_laws() -> None:
     for name in PAPER_CASES:
         c = load_paper_case(name).controller
         law_cfg = getattr(c, c.kind.value)
-        for field in ("dead_zone", "leakage_f", "leakage_m"):
+        for field in ("dead_zone", "leakage_f", "leakage_m", "disturbance_feedforward_hz"):
             if hasattr(law_cfg, field):
                 assert not any(getattr(law_cfg, field)), (name, field)
         assert not getattr(law_cfg, "nominal_model", False), name

@@ -42,7 +42,8 @@ def _systems() -> Iterator[tuple[str, SystemConfig]]:
         "rafsmc-bl": dataclasses.replace(base.controller, kind=ControllerKind.RAFSMC,
                                          rafsmc=dataclasses.replace(
                                              r, adapt_in_boundary_layer=True,
-                                             dead_zone=(0.0,) * 6, nominal_model=False)),
+                                             dead_zone=(0.0,) * 6, nominal_model=False,
+                                             disturbance_feedforward_hz=(0.0,) * 6)),
         "afsmc2-bl": dataclasses.replace(base.controller, kind=ControllerKind.AFSMC2,
                                          afsmc2=dataclasses.replace(
                                              a, adapt_in_boundary_layer=True,
