@@ -223,7 +223,6 @@ class ControlPipeline:
         self.wrench = w[P_WRENCH]
         self.closed = np.zeros(6, dtype=bool)  # DOF closed-loop this cycle
         self._JT = np.zeros((6, 6))
-        self._zero6 = np.zeros(6)
         self._filter_hz = w[P_FILTER_HZ]
         self._tau_f = w[P_FILTER]  # filter state, N | N·m
         self._mode_closed = {m: np.array(s.closed_loop, dtype=bool) for m, s in MODES.items()}
@@ -264,7 +263,7 @@ class ControlPipeline:
         neutral_dof: BoolArray,
         neutral_all: bool,
         ascend: bool,
-        disturbance: FloatArray | None = None,
+        disturbance: FloatArray,
     ) -> CycleStatus:
         """Fill :attr:`speeds` (rev/s) for this cycle and say how it ended.
 
@@ -272,7 +271,8 @@ class ControlPipeline:
         ``neutral_dof`` masks DOF a failsafe took out of closed loop; ``ascend`` (max-depth
         failsafe) overrides heave with an upward force and ignores a pilot's dive input.
         ``disturbance``: the estimator's d̂ (:attr:`EstimatorOutput.disturbance
-        <controller.estimation.EstimatorOutput>`; None: zero). One compiled call
+        <controller.estimation.EstimatorOutput>`; required, so that no caller forgets it:
+        RAFSMC's feed-forward reads it). One compiled call
         (:func:`pipeline_nb`).
         """
         law, a, w = self.law, self.alloc, self.work
@@ -288,9 +288,8 @@ class ControlPipeline:
         code = pipeline_nb(
             law.KERNEL, dt, mode is VehicleMode.DISARMED, neutral_all, ascend, pilot_fresh,
             closed_mask, pilot_mask, eta, eta_dot, valid, eta_d, eta_d_dot,
-            eta_d_ddot, self._zero6 if disturbance is None else disturbance, pilot, neutral_dof,
-            law.gains, law.scalars, law.rules, law.vectors,
-            law.counts, self.work, self._JT, self.closed, self.speeds, a._level_pinv, a.B,
-            a.work, a.available, a.scales, a.achieved,
+            eta_d_ddot, disturbance, pilot, neutral_dof, law.gains, law.scalars, law.rules,
+            law.vectors, law.counts, self.work, self._JT, self.closed, self.speeds,
+            a._level_pinv, a.B, a.work, a.available, a.scales, a.achieved,
         )  # fmt: skip
         return _STATUSES[code]

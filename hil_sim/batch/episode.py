@@ -459,7 +459,8 @@ class BatchEpisode:
                 eta_d_dot[:] = 0.0
                 eta_d_ddot[:] = 0.0
             pipe.compute(t, dt, mode, out.eta, out.eta_dot, out.valid, eta_d, eta_d_dot,
-                         eta_d_ddot, pilot, False, no_neutral, False, False)  # fmt: skip
+                         eta_d_ddot, pilot, False, no_neutral, False, False,
+                         out.disturbance)  # fmt: skip
             np.copyto(setpoint, pipe.speeds)
             est.on_command(t, pipe.wrench if mode is not VehicleMode.DISARMED else zero6)
             t_s[k] = t

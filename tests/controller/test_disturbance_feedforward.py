@@ -114,7 +114,7 @@ def test_the_pipeline_hands_the_estimators_disturbance_to_the_law() -> None:
     eta = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
     args = (DT, VehicleMode.TRACK, eta, Z, ALL, eta, Z, Z, Z, False,
             np.zeros(6, dtype=bool), False, False)  # fmt: skip
-    p.compute(0.0, *args)
+    p.compute(0.0, *args, Z)
     without = p.tau_bar.copy()
     p.compute(DT, *args, d)
     assert (p.law.vectors[kn.V_DHAT] == d).all()

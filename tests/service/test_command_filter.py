@@ -28,7 +28,7 @@ def pipeline(hz: tuple[float, ...]) -> ControlPipeline:
 def step(p: ControlPipeline, t: float, dt: float, neutral: np.ndarray = NONE) -> CycleStatus:
     ref = np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0])  # a 0.5 m depth error: a constant demand
     return p.compute(t, dt, VehicleMode.TRACK, Z, Z, VALID, ref, Z, Z, Z, False, neutral,
-                     False, False)  # fmt: skip
+                     False, False, Z)  # fmt: skip
 
 
 def test_filtered_dof_follows_a_first_order_lag_and_others_pass() -> None:
@@ -72,7 +72,7 @@ def test_the_wrench_for_the_estimator_is_what_the_speeds_command() -> None:
     step(p, 0.0, 0.0)
     np.testing.assert_allclose(p.wrench, p.alloc.B @ p.alloc.forces)
     p.compute(0.01, 0.005, VehicleMode.DISARMED, Z, Z, VALID, Z, Z, Z, Z, False, NONE, False,
-              False)  # fmt: skip
+              False, Z)  # fmt: skip
     assert not p.wrench.any()
 
 

@@ -69,7 +69,7 @@ def test_compiled_pipeline_equals_the_previous_one(kind: str, filter_hz: float) 
         args = (0.005 * k, 0.0 if k % 89 == 0 else 0.005, mode, e, rate, valid, eta_d,
                 rng.normal(scale=0.05, size=6), rng.normal(scale=0.01, size=6), pilot,
                 bool(k % 3), neutral, k % 401 == 400, k % 500 > 430)  # fmt: skip
-        s_new = new.compute(*args)
+        s_new = new.compute(*args, np.zeros(6))  # no d̂: the previous pipeline had none
         s_ref = ref.compute(*args)
         assert s_new.value == s_ref.value, f"step {k}"
         seen.add(s_new)

@@ -280,6 +280,7 @@ def test_a_cycle_matches_the_pure_pipeline_offline(h: Harness) -> None:
         offline_status = offline.compute(
             svc._last_cycle_t, svc.dt, svc.modes.mode, est.eta, est.eta_dot, est.valid,
             svc.eta_d, svc.eta_d_dot, svc.eta_d_ddot, svc.pilot, False, ~est.valid, False, False,
+            est.disturbance,
         )  # fmt: skip
         assert offline_status is CycleStatus.OK
         # the same speeds to round-off: the service's B⁺ may have been recomputed when its
