@@ -8,8 +8,14 @@ loop), ``gcs`` (MAVLink), ``config`` (the schema of every file). docs/architectu
 the layers and what may import what.
 """
 
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
+# before any module here imports numba (firmware_iface.jit_cache: a kernel's cache must
+# follow the other files whose kernels and constants it compiled in)
+from firmware_iface import jit_cache as _jit_cache
+
+_jit_cache.configure()
+
+from importlib.metadata import PackageNotFoundError  # noqa: E402
+from importlib.metadata import version as _dist_version  # noqa: E402
 
 __all__ = ["version"]
 

@@ -13,7 +13,13 @@ Submodules are imported explicitly (``from firmware_iface.serial_link import Ser
 that a serial-only user does not import cantools.
 """
 
-from firmware_iface.errors import (
+# before any module here imports numba: its cache follows every source file, not only the
+# kernel's own (firmware_iface.jit_cache)
+from firmware_iface import jit_cache as _jit_cache
+
+_jit_cache.configure()
+
+from firmware_iface.errors import (  # noqa: E402
     CommandRangeError,
     DatabaseError,
     EncodeError,
