@@ -15,9 +15,12 @@ Each package's ``__init__`` calls it before any of its modules imports numba.
 
 * A ``NUMBA_CACHE_DIR`` set in the environment (the systemd unit's) is where the digest
   directories go, instead of the user's cache: a hand edit on the vehicle is caught too.
-* When numba is already imported, nothing is done: numba reads the variable once, at
-  import.
-* When no cache directory can be made (a read-only home, say), numba's own default stays.
+* When numba is already imported, nothing is done (numba reads the variable once, at
+  import) and a warning says so, unless the directory in use is already a digest one.
+* When no cache directory can be made (a read-only home, say), numba's own default stays,
+  with a warning.
+* A process that inherits another source state's digest directory (a file edited while a
+  parent runs) puts its own beside it, not inside.
 * Digest directories of other source states are removed after :data:`KEEP_DAYS` unused
   (only those: names of 16 hex digits). Their compiled code can be used by no tree, and a
   younger one may belong to another checkout still running.
@@ -26,6 +29,7 @@ Each package's ``__init__`` calls it before any of its modules imports numba.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import sys
@@ -40,6 +44,7 @@ PACKAGES = ("firmware_iface", "controller", "hil_sim")
 #: a cache directory unused this long is removed (days)
 KEEP_DAYS = 7.0
 _ENV = "NUMBA_CACHE_DIR"
+log = logging.getLogger("rov.jit")
 
 
 def source_digest(roots: Iterable[Path]) -> str:
@@ -87,18 +92,25 @@ def configure(roots: Iterable[Path] | None = None, base: Path | None = None) -> 
     place). ``roots``: the source trees (default: :data:`PACKAGES` beside this one);
     ``base``: where the caches live (default: ``$NUMBA_CACHE_DIR`` if set, else
     ``$XDG_CACHE_HOME`` or ``~/.cache``, then ``ariana-rov/numba``)."""
+    given = os.environ.get(_ENV)
     if "numba" in sys.modules:
+        if not (given and _is_digest(Path(given).name)):
+            log.warning("numba was imported before the control packages: its cache "
+                        "(%s) is keyed on each kernel's own file only, and a kernel whose "
+                        "callee changed in another file may run old code "
+                        "(firmware_iface.jit_cache)", given or "numba's default")  # fmt: skip
         return None
     if roots is None:
         here = Path(__file__).resolve().parent.parent
         roots = [here / p for p in PACKAGES if (here / p).is_dir()]
     try:
         digest = source_digest(roots)
-        given = os.environ.get(_ENV)
         if given and Path(given).name == digest:
             return given  # set by this process or its parent, on the same sources
         if base is not None:
             parent = base / "ariana-rov" / "numba"
+        elif given and _is_digest(Path(given).name):
+            parent = Path(given).parent  # a parent's, on other sources: beside it
         elif given:
             parent = Path(given)
         else:
@@ -106,10 +118,15 @@ def configure(roots: Iterable[Path] | None = None, base: Path | None = None) -> 
         cache = parent / digest
         cache.mkdir(parents=True, exist_ok=True)
         if not os.access(cache, os.W_OK | os.X_OK):
-            return None
+            raise PermissionError(f"{cache} is not writable")
         now = time.time()
         os.utime(cache, (now, now))  # in use: not pruned by another tree's process
-    except (OSError, RuntimeError):  # RuntimeError: Path.home() without a home
+    except (OSError, RuntimeError) as e:  # RuntimeError: Path.home() without a home
+        # (a NUMBA_CACHE_DIR given stays: without any usable cache location numba refuses
+        # to import a cache=True kernel at all)
+        log.warning("numba's cache keyed on the sources is not available (%s): numba uses "
+                    "%s, keyed on each kernel's own file only", e,
+                    given or "its own default")  # fmt: skip
         return None
     _prune(parent, cache, now)
     os.environ[_ENV] = str(cache)

@@ -15,7 +15,7 @@ from typing import Any
 
 from rov_config import shipped
 
-from controller.config.control import AllocationConfig, ControllerConfig
+from controller.config.control import AllocationConfig, ControllerConfig, ControllerKind
 from controller.config.estimation import EstimatorConfig
 from controller.config.gcs import MavlinkConfig
 from controller.config.guidance import SetpointConfig
@@ -97,7 +97,9 @@ def _cross_check(c: SystemConfig) -> None:
             f"service.rate_hz = {c.service.rate_hz:g} Hz ({need:g} s): a status is read "
             "after the cycle's commands and acts in the next cycle",
         )
-    dob = c.controller.rafsmc.disturbance_feedforward_hz if c.controller.rafsmc else ()
+    # the disturbance feed-forward, when RAFSMC flies (an unused table is only checked alone)
+    r = c.controller.rafsmc
+    dob = r.disturbance_feedforward_hz if r and c.controller.kind is ControllerKind.RAFSMC else ()
     if any(dob) and not c.estimator.command_model:
         raise ConfigValueError(
             "controller.rafsmc.disturbance_feedforward_hz",

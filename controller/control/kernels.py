@@ -209,13 +209,13 @@ def rafsmc_nb(dt: float, eta: FloatArray, eta_dot: FloatArray, eta_d_ddot: Float
     theta_m = th[1]
     dh = v[V_DHAT]
     dhf = v[V_DHAT_F]
-    for i in range(N):
+    for i in range(N):  # the disturbance feed-forward: d̂ low-passed, |d̂| ≤ Θ_f,max
         hz = g[G_DOB_HZ, i]
-        if hz > 0.0 and v[V_ACTIVE, i] > 0.0 and math.isfinite(dh[i]):
-            if dt > 0.0:
-                dhf[i] += (1.0 - math.exp(-2.0 * math.pi * hz * dt)) * (dh[i] - dhf[i])
-        else:
-            dhf[i] = 0.0
+        if hz <= 0.0 or v[V_ACTIVE, i] <= 0.0:
+            dhf[i] = 0.0  # off, or out of closed loop: restarts from 0
+        elif dt > 0.0 and math.isfinite(dh[i]):  # (a non-finite d̂: held)
+            x = clip_nb(dh[i], theta_f_max)
+            dhf[i] += (1.0 - math.exp(-2.0 * math.pi * hz * dt)) * (x - dhf[i])
     for i in range(N):
         k_sw = g[G_K, i]
         lam = g[G_LAM, i]

@@ -80,6 +80,7 @@ class Rafsmc(SlidingModeLaw):
         )
 
     def _init_adaptive(self) -> None:
+        self.vectors[kn.V_DHAT_F] = 0.0  # the disturbance feed-forward's filter
         self.theta_f[:] = self.cfg.theta_f0
         self.theta_m[:] = vec(self.cfg.theta_m0)[:, None]
         self.sigma[:] = self.cfg.sigma0

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from controller.allocation import ThrustAllocator
 from controller.allocation.allocator import W_SPEEDS, allocate_nb
 from controller.config import SystemConfig
-from controller.control.kernels import V_DHAT, V_TAU, law_step_nb
+from controller.control.kernels import V_DHAT, V_DHAT_F, V_TAU, law_step_nb
 from controller.control.laws import make_control_law
 from controller.kinematics import STATUS_OK, jacobian_transpose_into_nb
 from controller.supervision.modes import MODES, VehicleMode, pilot_dofs
@@ -139,6 +139,7 @@ def pipeline_nb(
     if disarmed or neutral_all:
         speeds[:] = 0.0
         closed[:] = False
+        v[V_DHAT_F, :] = 0.0  # the feed-forward restarts with the closed loop
         return S_DISARMED if disarmed else S_NEUTRAL
     any_closed = False
     for i in range(6):
@@ -152,6 +153,8 @@ def pipeline_nb(
         tau = v[V_TAU]
         for i in range(6):
             tau_bar[i] = tau[i]
+    else:
+        v[V_DHAT_F, :] = 0.0
     filtered = False
     for i in range(6):
         if w[P_FILTER_HZ, i] > 0.0:

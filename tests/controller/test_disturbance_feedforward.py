@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,9 @@ Z = np.zeros(6)
 DT = 0.005
 
 
-def rafsmc(hz: tuple[float, ...]):  # type: ignore[no-untyped-def]
+def rafsmc(hz: tuple[float, ...]) -> Any:
     cc = SYSTEM.controller
+    assert cc.rafsmc is not None
     cc = dataclasses.replace(cc, kind=ControllerKind.RAFSMC,
                              rafsmc=dataclasses.replace(cc.rafsmc,
                                                         disturbance_feedforward_hz=hz))  # fmt: skip
@@ -71,9 +73,38 @@ def test_a_dof_out_of_closed_loop_restarts_its_filter() -> None:
     law.step(1.0, DT, Z, Z, Z, Z, Z, off)
     assert law.vectors[kn.V_DHAT_F, 2] == 0.0
     assert law.vectors[kn.V_DHAT_F, 3] > 0.09
-    law.vectors[kn.V_DHAT, 3] = math.nan  # never from the estimator; never into τ̄
+    held = law.vectors[kn.V_DHAT_F, 3]
+    law.vectors[kn.V_DHAT, 3] = math.nan  # never from the estimator; never into τ̄: held
     tau = law.step(1.005, DT, Z, Z, Z, Z, Z, ALL)
-    assert law.vectors[kn.V_DHAT_F, 3] == 0.0 and np.isfinite(tau).all()
+    assert law.vectors[kn.V_DHAT_F, 3] == held and np.isfinite(tau).all()
+    law.reset()  # a new arming: nothing of the last dive is fed forward
+    assert (law.vectors[kn.V_DHAT_F] == 0.0).all()
+
+
+def test_the_feed_forward_is_bounded_like_the_rules() -> None:
+    law = rafsmc((0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    law.vectors[kn.V_DHAT, 2] = 50.0  # an accelerometer glitch through the filter's d
+    for k in range(2000):
+        law.step(k * DT, DT, Z, Z, Z, Z, Z, ALL)
+    limit = SYSTEM.controller.rafsmc.theta_f_max  # type: ignore[union-attr]
+    assert abs(law.vectors[kn.V_DHAT_F, 2] - limit) < 1e-9
+
+
+def test_disarmed_or_with_nothing_closed_the_pipeline_restarts_the_feed_forward() -> None:
+    eta = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    d = np.array([0.0, 0.0, -0.4, 0.2, 0.0, 0.0])
+    none = np.zeros(6, dtype=bool)
+    for mode in (VehicleMode.DISARMED, VehicleMode.MANUAL):
+        p = ControlPipeline(SYSTEM)
+        for k in range(400):
+            p.compute(k * DT, DT, VehicleMode.TRACK, eta, Z, ALL, eta, Z, Z, Z, False, none,
+                      False, False, d)  # fmt: skip
+        assert p.law.vectors[kn.V_DHAT_F, 2] < -0.3
+        p.compute(2.0, DT, mode, eta, Z, ALL, eta, Z, Z, Z, False, none, False, False, Z)
+        assert (p.law.vectors[kn.V_DHAT_F] == 0.0).all(), mode
+        p.compute(2.005, DT, VehicleMode.TRACK, eta, Z, ALL, eta, Z, Z, Z, False, none, False,
+                  False, Z)  # fmt: skip
+        assert np.abs(p.tau_bar).max() < 1e-9, (mode, p.tau_bar)  # no kick on re-arming
 
 
 def hold_step(hz: float, mass_scale: float) -> tuple[float, float]:
@@ -131,7 +162,8 @@ def test_the_estimator_reports_its_filters_d_on_valid_dofs_only() -> None:
         est.on_attitude(t, rng.normal(0.0, 0.003), rng.normal(0.0, 0.003))
         est.on_heading(t, 0.2 + rng.normal(0.0, 0.005))  # (noisy: a constant stream is frozen)
         est.on_pressure(t, 101_325.0 + 2.0 * 1025.0 * 9.80665 + rng.normal(0.0, 20.0), 12.0)
-        est.on_accel(t, *rng.normal(0.0, 0.01, 2), -9.80665 + rng.normal(0.0, 0.01))
+        ax, ay, az = rng.normal(0.0, 0.01, 3)
+        est.on_accel(t, ax, ay, -9.80665 + az)
     out = est.estimate(3.0)
     X = est.state[6]
     assert out.valid[2] and not out.valid[0]  # no position fix yet: x, y invalid
@@ -139,3 +171,17 @@ def test_the_estimator_reports_its_filters_d_on_valid_dofs_only() -> None:
     assert (out.disturbance[~out.valid] == 0.0).all()
     # the push the model expects (8 N / M_z ≈ 0.05 m/s² down) is not seen: something holds it
     assert abs(out.disturbance[2] + 8.0 / M[2]) < 0.01, out.disturbance[2]
+
+
+def test_the_estimators_command_model_is_needed_only_when_rafsmc_flies() -> None:
+    from controller.config.loader import ConfigValueError
+
+    kinematic = dataclasses.replace(SYSTEM.estimator, command_model=False)
+    pid = dataclasses.replace(SYSTEM.controller, kind=ControllerKind.PID)
+    dataclasses.replace(SYSTEM, controller=pid, estimator=kinematic)  # the table unused: fine
+    try:
+        dataclasses.replace(SYSTEM, estimator=kinematic)
+    except ConfigValueError as e:
+        assert "disturbance_feedforward_hz" in str(e) and "command_model" in str(e)
+    else:
+        raise AssertionError("RAFSMC's feed-forward on a kinematic estimator was accepted")

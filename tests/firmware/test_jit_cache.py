@@ -130,6 +130,31 @@ def test_a_numba_cache_dir_in_the_environment_holds_the_digest_directories(
     assert Path(_configure_in_child(env).splitlines()[0]) == first
 
 
+def test_a_child_on_other_sources_puts_its_cache_beside_its_parents(tmp_path: Path) -> None:
+    inherited = tmp_path / "unit" / "0123456789abcdef"  # a digest of other sources
+    inherited.mkdir(parents=True)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(inherited), XDG_CACHE_HOME=str(tmp_path))
+    got = Path(_configure_in_child(env).splitlines()[0])
+    assert got.parent == tmp_path / "unit" and got != inherited
+
+
+def test_numba_imported_first_is_warned_about(tmp_path: Path) -> None:
+    code = textwrap.dedent(f"""
+        import sys, logging
+        logging.basicConfig(level=logging.WARNING)
+        sys.path.insert(0, {str(REPO)!r})
+        import numba
+        import firmware_iface
+        import os
+        print(os.environ.get("NUMBA_CACHE_DIR", "<unset>"))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=60, check=True)  # fmt: skip
+    assert out.stdout.strip() == "<unset>"
+    assert "numba was imported before the control packages" in out.stderr
+
+
 def test_no_writable_place_leaves_numbas_default(tmp_path: Path) -> None:
     blocked = tmp_path / "file"
     blocked.write_text("a file where the cache directory would go")
