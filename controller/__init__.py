@@ -8,14 +8,13 @@ loop), ``gcs`` (MAVLink), ``config`` (the schema of every file). docs/architectu
 the layers and what may import what.
 """
 
-# before any module here imports numba (firmware_iface.jit_cache: a kernel's cache must
-# follow the other files whose kernels and constants it compiled in)
-from firmware_iface import jit_cache as _jit_cache
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
 
-_jit_cache.configure()
-
-from importlib.metadata import PackageNotFoundError  # noqa: E402
-from importlib.metadata import version as _dist_version  # noqa: E402
+# before any module here imports numba: firmware_iface's import names numba's cache by the
+# sources (firmware_iface.jit_cache: a kernel's cache must follow the other files whose
+# kernels and constants it compiled in)
+import firmware_iface  # noqa: F401
 
 __all__ = ["version"]
 

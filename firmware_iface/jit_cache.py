@@ -11,7 +11,8 @@ loading the old machine code, and nothing says so: a tuning run flies yesterday'
 :func:`configure` points ``NUMBA_CACHE_DIR`` at a directory named by a digest of every
 Python source of ``firmware_iface``, ``controller`` and ``hil_sim`` (path, size and
 modification time, as numba stamps a file), so a change anywhere starts a fresh cache.
-Each package's ``__init__`` calls it before any of its modules imports numba.
+``firmware_iface/__init__`` calls it, once a process; ``controller``, ``hil_sim`` and
+``tests`` import ``firmware_iface`` first thing, before any of their modules imports numba.
 
 * A ``NUMBA_CACHE_DIR`` set in the environment (the systemd unit's) is where the digest
   directories go, instead of the user's cache: a hand edit on the vehicle is caught too.
