@@ -191,9 +191,16 @@ def test_manual_control_moves_the_thrusters_then_times_out(rig: Rig) -> None:
     stream(0, 1000, 0.5)  # full up: the vertical thrusters push up (−z)
     speeds, _ = rig.h.last_speeds()
     assert (speeds[4:] < -1.0).all() and abs(speeds[0]) < 1e-6
-    rig.run(0.5 + 0.2)  # no input for longer than pilot_input_timeout_s
+    # no input: the speeds go to zero once pilot_input_timeout_s of the service's time has
+    # passed (waited for, at most 10 s of wall time: the pacer drops simulated cycles on a
+    # loaded machine, so a fixed wall-time wait may cover less than the timeout)
+    svc = rig.h.service
+    last_input = svc.pilot_t
+    rig.until(lambda: np.allclose(rig.h.last_speeds()[0], 0.0), 10.0, "the pilot's timeout")
     speeds, armed = rig.h.last_speeds()
     assert armed and np.allclose(speeds, 0.0)
+    assert svc.pilot_t == last_input  # nothing arrived meanwhile: it is the timeout
+    assert rig.h.clock.t - last_input >= svc.cfg.failsafe.pilot_input_timeout_s - 0.011
 
 
 def test_a_command_the_stalled_loop_did_not_run_fails_and_never_runs(
