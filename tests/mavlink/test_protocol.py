@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import struct
 import time
+from typing import Any
 
 import pytest
 
@@ -108,9 +109,15 @@ def test_parameters_are_typed(rig: Rig) -> None:
     since = time.monotonic()
     for bad in (200.0, 7.5, math.nan):
         rig.gcs.send(mav.param_set_encode(1, 1, b"BTN2_FUNCTION", bad, M.MAV_PARAM_TYPE_INT8))
-    rig.until(lambda: len([m for m in rig.gcs.messages("PARAM_ERROR", since)
-                           if m.param_id == "BTN2_FUNCTION"]) == 3, 3.0, "3 PARAM_ERROR")
-    assert rig.gcs.messages("PARAM_VALUE", since)[-1].param_value == 8.0
+
+    def btn2(typ: str) -> list[Any]:
+        return [m for m in rig.gcs.messages(typ, since) if m.param_id == "BTN2_FUNCTION"]
+
+    # each refusal is a PARAM_ERROR and then the unchanged PARAM_VALUE: wait for all six,
+    # or a late answer to the last refusal is taken for the answer to the next set
+    rig.until(lambda: len(btn2("PARAM_ERROR")) == 3 and len(btn2("PARAM_VALUE")) == 3, 3.0,
+              "3 PARAM_ERROR and 3 PARAM_VALUE")
+    assert [m.param_value for m in btn2("PARAM_VALUE")] == [8.0] * 3
     # an integer may be sent as any integer type it fits (as C-cast floats)
     since = time.monotonic()
     rig.gcs.send(mav.param_set_encode(1, 1, b"BTN2_FUNCTION", 7.0, M.MAV_PARAM_TYPE_INT32))
