@@ -106,7 +106,14 @@ def test_a_flood_is_bounded_and_the_gcs_still_commands(rig: Rig) -> None:
     assert c.rx_dropped > 1000, c
     n = len(rig.bridge.gains) + 39
     values = len(rig.gcs.messages("PARAM_VALUE", since))
-    assert values <= 4 * n, values  # merged lists, paced
+    elapsed = time.monotonic() - since
+    # paced: a list goes out at param_rate_per_s, one at a time (a request while one is
+    # going out adds only what it already sent). Not a fixed count: each request the
+    # source's budget lets through after a parameter went out sends it again, and on a
+    # loaded machine the flood lasts longer (CI saw 296 against the 228 once asserted)
+    rate = rig.bridge.cfg.param_rate_per_s
+    assert values <= rate * elapsed + n, (values, elapsed)
+    assert values < 5000 * n / 100, values  # not a list a request: 285,000
     inj.close()
 
 
