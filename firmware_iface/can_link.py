@@ -16,6 +16,11 @@ socket with ``recv_own_msgs``) would make this link's commands look like another
 The link remembers the last :data:`ECHO_MEMORY` frames it sent and drops a received frame
 equal to one of them (counted in ``stats.own_echoes``, each remembered frame matched once),
 so every topside frame :meth:`CanLink.poll` returns was sent by another node.
+
+On a :class:`~firmware_iface.pair_bus.SocketPairBus` (the HIL's bus, between processes or in
+one) frames go out and come in without a ``can.Message`` each: the same datagrams (a test
+checks them byte for byte), a third of a send's and a poll's Python. Any other bus goes
+through python-can's ``send`` and ``recv``.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import numpy.typing as npt
 from cantools.database.can import Database
 
 from firmware_iface.errors import LinkClosedError, LinkError
+from firmware_iface.pair_bus import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, SocketPairBus
 from firmware_iface.thruster_protocol import (
     CMD_A_ID,
     CMD_B_ID,
@@ -151,6 +157,8 @@ class CanLink:
             except (can.CanError, OSError, ValueError, ImportError) as exc:
                 raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._bus: can.BusABC = bus
+        # frames without a can.Message each (see the module docstring), while no filter is set
+        self._pair: SocketPairBus | None = bus if isinstance(bus, SocketPairBus) else None
         # the last frames sent (identifier, payload), for the echo check (-1: matched)
         self._sent_ids: list[int] = [-1] * ECHO_MEMORY
         self._sent: list[bytes] = [b""] * ECHO_MEMORY
@@ -179,13 +187,22 @@ class CanLink:
     def send_frame(self, frame: CanFrame) -> SendResult:
         """Send one frame with the link's timeout. Never raises on bus failure."""
         self._check_open()
+        pair = self._pair
+        if pair is not None and pair.raw_frames:
+            return self._send_msg(None, frame.arbitration_id, frame.data)
         msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
                           is_extended_id=False, dlc=len(frame.data))
         return self._send_msg(msg, frame.arbitration_id, frame.data)
 
-    def _send_msg(self, msg: can.Message, arbitration_id: int, data: bytes) -> SendResult:
+    def _send_msg(self, msg: can.Message | None, arbitration_id: int, data: bytes) -> SendResult:
+        """Send ``msg``, or (None) the classic frame ``arbitration_id``/``data`` on the socket
+        pair without a Message."""
         try:
-            self._bus.send(msg, timeout=self.send_timeout_s)
+            if msg is None:
+                assert self._pair is not None
+                self._pair.send_classic(arbitration_id, data, self.send_timeout_s)
+            else:
+                self._bus.send(msg, timeout=self.send_timeout_s)
         except can.CanTimeoutError as exc:
             return self._send_failed(SendResult.TIMEOUT, CanFault.SEND_TIMEOUT, exc)
         except (can.CanError, OSError) as exc:
@@ -226,13 +243,18 @@ class CanLink:
         """
         self._check_open()
         a, b = self.encoder.encode_payloads(speeds_rps, armed)
-        # two preallocated messages, their data replaced (python-can's backends copy or
-        # pack a message on send; none keeps it)
-        msg_a, msg_b = self._cmd_msgs
-        msg_a.data[:] = a
-        msg_b.data[:] = b
-        ra = self._send_msg(msg_a, CMD_A_ID, a)
-        rb = self._send_msg(msg_b, CMD_B_ID, b)
+        pair = self._pair
+        if pair is not None and pair.raw_frames:
+            ra = self._send_msg(None, CMD_A_ID, a)
+            rb = self._send_msg(None, CMD_B_ID, b)
+        else:
+            # two preallocated messages, their data replaced (python-can's backends copy or
+            # pack a message on send; none keeps it)
+            msg_a, msg_b = self._cmd_msgs
+            msg_a.data[:] = a
+            msg_b.data[:] = b
+            ra = self._send_msg(msg_a, CMD_A_ID, a)
+            rb = self._send_msg(msg_b, CMD_B_ID, b)
         if ra is SendResult.OK and rb is SendResult.OK:
             return SendResult.OK
         for r in (SendResult.ERROR, SendResult.TIMEOUT):
@@ -258,6 +280,9 @@ class CanLink:
         """Drain up to ``max_rx_per_poll`` received frames without blocking; decoded, stamped
         with ``now_s`` (s). Unknown ids and malformed frames are counted and skipped."""
         self._check_open()
+        pair = self._pair
+        if pair is not None and pair.raw_frames:
+            return self._poll_pair(pair, now_s)
         out: list[TimestampedMessage] = []
         decode = self.decoder.decode
         stats = self.stats
@@ -283,6 +308,40 @@ class CanLink:
                 continue
             value = decode(msg.arbitration_id, data, is_extended_id=msg.is_extended_id,
                            is_remote_frame=msg.is_remote_frame)
+            if value is None:
+                stats.undecoded += 1
+                continue
+            out.append(TimestampedMessage(now_s, value))
+        self._rx_fault = rx_failed
+        return out
+
+    def _poll_pair(self, pair: SocketPairBus, now_s: float) -> list[TimestampedMessage]:
+        """:meth:`poll` on the socket pair, frame by frame without a can.Message."""
+        out: list[TimestampedMessage] = []
+        decode = self.decoder.decode
+        stats = self.stats
+        rx_failed = False
+        recv = pair.recv_raw
+        for _ in range(self.max_rx_per_poll):
+            try:
+                frame = recv()
+            except (can.CanError, OSError) as exc:
+                stats.rx_errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                rx_failed = True
+                break
+            if frame is None:
+                break
+            stats.rx_frames += 1
+            _ts, arb, flags, data = frame
+            if flags & FLAG_ERROR:
+                stats.error_frames += 1
+                continue
+            ext = bool(flags & FLAG_EXTENDED)
+            if not ext and arb < 0x180 and self._own_echo(arb, data):
+                stats.own_echoes += 1
+                continue
+            value = decode(arb, data, is_extended_id=ext, is_remote_frame=bool(flags & FLAG_REMOTE))
             if value is None:
                 stats.undecoded += 1
                 continue

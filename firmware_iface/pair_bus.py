@@ -35,13 +35,16 @@ from typing import Any
 
 import can
 
-__all__ = ["SocketPairBus", "socket_pair"]
+__all__ = ["FLAG_ERROR", "FLAG_EXTENDED", "FLAG_FD", "FLAG_REMOTE", "SocketPairBus", "socket_pair"]
 
 # timestamp (s), arbitration id, flags, dlc, data length, 1 pad byte
 _HEADER = struct.Struct("<dIBBBx")
 _MAX_DATA = 64  # CAN FD
 _DATAGRAM = _HEADER.size + _MAX_DATA
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
+#: the flag bits of :meth:`SocketPairBus.recv_raw`'s frames
+FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = _EXT, _RTR, _ERR, _FD
+_CLASSIC = 8  # data bytes of a classic frame
 #: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module does not name it)
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _TIMESPEC = struct.Struct("@qq")  # struct timespec: tv_sec, tv_nsec
@@ -50,6 +53,14 @@ _ANCILLARY = socket.CMSG_SPACE(_TIMESPEC.size)
 #: per datagram (≈ 0.7 KiB), so one direction holds ≈ 170 classic frames (measured here):
 #: 85 cycles of the service's two command frames, 0.4 s at 200 Hz
 SOCKET_BUFFER_BYTES = 64 * 1024
+
+
+def _flags(msg: can.Message) -> int:
+    """A frame's flag bits in the datagram's header."""
+    return ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
+            | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
+            | (_BRS if msg.bitrate_switch else 0)
+            | (_ESI if msg.error_state_indicator else 0))  # fmt: skip
 
 
 def socket_pair(buffer_bytes: int = SOCKET_BUFFER_BYTES) -> tuple[socket.socket, socket.socket]:
@@ -111,6 +122,8 @@ class SocketPairBus(can.BusABC):
         self._own = receive_own_messages
         self._own_queue: deque[can.Message] = deque(maxlen=4096)
         self._tx = bytearray(_DATAGRAM)
+        # send_classic's datagrams: the header and 0..8 data bytes of _tx (never resized)
+        self._tx_views = [memoryview(self._tx)[: _HEADER.size + n] for n in range(_CLASSIC + 1)]
         self._closed = False
         super().__init__(channel=self._fd, can_filters=can_filters, **kwargs)
 
@@ -131,10 +144,7 @@ class SocketPairBus(can.BusABC):
         n = len(msg.data) if not msg.is_remote_frame else 0
         if n > _MAX_DATA:
             raise can.CanOperationError(f"socketpair: {n} data bytes (at most {_MAX_DATA})")
-        flags = ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
-                 | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
-                 | (_BRS if msg.bitrate_switch else 0)
-                 | (_ESI if msg.error_state_indicator else 0))  # fmt: skip
+        flags = _flags(msg)
         buf = self._tx
         ts = time.time()
         _HEADER.pack_into(buf, 0, ts, msg.arbitration_id, flags, msg.dlc, n)
@@ -155,6 +165,55 @@ class SocketPairBus(can.BusABC):
                               error_state_indicator=msg.error_state_indicator,
                               channel=self._fd, is_rx=False)  # fmt: skip
             self._own_queue.append(own)
+
+    # ---- without a can.Message (CanLink's hot path; the same datagrams, tested byte for byte)
+
+    @property
+    def raw_frames(self) -> bool:
+        """:meth:`send_classic` and :meth:`recv_raw` may stand for :meth:`send` and
+        ``recv(timeout=0)``: no filters are set (they match on a Message)."""
+        return not self.filters
+
+    def send_classic(self, arbitration_id: int, data: bytes, timeout: float | None = None) -> None:
+        """:meth:`send` of a classic data frame with a standard id (0..8 bytes, DLC = length)
+        without building a Message: the same datagram, the same errors."""
+        if self._closed:
+            raise can.CanOperationError("socketpair: the bus is shut down")
+        n = len(data)
+        if n > _CLASSIC:
+            raise can.CanOperationError(f"socketpair: {n} data bytes in a classic frame")
+        buf = self._tx
+        ts = time.time()
+        _HEADER.pack_into(buf, 0, ts, arbitration_id, 0, n, n)
+        buf[_HEADER.size : _HEADER.size + n] = data
+        self._send_datagram(self._tx_views[n], timeout)
+        if self._own:
+            self._own_queue.append(can.Message(timestamp=ts, arbitration_id=arbitration_id,
+                                               is_extended_id=False, dlc=n, data=bytes(data),
+                                               channel=self._fd, is_rx=False))  # fmt: skip
+
+    def recv_raw(self) -> tuple[float, int, int, bytes] | None:
+        """The next waiting frame as ``(timestamp s, arbitration id, flags, data)``, or None
+        at once when none waits: ``recv(timeout=0)`` without a Message. ``flags``: the
+        ``FLAG_*`` bits. Raises as :meth:`recv` does (the peer gone, a datagram that is no
+        frame). Filters are not applied: see :attr:`raw_frames`."""
+        if self._closed:
+            raise can.CanOperationError("socketpair: the bus is shut down")
+        if self._own_queue:
+            m = self._own_queue.popleft()
+            return m.timestamp, m.arbitration_id, _flags(m), bytes(m.data)
+        try:
+            data, kts = self._recv1(self._sock)
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
+        if not data:
+            raise can.CanOperationError("socketpair: the other end is closed")
+        if len(data) < _HEADER.size:
+            raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
+        ts, arb, flags, _dlc, n = _HEADER.unpack_from(data)
+        return (ts if kts is None else kts), arb, flags, data[_HEADER.size : _HEADER.size + n]
 
     def _send_datagram(self, view: memoryview, timeout: float | None) -> None:
         sock = self._sock

@@ -249,3 +249,128 @@ def test_kernel_timestamps_stamp_when_the_frame_was_queued() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+# ---------------------------------------------------------------------------- no Message
+# CanLink's hot path: send_classic and recv_raw, the same datagrams as send and recv
+
+
+def _datagram(sock_end: SocketPairBus) -> bytes:
+    """The next raw datagram at ``sock_end``, its 8-byte timestamp zeroed."""
+    data = sock_end._sock.recv(100)
+    return bytes(8) + data[8:]
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 8])
+def test_send_classic_is_send_byte_for_byte(buses: tuple[SocketPairBus, SocketPairBus],
+                                            n: int) -> None:  # fmt: skip
+    a, b = buses
+    payload = bytes(range(0xA0, 0xA0 + n))
+    a.send(can.Message(arbitration_id=0x101, data=payload, is_extended_id=False))
+    a.send_classic(0x101, payload)
+    first, second = _datagram(b), _datagram(b)
+    assert second == first and len(second) == 16 + n
+    # and a receiver with a Message sees the frame sent without one as it was sent
+    t0 = time.time()
+    a.send_classic(0x7FF, payload)
+    got = b.recv(TIMEOUT)
+    _same(got, can.Message(arbitration_id=0x7FF, data=payload, is_extended_id=False))
+    assert got is not None and t0 <= got.timestamp <= time.time()
+
+
+def test_send_classic_refuses_what_is_no_classic_frame(buses: tuple[SocketPairBus, SocketPairBus]
+                                                       ) -> None:  # fmt: skip
+    a, b = buses
+    with pytest.raises(can.CanOperationError, match="9 data bytes"):
+        a.send_classic(0x100, bytes(9))
+    assert b.recv(0) is None
+    with pytest.raises(can.CanTimeoutError):  # a full queue: the same timeout as send's
+        for _ in range(100_000):
+            a.send_classic(0x100, bytes(8), timeout=0.0)
+    a.shutdown()
+    with pytest.raises(can.CanOperationError, match="shut down"):
+        a.send_classic(0x100, b"")
+
+
+@pytest.mark.parametrize("msg", [
+    can.Message(is_extended_id=False, arbitration_id=0x100, data=[1, 2, 3, 4, 5, 6, 7, 8]),
+    can.Message(is_extended_id=True, arbitration_id=0x123456, data=[10, 11, 12]),
+    can.Message(is_extended_id=False, arbitration_id=0x200, is_remote_frame=True, dlc=4),
+    can.Message(is_extended_id=False, arbitration_id=0x301, data=[]),
+    can.Message(is_fd=True, is_extended_id=True, arbitration_id=0x56789, data=[0xFF] * 64),
+    can.Message(is_error_frame=True, arbitration_id=0x20000080, is_extended_id=True,
+                data=[0] * 8),
+], ids=["standard", "extended", "remote", "dlc0", "fd", "error"])  # fmt: skip
+def test_recv_raw_is_recv_without_a_message(buses: tuple[SocketPairBus, SocketPairBus],
+                                            msg: can.Message) -> None:  # fmt: skip
+    from firmware_iface.pair_bus import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE
+
+    a, b = buses
+    assert b.recv_raw() is None  # nothing waits: None at once
+    a.send(msg)
+    a.send(msg)
+    via_recv = b.recv(TIMEOUT)
+    t0 = time.monotonic()
+    while (raw := b.recv_raw()) is None:
+        assert time.monotonic() - t0 < TIMEOUT
+    ts, arb, flags, data = raw
+    assert via_recv is not None
+    assert arb == via_recv.arbitration_id
+    assert bool(flags & FLAG_EXTENDED) == via_recv.is_extended_id
+    assert bool(flags & FLAG_REMOTE) == via_recv.is_remote_frame
+    assert bool(flags & FLAG_ERROR) == via_recv.is_error_frame
+    assert bool(flags & FLAG_FD) == via_recv.is_fd
+    assert data == (b"" if msg.is_remote_frame else bytes(via_recv.data))
+    assert via_recv.timestamp <= ts <= time.time()
+    assert b.recv_raw() is None
+
+
+def test_recv_raw_hands_own_frames_and_raises_as_recv() -> None:
+    a, b = SocketPairBus.pair(receive_own_messages=True)
+    try:
+        a.send_classic(0x10, b"\x01\x02")
+        own = a.recv_raw()
+        assert own is not None and own[1:] == (0x10, 0, b"\x01\x02")
+        assert b.recv_raw() is not None
+        b.shutdown()
+        with pytest.raises(can.CanOperationError, match="other end is closed"):
+            a.recv_raw()
+    finally:
+        a.shutdown()
+        b.shutdown()
+    with pytest.raises(can.CanOperationError, match="shut down"):
+        a.recv_raw()
+
+
+def test_a_filter_sends_can_link_through_python_can(buses: tuple[SocketPairBus, SocketPairBus]
+                                                    ) -> None:  # fmt: skip
+    """recv_raw applies no filter: with one set, CanLink reads through recv, which does."""
+    from firmware_iface.thruster_protocol import (
+        DriverFault,
+        DriverState,
+        DriverStatus,
+        DriverStatusEncoder,
+    )
+
+    a, b = buses
+    link = CanLink(bus=a)
+    enc = DriverStatusEncoder()
+    st = [DriverStatus(n, 10.0, 1.0, 24.0, 30.0, DriverFault.NONE, DriverState.ARMED, n)
+          for n in (1, 2)]  # fmt: skip
+    for s in st:
+        f = enc.encode(s)
+        b.send(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False))
+    assert a.raw_frames
+    t0 = time.monotonic()
+    got: list[object] = []
+    while len(got) < 2 and time.monotonic() - t0 < TIMEOUT:
+        got += [m.message for m in link.poll(0.0)]
+    assert [m.node for m in got] == [1, 2]  # type: ignore[attr-defined]
+    one = enc.encode(st[0]).arbitration_id
+    a.set_filters([{"can_id": one, "can_mask": 0x7FF, "extended": False}])
+    assert not a.raw_frames
+    for s in st:
+        f = enc.encode(s)
+        b.send(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False))
+    time.sleep(0.05)
+    assert [m.message.node for m in link.poll(0.0)] == [1]  # type: ignore[attr-defined]
