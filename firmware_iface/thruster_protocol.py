@@ -620,23 +620,40 @@ class ThrusterCommandEncoder:
 
 
 class TopsideHeartbeatEncoder:
-    """Builds TOPSIDE_HEARTBEAT frames (10 Hz), rolling counter advanced per call."""
+    """Builds TOPSIDE_HEARTBEAT frames (10 Hz), rolling counter advanced per call.
+
+    A heartbeat has 5 states × 16 counters: every frame is encoded once, by cantools, when
+    the encoder is made (≈ 2 ms), and :meth:`encode` looks its frame up (a cantools encode
+    was ≈ 70 µs of the service's cycle every 20th cycle). :meth:`encode_with_cantools` is
+    the encoding itself (a test checks the table against it)."""
 
     def __init__(self, db: Database | None = None, *, initial_counter: int = 0) -> None:
         self._msg = (db if db is not None else load_database()).get_message_by_frame_id(
             HEARTBEAT_ID
         )
         self._counter = int(initial_counter) % COUNTER_MODULUS
+        # _frames[state][counter] (the states are 0..4)
+        assert [int(s) for s in TopsideState] == list(range(len(TopsideState)))
+        self._frames = [[CanFrame(HEARTBEAT_ID, self.encode_with_cantools(state, c))
+                         for c in range(COUNTER_MODULUS)] for state in TopsideState]  # fmt: skip
 
-    def encode(self, state: TopsideState) -> CanFrame:
-        """One heartbeat frame carrying ``state``."""
+    def encode_with_cantools(self, state: TopsideState, counter: int) -> bytes:
+        """The payload of the heartbeat ``state``/``counter``, encoded through the DBC."""
         values: dict[str, Any] = {
             "TOP_STATE": int(TopsideState(state)),
             "PROTOCOL_VERSION": PROTOCOL_VERSION,
-            "COUNTER": self._counter,
+            "COUNTER": int(counter),
         }
+        return _with_checksum(self._msg, values)
+
+    def encode(self, state: TopsideState) -> CanFrame:
+        """One heartbeat frame carrying ``state`` (ValueError for a value that is none)."""
+        i = int(state)
+        if not 0 <= i < len(self._frames):
+            TopsideState(i)  # raises the enum's ValueError
+        frame = self._frames[i][self._counter]
         self._counter = (self._counter + 1) % COUNTER_MODULUS
-        return CanFrame(HEARTBEAT_ID, _with_checksum(self._msg, values))
+        return frame
 
 
 class DriverStatusEncoder:

@@ -552,3 +552,23 @@ def test_protocol_doc_can_example_matches_code(db: cantools.database.can.Databas
     assert f"**{tp.PROTOCOL_VERSION}** and the DBC's\n`VERSION \"ariana-i-can-2\"`" in doc
     a, _ = ThrusterCommandEncoder(db).encode(np.array([1.0, -1.0, 2.0, -2.0, 0, 0, 0, 0]), True)
     assert a.data.hex(" ") == "14 c0 fe 28 80 fd 0f f2"
+
+
+def test_heartbeat_table_is_cantools_for_every_state_and_counter(
+        db: cantools.database.can.Database) -> None:  # fmt: skip
+    """The encoder's precomputed frames against cantools, and the counter's roll."""
+    hb = tp.TopsideHeartbeatEncoder(db, initial_counter=14)
+    msg = db.get_message_by_frame_id(0x010)
+    for k in range(3 * tp.COUNTER_MODULUS):
+        state = list(TopsideState)[k % len(TopsideState)]
+        counter = (14 + k) % tp.COUNTER_MODULUS
+        data = bytearray(msg.encode({"TOP_STATE": int(state), "PROTOCOL_VERSION": 2,
+                                     "COUNTER": counter, "CHECKSUM": 0}))  # fmt: skip
+        data[7] = tp.command_checksum(0x010, bytes(data[:7]) + b"\0")
+        frame = hb.encode(state)
+        assert frame == (0x010, bytes(data)) == (0x010, hb.encode_with_cantools(state, counter))
+        got = ThrusterBusDecoder(db).decode(*frame)
+        assert isinstance(got, tp.TopsideHeartbeat) and got.state is state and got.checksum_ok
+    for bad in (5, -1, 15):
+        with pytest.raises(ValueError, match="not a valid TopsideState"):
+            hb.encode(bad)  # type: ignore[arg-type]
