@@ -26,6 +26,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
+from firmware_iface.pair_bus import SocketPairBus
 from firmware_iface.thruster_protocol import (
     BOOT_MAX_S,
     CMD_A_ID,
@@ -138,8 +139,15 @@ class DriverEmulation:
 
     def _receive(self, now: float) -> None:
         self.last_commands = []
+        bus = self.bus
+        if isinstance(bus, SocketPairBus) and bus.raw_frames:
+            # the HIL's socket pair: the frames without a can.Message each (the same
+            # datagrams; a third of the emulation's step went to python-can's recv)
+            while (frame := bus.recv_raw()) is not None:
+                self._take_frame(frame[1], frame[3], now)
+            return
         while True:
-            msg = self.bus.recv(timeout=0.0)
+            msg = bus.recv(timeout=0.0)
             if msg is None:
                 return
             self.take(msg, now)
@@ -147,7 +155,10 @@ class DriverEmulation:
     def take(self, msg: can.Message, now: float) -> None:
         """One frame off the bus at ``now`` (s), as every driver sees it (a benchmark that
         reads the bus itself hands its frames on here before :meth:`step`)."""
-        m = self.decoder.decode(msg.arbitration_id, bytes(msg.data))
+        self._take_frame(msg.arbitration_id, bytes(msg.data), now)
+
+    def _take_frame(self, arbitration_id: int, data: bytes, now: float) -> None:
+        m = self.decoder.decode(arbitration_id, data)
         if isinstance(m, ThrusterCommand):
             self.last_commands.append(m)
         self._take(m, now)
