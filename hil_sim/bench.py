@@ -549,12 +549,20 @@ def realtime(seconds: float) -> dict[str, Any]:
     return res
 
 
+#: a CPU burner at the user's priority: SCHED_OTHER (the parent's nice), whatever policy its
+#: parent runs at (a bench started under SCHED_FIFO would hand it on: two FIFO burners on a
+#: 2-core machine starve every other process of the same priority, the bench's too)
+_BURNER = ("import os\n"
+           "os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))\n"
+           "while True: pass\n")  # fmt: skip
+
+
 def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     """The 200 Hz real-time run again, beside ``burners`` CPU-bound processes at the user's
     priority (started here, ended by their PIDs afterwards): keys with ``_loaded``. Beside
     them, the stall probe (:data:`_STALL_PROBE`) and the hypervisor's steal time over the
     run tell a loop that fell behind from a machine that stopped."""
-    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"],
+    procs = [subprocess.Popen([sys.executable, "-c", _BURNER],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
     try:

@@ -57,6 +57,8 @@ from controller.service.realtime import (
     LoopStats,
     MonotonicClock,
     TuningReport,
+    restore_thread_scheduling,
+    save_thread_scheduling,
     tune_thread,
 )
 from controller.service.systemd import SdNotifier
@@ -970,7 +972,8 @@ class ControlService:
         """
         stop = stop or threading.Event()
         svc = self.cfg.service
-        # per thread: the loop's own, whichever thread runs it
+        # per thread: the loop's own, whichever thread runs it (given back when run returns)
+        scheduling = save_thread_scheduling()
         self.tuning = tune_thread(svc.fifo_priority, svc.cpu_affinity)
         if self.tuning.refused:
             log.warning("real-time: %s; the loop runs on without (docs/service.md)",
@@ -1002,6 +1005,7 @@ class ControlService:
         finally:
             self.shutdown()
             sys.setswitchinterval(switch)
+            restore_thread_scheduling(scheduling)
 
     def _log_status(self) -> None:
         f = self.stats.snapshot()

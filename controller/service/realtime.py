@@ -241,6 +241,46 @@ def tune_thread(fifo_priority: int = 0, cpu_affinity: tuple[int, ...] = ()) -> T
     return TuningReport(False, slack, prio, cpus, False, tuple(refused))
 
 
+@dataclass(frozen=True, slots=True)
+class ThreadScheduling:
+    """A thread's scheduling policy, priority and CPUs, as :func:`save_thread_scheduling`
+    found them."""
+
+    policy: int
+    priority: int
+    cpus: tuple[int, ...] | None
+
+
+def save_thread_scheduling() -> ThreadScheduling | None:
+    """The calling thread's scheduling now (None where the OS does not say)."""
+    try:
+        cpus: tuple[int, ...] | None = tuple(sorted(os.sched_getaffinity(0)))
+    except (OSError, AttributeError):
+        cpus = None
+    try:
+        return ThreadScheduling(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
+                                cpus)  # fmt: skip
+    except (OSError, AttributeError):
+        return None
+
+
+def restore_thread_scheduling(saved: ThreadScheduling | None) -> None:
+    """Give the calling thread back what :func:`save_thread_scheduling` saw: a loop that
+    returns leaves no SCHED_FIFO behind (every process the thread starts later inherits
+    it: two CPU-bound children at SCHED_FIFO stop a 2-core machine). Never raises."""
+    if saved is None:
+        return
+    try:
+        os.sched_setscheduler(0, saved.policy, os.sched_param(saved.priority))
+    except (OSError, AttributeError) as exc:
+        log.warning("real-time: scheduling not restored (%s)", exc)
+    if saved.cpus is not None:
+        try:
+            os.sched_setaffinity(0, saved.cpus)
+        except (OSError, ValueError, AttributeError) as exc:
+            log.warning("real-time: CPU affinity not restored (%s)", exc)
+
+
 def tune_process(lock_memory: bool = False) -> TuningReport:
     """Process-wide, once after start-up (configuration loaded, buffers allocated, kernels
     compiled): ``gc.freeze()``, and ``mlockall`` when ``lock_memory`` and permitted."""

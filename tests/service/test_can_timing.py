@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gc
 import sys
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -56,8 +57,13 @@ def measure(seconds: float, burner: bool) -> Timing:
     gc.collect()
     gc.freeze()  # as rov-controller does after start-up (tune_process): no long GC pauses
     wall0, mono0 = time.time(), time.monotonic()
+    policy = os.sched_getscheduler(0)
     try:
         h.service.run(duration_s=seconds)
+        # the loop gives its thread's scheduling back: a SCHED_FIFO left on the test's main
+        # thread was inherited by every process started after it (the bench's two burners
+        # then stopped the machine)
+        assert os.sched_getscheduler(0) == policy
         # the bus stamps frames on the wall clock, the service keeps its grid on the
         # monotonic one: a VM's host can run the two apart (0.5 % seen here), so the gaps
         # are read on the monotonic clock's scale

@@ -127,6 +127,34 @@ def test_tune_thread_reports_refusals_and_never_raises(monkeypatch: pytest.Monke
     assert "SCHED_OTHER" in rep.describe()
 
 
+def test_a_thread_gets_its_scheduling_back() -> None:
+    """save → tune_thread (SCHED_FIFO and a CPU, where permitted) → restore: as before. In a
+    thread of its own, so that a failure leaves the test process as it was."""
+    import threading
+
+    from controller.service.realtime import restore_thread_scheduling, save_thread_scheduling
+
+    got: list[object] = []
+
+    def in_thread() -> None:
+        before = save_thread_scheduling()
+        assert before is not None
+        rep = tune_thread(fifo_priority=5, cpu_affinity=(min(os.sched_getaffinity(0)),))
+        changed = (os.sched_getscheduler(0), tuple(sorted(os.sched_getaffinity(0))))
+        restore_thread_scheduling(before)
+        got.append((before, rep, changed, save_thread_scheduling()))
+
+    th = threading.Thread(target=in_thread)
+    th.start()
+    th.join()
+    ((before, rep, changed, after),) = got
+    assert after == before
+    # what was asked for took (root here), or was refused and reported (an unprivileged user)
+    assert changed[0] == os.SCHED_FIFO or "SCHED_FIFO 5 refused" in rep.detail
+    assert len(changed[1]) == 1 or "CPU affinity" in rep.detail
+    restore_thread_scheduling(None)  # nothing saved: nothing done, no error
+
+
 def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "notify")
