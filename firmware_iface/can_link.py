@@ -284,7 +284,6 @@ class CanLink:
         if pair is not None and pair.raw_frames:
             return self._poll_pair(pair, now_s)
         out: list[TimestampedMessage] = []
-        decode = self.decoder.decode
         stats = self.stats
         rx_failed = False
         for _ in range(self.max_rx_per_poll):
@@ -301,24 +300,29 @@ class CanLink:
             if msg.is_error_frame:
                 stats.error_frames += 1
                 continue
-            data = bytes(msg.data)
-            if (not msg.is_extended_id and msg.arbitration_id < 0x180
-                    and self._own_echo(msg.arbitration_id, data)):
-                stats.own_echoes += 1  # topside ids only: drivers' frames are never ours
-                continue
-            value = decode(msg.arbitration_id, data, is_extended_id=msg.is_extended_id,
-                           is_remote_frame=msg.is_remote_frame)
-            if value is None:
-                stats.undecoded += 1
-                continue
-            out.append(TimestampedMessage(now_s, value))
+            self._take(msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                       msg.is_remote_frame, now_s, out)  # fmt: skip
         self._rx_fault = rx_failed
         return out
+
+    def _take(self, arbitration_id: int, data: bytes, extended: bool, remote: bool, now_s: float,
+              out: list[TimestampedMessage]) -> None:  # fmt: skip
+        """One received frame: dropped if it is this link's own echo, else decoded into
+        ``out`` (or counted as undecoded)."""
+        stats = self.stats
+        if not extended and arbitration_id < 0x180 and self._own_echo(arbitration_id, data):
+            stats.own_echoes += 1  # topside ids only: drivers' frames are never ours
+            return
+        value = self.decoder.decode(arbitration_id, data, is_extended_id=extended,
+                                    is_remote_frame=remote)  # fmt: skip
+        if value is None:
+            stats.undecoded += 1
+            return
+        out.append(TimestampedMessage(now_s, value))
 
     def _poll_pair(self, pair: SocketPairBus, now_s: float) -> list[TimestampedMessage]:
         """:meth:`poll` on the socket pair, frame by frame without a can.Message."""
         out: list[TimestampedMessage] = []
-        decode = self.decoder.decode
         stats = self.stats
         rx_failed = False
         recv = pair.recv_raw
@@ -337,15 +341,8 @@ class CanLink:
             if flags & FLAG_ERROR:
                 stats.error_frames += 1
                 continue
-            ext = bool(flags & FLAG_EXTENDED)
-            if not ext and arb < 0x180 and self._own_echo(arb, data):
-                stats.own_echoes += 1
-                continue
-            value = decode(arb, data, is_extended_id=ext, is_remote_frame=bool(flags & FLAG_REMOTE))
-            if value is None:
-                stats.undecoded += 1
-                continue
-            out.append(TimestampedMessage(now_s, value))
+            self._take(arb, data, bool(flags & FLAG_EXTENDED), bool(flags & FLAG_REMOTE), now_s,
+                       out)  # fmt: skip
         self._rx_fault = rx_failed
         return out
 

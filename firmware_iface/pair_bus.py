@@ -63,6 +63,19 @@ def _flags(msg: can.Message) -> int:
             | (_ESI if msg.error_state_indicator else 0))  # fmt: skip
 
 
+def _parse(data: bytes, kernel_ts: float | None) -> tuple[float, int, int, int, bytes]:
+    """A received datagram's (timestamp s, arbitration id, flags, DLC, data); the kernel's
+    stamp stands for the sender's when there is one. Raises CanOperationError for the
+    peer's end of file and for a datagram too short to be a frame."""
+    if not data:
+        raise can.CanOperationError("socketpair: the other end is closed")
+    if len(data) < _HEADER.size:
+        raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
+    ts, arb, flags, dlc, n = _HEADER.unpack_from(data)
+    payload = data[_HEADER.size : _HEADER.size + n]
+    return (ts if kernel_ts is None else kernel_ts), arb, flags, dlc, payload
+
+
 def socket_pair(buffer_bytes: int = SOCKET_BUFFER_BYTES) -> tuple[socket.socket, socket.socket]:
     """Two connected ``AF_UNIX`` ``SOCK_SEQPACKET`` sockets, close-on-exec (pass one end to
     a child with ``pass_fds``), each with ``buffer_bytes`` of send and receive buffer."""
@@ -208,12 +221,8 @@ class SocketPairBus(can.BusABC):
             return None
         except OSError as exc:
             raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
-        if not data:
-            raise can.CanOperationError("socketpair: the other end is closed")
-        if len(data) < _HEADER.size:
-            raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
-        ts, arb, flags, _dlc, n = _HEADER.unpack_from(data)
-        return (ts if kts is None else kts), arb, flags, data[_HEADER.size : _HEADER.size + n]
+        ts, arb, flags, _dlc, payload = _parse(data, kts)
+        return ts, arb, flags, payload
 
     def _send_datagram(self, view: memoryview, timeout: float | None) -> None:
         sock = self._sock
@@ -270,16 +279,10 @@ class SocketPairBus(can.BusABC):
                 raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
         except OSError as exc:
             raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
-        if not data:
-            raise can.CanOperationError("socketpair: the other end is closed")
-        if len(data) < _HEADER.size:
-            raise can.CanOperationError(f"socketpair: a {len(data)}-byte datagram is no frame")
-        ts, arb, flags, dlc, n = _HEADER.unpack_from(data)
-        if kts is not None:
-            ts = kts
+        ts, arb, flags, dlc, payload = _parse(data, kts)
         msg = can.Message(timestamp=ts, arbitration_id=arb, is_extended_id=bool(flags & _EXT),
                           is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
-                          dlc=dlc, data=data[_HEADER.size:_HEADER.size + n] if n else None,
+                          dlc=dlc, data=payload if payload else None,
                           is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
                           error_state_indicator=bool(flags & _ESI), channel=self._fd,
                           is_rx=True, check=False)  # fmt: skip
