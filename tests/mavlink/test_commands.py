@@ -25,7 +25,7 @@ Z_ONLY = (
 
 
 def heartbeat_after(rig: Rig, since: float) -> Any:
-    rig.until(lambda: rig.gcs.messages("HEARTBEAT", since), 2.0, "a heartbeat")
+    rig.until(lambda: rig.gcs.messages("HEARTBEAT", since), 5.0, "a heartbeat")
     return rig.gcs.messages("HEARTBEAT", since)[-1]
 
 
@@ -34,8 +34,10 @@ def test_arm_is_acknowledged_and_shown_in_the_heartbeat(rig: Rig) -> None:
     assert ack.result == M.MAV_RESULT_ACCEPTED
     assert (ack.target_system, ack.target_component) == (255, 190)
     assert rig.svc.modes.mode is VehicleMode.MANUAL
-    hb = heartbeat_after(rig, time.monotonic())
-    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    # the first heartbeat after the ACK may still be from the snapshot before it (copied
+    # every 0.02 s of the loop's time): the first one that shows it armed
+    armed = M.MAV_MODE_FLAG_SAFETY_ARMED
+    hb = rig.wait_for("HEARTBEAT", time.monotonic(), lambda m: m.base_mode & armed, timeout=5.0)
     assert hb.custom_mode == 19 and hb.system_status == M.MAV_STATE_ACTIVE
     rig.wait_text("armed: MANUAL")
     ack = rig.command(ARM, 0)
@@ -46,20 +48,22 @@ def test_mode_changes_by_command_and_by_set_mode(rig: Rig) -> None:
     assert rig.arm().result == M.MAV_RESULT_ACCEPTED
     assert rig.set_mode(2).result == M.MAV_RESULT_ACCEPTED  # ALT_HOLD
     assert rig.svc.modes.mode is VehicleMode.DEPTH_HOLD
-    assert heartbeat_after(rig, time.monotonic()).custom_mode == 2
+    # the first heartbeat that shows it (the one after the ACK may predate the snapshot)
+    hb = rig.wait_for("HEARTBEAT", time.monotonic(), lambda m: m.custom_mode == 2, timeout=5.0)
+    assert hb.custom_mode == 2
     since = time.monotonic()
     rig.gcs.send(rig.gcs.mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4))
     ack = rig.ack(M.MAVLINK_MSG_ID_SET_MODE, since)  # as ArduPilot: command = 11
     assert ack.result == M.MAV_RESULT_ACCEPTED
     assert rig.svc.modes.mode is VehicleMode.TRACK
-    hb = heartbeat_after(rig, time.monotonic())
+    hb = rig.wait_for("HEARTBEAT", time.monotonic(), lambda m: m.custom_mode == 4, timeout=5.0)
     assert hb.custom_mode == 4 and hb.base_mode & M.MAV_MODE_FLAG_GUIDED_ENABLED
 
 
 def test_a_mode_set_while_disarmed_is_the_one_arming_enters(rig: Rig) -> None:
     assert rig.set_mode(2).result == M.MAV_RESULT_ACCEPTED
     assert not rig.svc.modes.armed
-    hb = heartbeat_after(rig, time.monotonic())
+    hb = rig.wait_for("HEARTBEAT", time.monotonic(), lambda m: m.custom_mode == 2, timeout=5.0)
     assert hb.custom_mode == 2 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert rig.arm().result == M.MAV_RESULT_ACCEPTED
     assert rig.svc.modes.mode is VehicleMode.DEPTH_HOLD
@@ -112,7 +116,8 @@ def test_surface_cannot_be_armed_into(rig: Rig) -> None:
 
 def test_arming_refused_is_denied_with_the_reason(rig: Rig) -> None:
     rig.h.drivers.faults.silent.add(3)
-    rig.run(0.5)
+    # silent for driver_timeout_s of the service's time (not a fixed wall-time wait)
+    rig.until(lambda: not rig.svc.drivers.all_answering(), 10.0, "driver silent")
     since = time.monotonic()
     ack = rig.arm()
     assert ack.result == M.MAV_RESULT_DENIED
@@ -123,7 +128,7 @@ def test_arming_refused_is_denied_with_the_reason(rig: Rig) -> None:
 def test_a_mode_refused_is_denied_with_the_reason(rig: Rig) -> None:
     assert rig.arm().result == M.MAV_RESULT_ACCEPTED
     rig.h.truth.send["pressure"] = False
-    rig.until(lambda: not rig.svc.estimator.output.valid[2], 2.0, "depth invalid")
+    rig.until(lambda: not rig.svc.estimator.output.valid[2], 5.0, "depth invalid")
     since = time.monotonic()
     assert rig.set_mode(2).result == M.MAV_RESULT_DENIED
     rig.wait_text("mode refused", since)
@@ -209,9 +214,16 @@ def test_a_command_the_stalled_loop_did_not_run_fails_and_never_runs(
     rig: Rig = make_rig(command_timeout_s=0.3)
     since = time.monotonic()
     rig.gcs.send(rig.gcs.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    time.sleep(0.8)  # the loop does not run
-    acks = [a for a in rig.gcs.messages("COMMAND_ACK", since) if a.command == ARM]
-    assert [a.result for a in acks] == [M.MAV_RESULT_FAILED]
+
+    def arm_acks() -> list[Any]:
+        return [a for a in rig.gcs.messages("COMMAND_ACK", since) if a.command == ARM]
+
+    # the loop does not run: the bridge fails the command after command_timeout_s (its wall
+    # clock); polled for at most 5 s, and no less than 0.8 s so that a second ACK shows
+    t_end = since + 5.0
+    while (not arm_acks() or time.monotonic() - since < 0.8) and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert [a.result for a in arm_acks()] == [M.MAV_RESULT_FAILED]
     rig.run(0.5)  # the loop resumes and finds the stale request: dropped
     assert not rig.svc.modes.armed
     assert rig.bridge.counters.commands_failed == 1

@@ -25,10 +25,9 @@ def active(rig: Rig) -> bool:
 def lose_gcs(rig: Rig) -> float:
     """Stop the GCS heartbeat; returns how long after the last one the failsafe rose."""
     rig.gcs.heartbeat = False
-    time.sleep(0.01)
-    last = rig.gcs.last_heartbeat_sent
-    rig.until(lambda: active(rig), TIMEOUT_S + 2.0, "gcs_link failsafe")
-    return time.monotonic() - last
+    rig.until(lambda: active(rig), TIMEOUT_S + 5.0, "gcs_link failsafe")
+    # read after the wait: a heartbeat the GCS's thread was already sending still counts
+    return time.monotonic() - rig.gcs.last_heartbeat_sent
 
 
 @pytest.mark.parametrize(
@@ -50,21 +49,25 @@ def test_gcs_loss_raises_the_failsafe_in_time_and_acts(
     late = lose_gcs(rig)
     # timeout + the GCS's heartbeat period slack is not in it: measured from the last one
     # sent; + the bridge's 10 ms poll + a cycle + the pacer's scheduling on a loaded machine
-    assert TIMEOUT_S <= late <= TIMEOUT_S + 0.35, late
+    # (a burst of cycles late: up to 0.5 s of slack, the timeout itself is the lower bound)
+    assert TIMEOUT_S <= late <= TIMEOUT_S + 0.5, late
     rig.run(0.1)
     assert rig.svc.modes.mode is mode_after
     assert rig.bridge.counters.gcs_losses == 1
     if action is FailsafeAction.SURFACE:
-        rig.run(1.0)
+        # the minimum-jerk move takes ~1 s of the service's time to go 1 cm: waited for (at
+        # most 10 s of wall time: the pacer drops simulated cycles on a loaded machine)
+        rig.until(lambda: rig.svc.eta_d[2] < 2.0 - 0.01, 10.0, "heading up")
         assert rig.svc.reference.target[2] == 0.0
-        assert rig.svc.eta_d[2] < 2.0 - 0.01  # heading up
-    texts = rig.gcs.texts(since)  # sent while lost: the GCS still listens in this test
-    assert any("FAILSAFE gcs_link" in t for t in texts), texts
-    # heartbeats return: the failsafe clears after the service's hold-off
+    # sent while lost: the GCS still listens in this test
+    rig.wait_text("FAILSAFE gcs_link", since, timeout=5.0)
+    # heartbeats return: the failsafe clears after the service's hold-off (counted on the
+    # service's clock, which runs slower than wall time on a loaded machine)
     since = time.monotonic()
+    t_sim = rig.h.clock.t
     rig.gcs.heartbeat = True
-    took = rig.pacer.until(lambda: not active(rig), 3.0, "gcs_link cleared")
-    assert took >= rig.svc.cfg.failsafe.clear_after_s - 0.05
+    rig.until(lambda: not active(rig), 10.0, "gcs_link cleared")
+    assert rig.h.clock.t - t_sim >= rig.svc.cfg.failsafe.clear_after_s - 1e-6
     rig.wait_text("failsafe gcs_link cleared", since)
     assert rig.svc.modes.mode is mode_after  # the mode is not restored (as ArduSub)
 

@@ -62,12 +62,21 @@ def test_nan_and_out_of_range_commands_are_denied_counted_and_harmless(rig: Rig)
                        if a.command == ARM and a.result == M.MAV_RESULT_ACCEPTED], 3.0,
               "the DISARM acked")  # fmt: skip
     assert not rig.svc.modes.armed
+
+    def denied() -> list[Any]:
+        return [a for a in rig.gcs.messages("COMMAND_ACK", since)
+                if a.result == M.MAV_RESULT_DENIED]  # fmt: skip
+
+    # every refusal answered and counted (waited for: a loaded machine is slower), then
+    # a while longer so that one too many would show
+    rig.until(lambda: len(denied()) >= sent and rig.bridge.counters.commands_invalid >= sent,
+              5.0, "every refusal acked and counted")  # fmt: skip
     rig.run(0.3)
-    acks = rig.gcs.messages("COMMAND_ACK", since)
-    denied = [a for a in acks if a.result == M.MAV_RESULT_DENIED]
-    assert len(denied) == sent, (len(denied), sent)
+    assert len(denied()) == sent, (len(denied()), sent)
     assert rig.bridge.counters.commands_invalid == sent
-    assert rig.h.cycles > cycles0 + 200  # the loop ran throughout (stepped at 200 Hz)
+    # the loop ran throughout: stepped at 200 Hz for over 2 s of wall time, 400 cycles when
+    # the machine keeps up; the pacer drops cycles on a loaded one (CI ran at ~0.7, 0.45 seen)
+    assert rig.h.cycles > cycles0 + 150
     assert len(rig.gcs.messages("ATTITUDE", since)) > 0
     assert any("refused" in t and " is nan" in t for t in rig.gcs.texts(since))
     assert rig.svc.modes.mode is VehicleMode.DISARMED

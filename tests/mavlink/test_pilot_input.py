@@ -77,13 +77,19 @@ def test_rc_override_drives_and_holds_until_its_timeout(make_rig: Callable[..., 
     mav = rig.gcs.mav
     ign = 65535
     # channel 5 forward at 1700 µs, once: ArduSub keeps an override until its timeout
+    sent = time.monotonic()
     rig.gcs.send(mav.rc_channels_override_encode(1, 1, ign, ign, ign, ign, 1700, ign, ign, ign))
     rig.run(0.7)  # longer than the service's 0.5 s pilot timeout
     speeds, armed = rig.h.last_speeds()
     assert armed and speeds[0] > 1.0 and np.allclose(speeds[4:], 0.0, atol=1e-6)
-    rig.run(0.9)  # past the override's 1 s: neutral
+    # past the override's 1 s (the bridge's wall clock) and then the pilot timeout (the
+    # service's clock, slower than wall time on a loaded machine): neutral, waited for
+    svc = rig.h.service
+    rig.until(lambda: np.allclose(rig.h.last_speeds()[0], 0.0), 10.0, "the override's timeout")
+    assert time.monotonic() - sent >= 1.0  # held by the override, not only the pilot timeout
     speeds, _ = rig.h.last_speeds()
     assert np.allclose(speeds, 0.0)
+    assert rig.h.clock.t - svc.pilot_t >= svc.cfg.failsafe.pilot_input_timeout_s - 0.011
     # throttle (channel 3) up: the vertical thrusters push up; 0 releases it
     rig.gcs.send(mav.rc_channels_override_encode(1, 1, ign, ign, 1900, ign, ign, ign, ign, ign))
     rig.run(0.3)

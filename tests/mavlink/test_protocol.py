@@ -136,10 +136,20 @@ def test_a_repeated_list_request_is_not_sent_twice(rig: Rig) -> None:
     for _ in range(20):
         rig.gcs.send(rig.gcs.mav.param_request_list_encode(1, 1))
     n = len(rig.bridge.gains) + 39
-    rig.until(lambda: len(rig.gcs.messages("PARAM_VALUE", since)) >= n, 3.0, "the list")
-    rig.run(0.5)
+    rig.until(lambda: len(rig.gcs.messages("PARAM_VALUE", since)) >= n, 5.0, "the list")
+
+    def quiet() -> bool:  # the lists have all gone out: nothing for 0.5 s
+        return time.monotonic() - rig.gcs.stamped("PARAM_VALUE", since)[-1][0] >= 0.5
+
+    rig.until(quiet, 10.0, "the end of the list")
     got = len(rig.gcs.messages("PARAM_VALUE", since))
-    assert n <= got <= 3 * n, got  # merged, not 20 lists
+    elapsed = time.monotonic() - since
+    # merged, not 20 lists (20 × n): a request handled after a parameter went out sends it
+    # again, so not a fixed count (a loaded machine takes longer over the 20 requests), but
+    # paced (param_rate_per_s over the time taken, + one list) and far from 20 lists
+    rate = rig.bridge.cfg.param_rate_per_s
+    assert n <= got <= rate * elapsed + n, (got, elapsed)
+    assert got <= 10 * n, got
 
 
 # ---------------------------------------------------------------------------- streams

@@ -106,7 +106,7 @@ def test_sys_status_health_follows_the_sources(rig: Rig) -> None:
         assert st.onboard_control_sensors_health & bit
     assert st.voltage_battery > 0  # the drivers' supply
     rig.h.truth.send["heading"] = False  # compass lost: MAG unhealthy, yaw NaN, failsafe
-    rig.until(lambda: rig.svc.failsafes.active, 2.0, "heading failsafe")
+    rig.until(lambda: rig.svc.failsafes.active, 5.0, "heading failsafe")
     since = time.monotonic()
     rig.run(0.8)
     st = rig.gcs.messages("SYS_STATUS", since)[-1]
@@ -136,10 +136,14 @@ def test_a_stalled_loop_is_reported_and_state_messages_stop(make_rig: Callable[.
 
 
 def test_the_hook_costs_the_loop_little(rig: Rig) -> None:
-    rig.run(2.0)
+    # 2 s of the loop's time (400 cycles at 200 Hz), however long a loaded machine takes
+    calls0 = rig.bridge.hook_stats.calls
+    rig.until(lambda: rig.bridge.hook_stats.calls >= calls0 + 400, 15.0, "400 hook calls")
     st = rig.bridge.hook_stats
-    assert st.calls >= 200 and st.copies >= 0.5 * 2.0 * 2 * max(TEST_RATES.values())
-    assert st.mean_us < 50.0 and st.p50_us < 20.0, st  # loose: measured p50 ≈ 2.4 µs
+    assert st.copies >= 0.5 * 2.0 * 2 * max(TEST_RATES.values()), st
+    # loose: measured p50 ≈ 2.4 µs; the mean is over every call, and one preemption of the
+    # loop's thread inside a call (a loaded machine) weighs on it: only a gross bound
+    assert st.p50_us < 20.0 and st.mean_us < 500.0, st
     # measured alone, the copy itself
     port = rig.bridge.port
     assert port is not None

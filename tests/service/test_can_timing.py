@@ -8,8 +8,8 @@ The test asserts loose bounds (2 shared cores, other work beside it); the figure
 from __future__ import annotations
 
 import gc
-import sys
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass
