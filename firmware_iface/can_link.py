@@ -281,51 +281,11 @@ class CanLink:
         with ``now_s`` (s). Unknown ids and malformed frames are counted and skipped."""
         self._check_open()
         pair = self._pair
-        if pair is not None and pair.raw_frames:
-            return self._poll_pair(pair, now_s)
+        recv = pair.recv_raw if pair is not None and pair.raw_frames else self._recv_message
         out: list[TimestampedMessage] = []
+        decode = self.decoder.decode
         stats = self.stats
         rx_failed = False
-        for _ in range(self.max_rx_per_poll):
-            try:
-                msg = self._bus.recv(timeout=0.0)
-            except (can.CanError, OSError) as exc:
-                stats.rx_errors += 1
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                rx_failed = True
-                break
-            if msg is None:
-                break
-            stats.rx_frames += 1
-            if msg.is_error_frame:
-                stats.error_frames += 1
-                continue
-            self._take(msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
-                       msg.is_remote_frame, now_s, out)  # fmt: skip
-        self._rx_fault = rx_failed
-        return out
-
-    def _take(self, arbitration_id: int, data: bytes, extended: bool, remote: bool, now_s: float,
-              out: list[TimestampedMessage]) -> None:  # fmt: skip
-        """One received frame: dropped if it is this link's own echo, else decoded into
-        ``out`` (or counted as undecoded)."""
-        stats = self.stats
-        if not extended and arbitration_id < 0x180 and self._own_echo(arbitration_id, data):
-            stats.own_echoes += 1  # topside ids only: drivers' frames are never ours
-            return
-        value = self.decoder.decode(arbitration_id, data, is_extended_id=extended,
-                                    is_remote_frame=remote)  # fmt: skip
-        if value is None:
-            stats.undecoded += 1
-            return
-        out.append(TimestampedMessage(now_s, value))
-
-    def _poll_pair(self, pair: SocketPairBus, now_s: float) -> list[TimestampedMessage]:
-        """:meth:`poll` on the socket pair, frame by frame without a can.Message."""
-        out: list[TimestampedMessage] = []
-        stats = self.stats
-        rx_failed = False
-        recv = pair.recv_raw
         for _ in range(self.max_rx_per_poll):
             try:
                 frame = recv()
@@ -341,10 +301,28 @@ class CanLink:
             if flags & FLAG_ERROR:
                 stats.error_frames += 1
                 continue
-            self._take(arb, data, bool(flags & FLAG_EXTENDED), bool(flags & FLAG_REMOTE), now_s,
-                       out)  # fmt: skip
+            ext = bool(flags & FLAG_EXTENDED)
+            if not ext and arb < 0x180 and self._own_echo(arb, data):
+                stats.own_echoes += 1  # topside ids only: drivers' frames are never ours
+                continue
+            value = decode(arb, data, is_extended_id=ext, is_remote_frame=bool(flags & FLAG_REMOTE))
+            if value is None:
+                stats.undecoded += 1
+                continue
+            out.append(TimestampedMessage(now_s, value))
         self._rx_fault = rx_failed
         return out
+
+    def _recv_message(self) -> tuple[float, int, int, bytes] | None:
+        """python-can's ``recv(timeout=0)``, as :meth:`SocketPairBus.recv_raw` hands a frame
+        (timestamp, id, the ``FLAG_*`` bits poll reads, data)."""
+        msg = self._bus.recv(timeout=0.0)
+        if msg is None:
+            return None
+        flags = ((FLAG_ERROR if msg.is_error_frame else 0)
+                 | (FLAG_EXTENDED if msg.is_extended_id else 0)
+                 | (FLAG_REMOTE if msg.is_remote_frame else 0))  # fmt: skip
+        return msg.timestamp, msg.arbitration_id, flags, bytes(msg.data)
 
     def poll_statuses(self, now_s: float) -> list[tuple[float, DriverStatus]]:
         """Like :meth:`poll`, keeping only driver statuses: (host_time_s, DriverStatus)."""

@@ -624,8 +624,9 @@ class TopsideHeartbeatEncoder:
 
     A heartbeat has 5 states × 16 counters: every frame is encoded once, by cantools, when
     the encoder is made (≈ 2 ms), and :meth:`encode` looks its frame up (a cantools encode
-    was ≈ 70 µs of the service's cycle every 20th cycle). :meth:`encode_with_cantools` is
-    the encoding itself (a test checks the table against it)."""
+    is ≈ 5 µs hot, several times that in the cycle, every 20th cycle).
+    :meth:`encode_with_cantools` is the encoding itself (a test checks the table against
+    it)."""
 
     def __init__(self, db: Database | None = None, *, initial_counter: int = 0) -> None:
         self._msg = (db if db is not None else load_database()).get_message_by_frame_id(
