@@ -17,10 +17,12 @@ The link remembers the last :data:`ECHO_MEMORY` frames it sent and drops a recei
 equal to one of them (counted in ``stats.own_echoes``, each remembered frame matched once),
 so every topside frame :meth:`CanLink.poll` returns was sent by another node.
 
-On a :class:`~firmware_iface.pair_bus.SocketPairBus` (the HIL's bus, between processes or in
-one) frames go out and come in without a ``can.Message`` each: the same datagrams (a test
-checks them byte for byte), a third of a send's and a poll's Python. Any other bus goes
-through python-can's ``send`` and ``recv``.
+On a :class:`~firmware_iface.pair_bus.RawFrameBus` (the HIL's
+:class:`~firmware_iface.pair_bus.SocketPairBus` between processes or in one, and the wrappers
+that keep its path: the HIL's fault injection, the CAN traffic log) frames go out and come
+in without a ``can.Message`` each: the same datagrams (a test checks them byte for byte), a
+third of a send's and a poll's Python. Any other bus, or one with a filter set, goes through
+python-can's ``send`` and ``recv``.
 """
 
 from __future__ import annotations
@@ -36,7 +38,14 @@ import numpy.typing as npt
 from cantools.database.can import Database
 
 from firmware_iface.errors import LinkClosedError, LinkError
-from firmware_iface.pair_bus import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, SocketPairBus
+from firmware_iface.pair_bus import (
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_REMOTE,
+    RawFrame,
+    RawFrameBus,
+    message_flags,
+)
 from firmware_iface.thruster_protocol import (
     CMD_A_ID,
     CMD_B_ID,
@@ -158,7 +167,7 @@ class CanLink:
                 raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._bus: can.BusABC = bus
         # frames without a can.Message each (see the module docstring), while no filter is set
-        self._pair: SocketPairBus | None = bus if isinstance(bus, SocketPairBus) else None
+        self._pair: RawFrameBus | None = bus if isinstance(bus, RawFrameBus) else None
         # the last frames sent (identifier, payload), for the echo check (-1: matched)
         self._sent_ids: list[int] = [-1] * ECHO_MEMORY
         self._sent: list[bytes] = [b""] * ECHO_MEMORY
@@ -297,7 +306,7 @@ class CanLink:
             if frame is None:
                 break
             stats.rx_frames += 1
-            _ts, arb, flags, data = frame
+            _ts, arb, flags, _dlc, data = frame
             if flags & FLAG_ERROR:
                 stats.error_frames += 1
                 continue
@@ -313,16 +322,13 @@ class CanLink:
         self._rx_fault = rx_failed
         return out
 
-    def _recv_message(self) -> tuple[float, int, int, bytes] | None:
+    def _recv_message(self) -> RawFrame | None:
         """python-can's ``recv(timeout=0)``, as :meth:`SocketPairBus.recv_raw` hands a frame
-        (timestamp, id, the ``FLAG_*`` bits poll reads, data)."""
+        (timestamp, id, the ``FLAG_*`` bits, DLC, data)."""
         msg = self._bus.recv(timeout=0.0)
         if msg is None:
             return None
-        flags = ((FLAG_ERROR if msg.is_error_frame else 0)
-                 | (FLAG_EXTENDED if msg.is_extended_id else 0)
-                 | (FLAG_REMOTE if msg.is_remote_frame else 0))  # fmt: skip
-        return msg.timestamp, msg.arbitration_id, flags, bytes(msg.data)
+        return msg.timestamp, msg.arbitration_id, message_flags(msg), msg.dlc, bytes(msg.data)
 
     def poll_statuses(self, now_s: float) -> list[tuple[float, DriverStatus]]:
         """Like :meth:`poll`, keeping only driver statuses: (host_time_s, DriverStatus)."""

@@ -31,11 +31,12 @@ import socket
 import struct
 import time
 from collections import deque
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import can
 
-__all__ = ["FLAG_ERROR", "FLAG_EXTENDED", "FLAG_FD", "FLAG_REMOTE", "SocketPairBus", "socket_pair"]
+__all__ = ["FLAG_BRS", "FLAG_ERROR", "FLAG_ESI", "FLAG_EXTENDED", "FLAG_FD", "FLAG_REMOTE",
+           "RawFrame", "RawFrameBus", "SocketPairBus", "message_flags", "socket_pair"]  # fmt: skip
 
 # timestamp (s), arbitration id, flags, dlc, data length, 1 pad byte
 _HEADER = struct.Struct("<dIBBBx")
@@ -44,6 +45,9 @@ _DATAGRAM = _HEADER.size + _MAX_DATA
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = (1 << i for i in range(6))
 #: the flag bits of :meth:`SocketPairBus.recv_raw`'s frames
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = _EXT, _RTR, _ERR, _FD
+FLAG_BRS, FLAG_ESI = _BRS, _ESI
+#: a frame without a Message: (timestamp s, arbitration id, ``FLAG_*`` bits, DLC, data)
+RawFrame = tuple[float, int, int, int, bytes]
 _CLASSIC = 8  # data bytes of a classic frame
 #: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module does not name it)
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
@@ -55,12 +59,31 @@ _ANCILLARY = socket.CMSG_SPACE(_TIMESPEC.size)
 SOCKET_BUFFER_BYTES = 64 * 1024
 
 
-def _flags(msg: can.Message) -> int:
+def message_flags(msg: can.Message) -> int:
     """A frame's flag bits in the datagram's header."""
     return ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
             | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
             | (_BRS if msg.bitrate_switch else 0)
             | (_ESI if msg.error_state_indicator else 0))  # fmt: skip
+
+
+@runtime_checkable
+class RawFrameBus(Protocol):
+    """A bus that can send and receive classic frames without a :class:`can.Message` each:
+    :class:`SocketPairBus`, and the wrappers that keep its path (the HIL's fault injection,
+    the CAN traffic log). :class:`~firmware_iface.can_link.CanLink` uses it while
+    :attr:`raw_frames` says so, python-can's ``send`` / ``recv`` otherwise."""
+
+    @property
+    def raw_frames(self) -> bool:
+        """:meth:`send_classic` and :meth:`recv_raw` may stand for ``send`` and
+        ``recv(timeout=0)`` now (no filter set, on this bus or any it wraps)."""
+        ...
+
+    def send_classic(self, arbitration_id: int, data: bytes,
+                     timeout: float | None = None) -> None: ...  # fmt: skip
+
+    def recv_raw(self) -> RawFrame | None: ...
 
 
 def _parse(data: bytes, kernel_ts: float | None) -> tuple[float, int, int, int, bytes]:
@@ -157,7 +180,7 @@ class SocketPairBus(can.BusABC):
         n = len(msg.data) if not msg.is_remote_frame else 0
         if n > _MAX_DATA:
             raise can.CanOperationError(f"socketpair: {n} data bytes (at most {_MAX_DATA})")
-        flags = _flags(msg)
+        flags = message_flags(msg)
         buf = self._tx
         ts = time.time()
         _HEADER.pack_into(buf, 0, ts, msg.arbitration_id, flags, msg.dlc, n)
@@ -180,6 +203,11 @@ class SocketPairBus(can.BusABC):
             self._own_queue.append(own)
 
     # ---- without a can.Message (CanLink's hot path; the same datagrams, tested byte for byte)
+
+    @property
+    def receives_own_messages(self) -> bool:
+        """This end's own frames come back from :meth:`recv` and :meth:`recv_raw`."""
+        return self._own
 
     @property
     def raw_frames(self) -> bool:
@@ -205,24 +233,23 @@ class SocketPairBus(can.BusABC):
                                                is_extended_id=False, dlc=n, data=bytes(data),
                                                channel=self._fd, is_rx=False))  # fmt: skip
 
-    def recv_raw(self) -> tuple[float, int, int, bytes] | None:
-        """The next waiting frame as ``(timestamp s, arbitration id, flags, data)``, or None
-        at once when none waits: ``recv(timeout=0)`` without a Message. ``flags``: the
+    def recv_raw(self) -> RawFrame | None:
+        """The next waiting frame as ``(timestamp s, arbitration id, flags, DLC, data)``, or
+        None at once when none waits: ``recv(timeout=0)`` without a Message. ``flags``: the
         ``FLAG_*`` bits. Raises as :meth:`recv` does (the peer gone, a datagram that is no
         frame). Filters are not applied: see :attr:`raw_frames`."""
         if self._closed:
             raise can.CanOperationError("socketpair: the bus is shut down")
         if self._own_queue:
             m = self._own_queue.popleft()
-            return m.timestamp, m.arbitration_id, _flags(m), bytes(m.data)
+            return m.timestamp, m.arbitration_id, message_flags(m), m.dlc, bytes(m.data)
         try:
             data, kts = self._recv1(self._sock)
         except BlockingIOError:
             return None
         except OSError as exc:
             raise can.CanOperationError(f"socketpair: receive failed: {exc}") from exc
-        ts, arb, flags, _dlc, payload = _parse(data, kts)
-        return ts, arb, flags, payload
+        return _parse(data, kts)
 
     def _send_datagram(self, view: memoryview, timeout: float | None) -> None:
         sock = self._sock

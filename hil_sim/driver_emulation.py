@@ -26,7 +26,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
-from firmware_iface.pair_bus import SocketPairBus
+from firmware_iface.pair_bus import RawFrameBus
 from firmware_iface.thruster_protocol import (
     BOOT_MAX_S,
     CMD_A_ID,
@@ -96,6 +96,8 @@ class DriverEmulation:
         boot_s: float = BOOT_MAX_S,
     ) -> None:
         self.bus = bus
+        # frames without a can.Message each (the socket pair, or a wrapper that keeps its path)
+        self._raw_bus: RawFrameBus | None = bus if isinstance(bus, RawFrameBus) else None
         self.thrusters = thrusters
         self.n = len(thrusters)
         db = load_database()
@@ -139,13 +141,14 @@ class DriverEmulation:
 
     def _receive(self, now: float) -> None:
         self.last_commands = []
-        bus = self.bus
-        if isinstance(bus, SocketPairBus) and bus.raw_frames:
+        raw = self._raw_bus
+        if raw is not None and raw.raw_frames:
             # the HIL's socket pair: the frames without a can.Message each (the same
             # datagrams; a third of the emulation's step went to python-can's recv)
-            while (frame := bus.recv_raw()) is not None:
-                self._take_frame(frame[1], frame[3], now)
+            while (frame := raw.recv_raw()) is not None:
+                self._take_frame(frame[1], frame[4], now)
             return
+        bus = self.bus
         while True:
             msg = bus.recv(timeout=0.0)
             if msg is None:

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from controller.config import SystemConfig
 from controller.kinematics import jacobian_into, rzyx, thruster_matrix
+from firmware_iface.pair_bus import RawFrame, RawFrameBus
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
@@ -46,10 +47,13 @@ def plant_params(system: SystemConfig, hil: HilConfig, scenario: ScenarioConfig)
 
 
 class FaultyBus(can.BusABC):
-    """Wraps the service's CAN bus; ``send`` fails while ``failing()`` says so."""
+    """Wraps the service's CAN bus; ``send`` fails while ``failing()`` says so, and so does
+    ``send_classic``: the socket pair's path without a Message is kept through the wrapper
+    (:class:`~firmware_iface.pair_bus.RawFrameBus`) while no filter is set on it."""
 
     def __init__(self, inner: can.BusABC, failing: Callable[[], bool]) -> None:
         self._inner = inner
+        self._raw_inner: RawFrameBus | None = inner if isinstance(inner, RawFrameBus) else None
         self._failing = failing
         self.injected = 0
         super().__init__(channel=getattr(inner, "channel_info", "faulty"))
@@ -63,6 +67,24 @@ class FaultyBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return self._inner.recv(timeout=timeout), False
+
+    # the socket pair's path without a can.Message (RawFrameBus), kept through the wrapper
+
+    @property
+    def raw_frames(self) -> bool:
+        inner = self._raw_inner
+        return inner is not None and not self.filters and inner.raw_frames
+
+    def send_classic(self, arbitration_id: int, data: bytes, timeout: float | None = None) -> None:
+        if self._failing():
+            self.injected += 1
+            raise can.CanOperationError("injected send error (HIL fault)")
+        assert self._raw_inner is not None  # (raw_frames said so)
+        self._raw_inner.send_classic(arbitration_id, data, timeout)
+
+    def recv_raw(self) -> RawFrame | None:
+        assert self._raw_inner is not None
+        return self._raw_inner.recv_raw()
 
     def shutdown(self) -> None:
         self._inner.shutdown()

@@ -7,18 +7,30 @@ from typing import Protocol
 
 import can
 
+from firmware_iface.pair_bus import RawFrame, SocketPairBus
+
 
 class FrameSink(Protocol):
     """Where the frames go (:class:`controller.service.records.CanTrafficLog`)."""
 
     def log(self, msg: can.Message) -> bool: ...
 
+    def log_frame(self, timestamp: float, arbitration_id: int, flags: int, dlc: int,
+                  data: bytes, channel: int | None, is_rx: bool) -> bool: ...  # fmt: skip
+
 
 class LoggingBus(can.BusABC):
-    """Wraps ``inner``: frames sent are logged with the time ``clock()`` gives (s)."""
+    """Wraps ``inner``: frames sent are logged with the time ``clock()`` gives (s).
+
+    On a :class:`~firmware_iface.pair_bus.SocketPairBus` it keeps the pair's path without a
+    Message (:class:`~firmware_iface.pair_bus.RawFrameBus`): the same frames, the same log
+    lines (a test compares the files)."""
 
     def __init__(self, inner: can.BusABC, sink: FrameSink, clock: Callable[[], float]) -> None:
         self._inner = inner
+        # (its own frames would be logged as received: is_rx is not in a raw frame)
+        own = isinstance(inner, SocketPairBus) and inner.receives_own_messages
+        self._pair = inner if isinstance(inner, SocketPairBus) and not own else None
         self._sink = sink
         self._clock = clock
         super().__init__(channel=getattr(inner, "channel_info", "logged"))
@@ -35,6 +47,28 @@ class LoggingBus(can.BusABC):
         if msg is not None:
             self._sink.log(msg)
         return msg, False
+
+    # the pair's path without a Message
+
+    @property
+    def raw_frames(self) -> bool:
+        pair = self._pair
+        return pair is not None and not self.filters and pair.raw_frames
+
+    def send_classic(self, arbitration_id: int, data: bytes, timeout: float | None = None) -> None:
+        assert self._pair is not None  # (raw_frames said so)
+        self._pair.send_classic(arbitration_id, data, timeout)
+        self._sink.log_frame(self._clock(), arbitration_id, 0, len(data), bytes(data), None,
+                             False)  # fmt: skip
+
+    def recv_raw(self) -> RawFrame | None:
+        pair = self._pair
+        assert pair is not None
+        frame = pair.recv_raw()
+        if frame is not None:
+            ts, arb, flags, dlc, data = frame
+            self._sink.log_frame(ts, arb, flags, dlc, data, pair.fileno(), True)
+        return frame
 
     def shutdown(self) -> None:
         self._inner.shutdown()

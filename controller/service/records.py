@@ -80,6 +80,14 @@ from can.io.generic import FileIOMessageWriter, MessageWriter
 from controller.config import RecordWriter
 from controller.service import record_writer as _record_writer
 from controller.service.record_writer import row_format
+from firmware_iface.pair_bus import (
+    FLAG_BRS,
+    FLAG_ERROR,
+    FLAG_ESI,
+    FLAG_EXTENDED,
+    FLAG_FD,
+    FLAG_REMOTE,
+)
 
 __all__ = [
     "CAN_CHUNK_FRAMES",
@@ -837,6 +845,33 @@ class CanTrafficLog(_PeriodicWriter):
                 msg.is_fd,
                 msg.bitrate_switch,
                 msg.error_state_indicator,
+            )
+        )
+        return True
+
+    def log_frame(self, timestamp: float, arbitration_id: int, flags: int, dlc: int,
+                  data: bytes, channel: int | None, is_rx: bool) -> bool:  # fmt: skip
+        """:meth:`log` of a frame without a Message: ``flags`` the socket pair's ``FLAG_*``
+        bits (:data:`firmware_iface.pair_bus.RawFrame`); the same snapshot, the same
+        refusals."""
+        if not self._accepting or len(self._pending) >= self.max_pending:
+            with self._drop_lock:
+                self._dropped += 1
+            return False
+        self._pending.append(
+            (
+                timestamp,
+                arbitration_id,
+                bool(flags & FLAG_EXTENDED),
+                bool(flags & FLAG_REMOTE),
+                bool(flags & FLAG_ERROR),
+                dlc,
+                data,
+                channel,
+                is_rx,
+                bool(flags & FLAG_FD),
+                bool(flags & FLAG_BRS),
+                bool(flags & FLAG_ESI),
             )
         )
         return True

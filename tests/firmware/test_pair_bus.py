@@ -313,9 +313,9 @@ def test_recv_raw_is_recv_without_a_message(buses: tuple[SocketPairBus, SocketPa
     t0 = time.monotonic()
     while (raw := b.recv_raw()) is None:
         assert time.monotonic() - t0 < TIMEOUT
-    ts, arb, flags, data = raw
+    ts, arb, flags, dlc, data = raw
     assert via_recv is not None
-    assert arb == via_recv.arbitration_id
+    assert arb == via_recv.arbitration_id and dlc == via_recv.dlc
     assert bool(flags & FLAG_EXTENDED) == via_recv.is_extended_id
     assert bool(flags & FLAG_REMOTE) == via_recv.is_remote_frame
     assert bool(flags & FLAG_ERROR) == via_recv.is_error_frame
@@ -330,7 +330,7 @@ def test_recv_raw_hands_own_frames_and_raises_as_recv() -> None:
     try:
         a.send_classic(0x10, b"\x01\x02")
         own = a.recv_raw()
-        assert own is not None and own[1:] == (0x10, 0, b"\x01\x02")
+        assert own is not None and own[1:] == (0x10, 0, 2, b"\x01\x02")
         assert b.recv_raw() is not None
         b.shutdown()
         with pytest.raises(can.CanOperationError, match="other end is closed"):
