@@ -102,7 +102,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         m = system.mavlink
         link = f"MAVLink {m.address} as system {m.source_system}"
     print(f"rov-hil demo: scenario {sc.name} ({sc.description}), {dur:g} s, {clock}; "
-          f"service and simulator in one process over a pty and a virtual CAN bus; {link} "
+          f"service and simulator in one process over a pty and a CAN socket pair; {link} "
           f"-> {out}", file=sys.stderr, flush=True)  # fmt: skip
     summary = run_demo(args.scenario, out, lockstep=args.lockstep, duration_s=args.duration,
                        plots=not args.no_plots, mavlink=mav, system=system,

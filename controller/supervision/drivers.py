@@ -130,6 +130,7 @@ class DriverMonitor:
         self.validators = [StatusValidator() for _ in range(n)]
         self._silent = np.ones(n, dtype=bool)
         self._all_true = np.ones(n, dtype=bool).tobytes()  # a bool array's all(): its bytes
+        self._all_false = np.zeros(n, dtype=bool).tobytes()  # … and its any()
         self._any_answering = False  # not _silent.all(), kept wherever _silent is written
         self._oldest_seen = -math.inf  # ≤ every last_seen when the arrays were last redone (s)
         self._age = np.zeros(n)
@@ -395,10 +396,11 @@ class DriverMonitor:
         and ARM bits; ``sent``: the frames went out. Advances the speed model by ``dt`` (s)."""
         if sent:
             self._cmd_rps[:] = speeds_rps
-            if not self._transient and arm.tobytes() == self._all_true:  # arm.all(), 15× faster
+            arm_bytes = arm.tobytes()
+            if not self._transient and arm_bytes == self._all_true:  # arm.all(), 15× faster
                 self._off_since.fill(math.inf)  # everybody armed: nothing to count
                 self._off_set = False
-            elif self._transient or not self._off_set or arm.any():
+            elif self._transient or not self._off_set or arm_bytes != self._all_false:
                 off_set = True
                 for i in range(self.n):
                     if arm[i]:
