@@ -49,10 +49,13 @@ from controller.kinematics import jacobian_into
 from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import (
+    HELPER_PRIORITY_BELOW,
     FixedRateScheduler,
     MonotonicClock,
     TuningReport,
     merge,
+    restore_helper_threads,
+    tune_helper_threads,
     tune_process,
 )
 from controller.service.records import CanTrafficLog, make_run_recorder
@@ -511,6 +514,16 @@ class HilRun:
         self._t0_wall = time.monotonic()
         th_sim.start()
         th_svc.start()
+        # the threads that share the loop's GIL above the machine's other work (a helper
+        # preempted while it holds the GIL holds up the loop), below the loop
+        prio = self.system.service.fifo_priority
+        helpers = tune_helper_threads(max(1, prio - HELPER_PRIORITY_BELOW) if prio else 0,
+                                      th_svc)  # fmt: skip
+        if helpers.refused:
+            log.warning("real-time: %s; the demo runs on without", helpers.describe())
+        elif self.progress and helpers.priority:
+            print(f"  real-time: {helpers.describe()} (the simulator, the logs' writers)",
+                  file=sys.stderr, flush=True)  # fmt: skip
         t_report = 0.0
         try:
             while th_svc.is_alive():
@@ -526,6 +539,7 @@ class HilRun:
             stop.set()
             th_svc.join(timeout=5.0)
             th_sim.join(timeout=5.0)
+            restore_helper_threads(helpers)
         if sim_err:
             raise sim_err[0]
 

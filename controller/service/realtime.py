@@ -281,6 +281,70 @@ def restore_thread_scheduling(saved: ThreadScheduling | None) -> None:
             log.warning("real-time: CPU affinity not restored (%s)", exc)
 
 
+#: the helper threads' SCHED_FIFO priority: this much below the loop's (tune_helper_threads)
+HELPER_PRIORITY_BELOW = 10
+
+
+@dataclass(frozen=True)
+class HelperTuning:
+    """What :func:`tune_helper_threads` changed, for :func:`restore_helper_threads`."""
+
+    priority: int  # the helpers' SCHED_FIFO priority; 0: none changed
+    saved: tuple[tuple[threading.Thread, int, int, int], ...]  # (thread, tid, policy, prio)
+    refused: str  # why not, or ""
+
+    def describe(self) -> str:
+        if self.refused:
+            return f"helper threads not raised ({self.refused})"
+        if not self.priority:
+            return "helper threads at their own priority"
+        return f"{len(self.saved)} helper threads at SCHED_FIFO {self.priority}"
+
+
+def tune_helper_threads(priority: int, loop: threading.Thread) -> HelperTuning:
+    """Every other thread of this process at SCHED_FIFO ``priority`` (below the loop's),
+    when permitted; threads they start later inherit it.
+
+    They share the loop's GIL, and the GIL has no priority inheritance: a thread at the
+    user's priority that holds it can be preempted by any other work on the machine, and
+    the loop, woken on time at SCHED_FIFO, waits for it to run again (1-4 ms beside two CPU
+    burners, docs/benchmarks.md). Refusals are reported, never raised. ``priority`` 0: not
+    asked."""
+    if priority <= 0:
+        return HelperTuning(0, (), "")
+    saved: list[tuple[threading.Thread, int, int, int]] = []
+    for th in threading.enumerate():
+        tid = th.native_id
+        if th is loop or tid is None:
+            continue
+        try:
+            policy = os.sched_getscheduler(tid)
+            prio = os.sched_getparam(tid).sched_priority
+            if policy in (os.SCHED_FIFO, os.SCHED_RR) and prio >= priority:
+                continue  # already above (the stall watchdog, started by the loop)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:
+            continue  # it ended meanwhile
+        except (OSError, AttributeError) as exc:
+            restore_helper_threads(HelperTuning(priority, tuple(saved), ""))
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            return HelperTuning(0, (), f"SCHED_FIFO {priority} refused: {why}")
+        saved.append((th, tid, policy, prio))
+    return HelperTuning(priority, tuple(saved), "")
+
+
+def restore_helper_threads(tuning: HelperTuning) -> None:
+    """Give each thread :func:`tune_helper_threads` raised its scheduling back (those still
+    running: a thread's id can be reused after it ends). Never raises."""
+    for th, tid, policy, prio in tuning.saved:
+        if not th.is_alive() or th.native_id != tid:
+            continue
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(prio))
+        except (OSError, AttributeError) as exc:
+            log.warning("real-time: %s's scheduling not restored (%s)", th.name, exc)
+
+
 def tune_process(lock_memory: bool = False) -> TuningReport:
     """Process-wide, once after start-up (configuration loaded, buffers allocated, kernels
     compiled): ``gc.freeze()``, and ``mlockall`` when ``lock_memory`` and permitted."""

@@ -155,6 +155,54 @@ def test_a_thread_gets_its_scheduling_back() -> None:
     restore_thread_scheduling(None)  # nothing saved: nothing done, no error
 
 
+def test_helper_threads_go_above_the_machine_and_come_back() -> None:
+    """tune_helper_threads raises every other thread of the process (SCHED_FIFO, where
+    permitted), not the loop's; restore_helper_threads gives each its own back."""
+    import threading
+
+    from controller.service.realtime import restore_helper_threads, tune_helper_threads
+
+    release = threading.Event()
+    seen: list[tuple[int, int]] = []
+
+    def helper() -> None:
+        release.wait(10.0)
+
+    def loop() -> None:
+        release.wait(10.0)
+
+    th_helper = threading.Thread(target=helper, name="helper")
+    th_loop = threading.Thread(target=loop, name="loop")
+    th_helper.start()
+    th_loop.start()
+    try:
+        def policy(th: threading.Thread) -> tuple[int, int]:
+            assert th.native_id is not None
+            return (os.sched_getscheduler(th.native_id),
+                    os.sched_getparam(th.native_id).sched_priority)  # fmt: skip
+
+        before = {th.name: policy(th) for th in (th_helper, th_loop, threading.main_thread())}
+        tuning = tune_helper_threads(3, th_loop)
+        for th in (th_helper, th_loop, threading.main_thread()):
+            seen.append(policy(th))
+        restore_helper_threads(tuning)
+        after = {th.name: policy(th) for th in (th_helper, th_loop, threading.main_thread())}
+    finally:
+        release.set()
+        th_helper.join()
+        th_loop.join()
+    assert after == before
+    assert seen[1] == before["loop"]  # the loop's own: untouched
+    if tuning.refused:  # an unprivileged user: reported, nothing changed
+        assert "SCHED_FIFO 3 refused" in tuning.describe()
+        assert seen[0] == before["helper"] and tuning.saved == ()
+    else:  # root here
+        assert seen[0] == (os.SCHED_FIFO, 3) and seen[2] == (os.SCHED_FIFO, 3)
+        assert {th.name for th, *_ in tuning.saved} >= {"helper", "MainThread"}
+        assert "helper threads at SCHED_FIFO 3" in tuning.describe()
+    assert tune_helper_threads(0, th_loop).describe() == "helper threads at their own priority"
+
+
 def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "notify")
