@@ -518,11 +518,11 @@ class HilRun:
         # preempted while it holds the GIL holds up the loop), below the loop
         prio = self.system.service.fifo_priority
         helpers = tune_helper_threads(max(1, prio - HELPER_PRIORITY_BELOW) if prio else 0,
-                                      th_svc)  # fmt: skip
+                                      (th_svc, threading.main_thread()))  # fmt: skip
         if helpers.refused:
             log.warning("real-time: %s; the demo runs on without", helpers.describe())
         elif self.progress and helpers.priority:
-            print(f"  real-time: {helpers.describe()} (the simulator, the logs' writers)",
+            print(f"  real-time: {helpers.describe()} (the simulator's, the logs' writers)",
                   file=sys.stderr, flush=True)  # fmt: skip
         t_report = 0.0
         try:

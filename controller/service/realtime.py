@@ -301,9 +301,10 @@ class HelperTuning:
         return f"{len(self.saved)} helper threads at SCHED_FIFO {self.priority}"
 
 
-def tune_helper_threads(priority: int, loop: threading.Thread) -> HelperTuning:
-    """Every other thread of this process at SCHED_FIFO ``priority`` (below the loop's),
-    when permitted; threads they start later inherit it.
+def tune_helper_threads(priority: int, exclude: tuple[threading.Thread, ...]) -> HelperTuning:
+    """Every thread of this process but those of ``exclude`` (the loop's; the main thread,
+    which may start other programs: they would inherit the priority) at SCHED_FIFO
+    ``priority``, below the loop's, when permitted; threads they start later inherit it.
 
     They share the loop's GIL, and the GIL has no priority inheritance: a thread at the
     user's priority that holds it can be preempted by any other work on the machine, and
@@ -315,7 +316,7 @@ def tune_helper_threads(priority: int, loop: threading.Thread) -> HelperTuning:
     saved: list[tuple[threading.Thread, int, int, int]] = []
     for th in threading.enumerate():
         tid = th.native_id
-        if th is loop or tid is None:
+        if tid is None or any(th is x for x in exclude):
             continue
         try:
             policy = os.sched_getscheduler(tid)

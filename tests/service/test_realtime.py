@@ -156,8 +156,9 @@ def test_a_thread_gets_its_scheduling_back() -> None:
 
 
 def test_helper_threads_go_above_the_machine_and_come_back() -> None:
-    """tune_helper_threads raises every other thread of the process (SCHED_FIFO, where
-    permitted), not the loop's; restore_helper_threads gives each its own back."""
+    """tune_helper_threads raises every thread of the process (SCHED_FIFO, where
+    permitted) but those it is told to leave (the loop's, the main thread);
+    restore_helper_threads gives each its own back."""
     import threading
 
     from controller.service.realtime import restore_helper_threads, tune_helper_threads
@@ -182,7 +183,7 @@ def test_helper_threads_go_above_the_machine_and_come_back() -> None:
                     os.sched_getparam(th.native_id).sched_priority)  # fmt: skip
 
         before = {th.name: policy(th) for th in (th_helper, th_loop, threading.main_thread())}
-        tuning = tune_helper_threads(3, th_loop)
+        tuning = tune_helper_threads(3, (th_loop, threading.main_thread()))
         for th in (th_helper, th_loop, threading.main_thread()):
             seen.append(policy(th))
         restore_helper_threads(tuning)
@@ -192,15 +193,16 @@ def test_helper_threads_go_above_the_machine_and_come_back() -> None:
         th_helper.join()
         th_loop.join()
     assert after == before
-    assert seen[1] == before["loop"]  # the loop's own: untouched
+    assert seen[1] == before["loop"] and seen[2] == before["MainThread"]  # left alone
     if tuning.refused:  # an unprivileged user: reported, nothing changed
         assert "SCHED_FIFO 3 refused" in tuning.describe()
         assert seen[0] == before["helper"] and tuning.saved == ()
     else:  # root here
-        assert seen[0] == (os.SCHED_FIFO, 3) and seen[2] == (os.SCHED_FIFO, 3)
-        assert {th.name for th, *_ in tuning.saved} >= {"helper", "MainThread"}
+        assert seen[0] == (os.SCHED_FIFO, 3)
+        names = {th.name for th, *_ in tuning.saved}
+        assert "helper" in names and not names & {"loop", "MainThread"}
         assert "helper threads at SCHED_FIFO 3" in tuning.describe()
-    assert tune_helper_threads(0, th_loop).describe() == "helper threads at their own priority"
+    assert tune_helper_threads(0, ()).describe() == "helper threads at their own priority"
 
 
 def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
