@@ -66,8 +66,9 @@ def test_signal_sends_neutral_frames_then_exits_cleanly(tmp_path: Path, sig: int
         t0 = time.monotonic()
         seq = 0
         rows = 0
-        # the board streams until the record holds 150 rows (written every 0.5 s), at most 60 s
-        while rows < 150 and time.monotonic() - t0 < 60.0 and proc.poll() is None:
+        # the board streams until the record holds 150 rows (written every 0.5 s), at most
+        # 240 s: on a cold numba cache (a fresh clone) the warm-up alone takes ~90 s
+        while rows < 150 and time.monotonic() - t0 < 240.0 and proc.poll() is None:
             t_us = int((time.monotonic() - t0) * 1e6)
             for m in (Attitude(0.0, 0.0), Heading(0.1), Pressure(101325.0 + 10000.0, 12.0)):
                 os.write(master, encode(m, seq, t_us))
