@@ -298,13 +298,15 @@ class HelperTuning:
             return f"helper threads not raised ({self.refused})"
         if not self.priority:
             return "helper threads at their own priority"
-        return f"{len(self.saved)} helper threads at SCHED_FIFO {self.priority}"
+        names = ", ".join(th.name for th, *_ in self.saved)
+        return f"{len(self.saved)} helper threads at SCHED_FIFO {self.priority} ({names})"
 
 
 def tune_helper_threads(priority: int, exclude: tuple[threading.Thread, ...]) -> HelperTuning:
-    """Every thread of this process but those of ``exclude`` (the loop's; the main thread,
-    which may start other programs: they would inherit the priority) at SCHED_FIFO
-    ``priority``, below the loop's, when permitted; threads they start later inherit it.
+    """Every thread of this process but those of ``exclude`` (the loop's; the main thread
+    if it may start other programs meanwhile: they would inherit the priority) at
+    SCHED_FIFO ``priority``, below the loop's, when permitted; threads they start later
+    inherit it.
 
     They share the loop's GIL, and the GIL has no priority inheritance: a thread at the
     user's priority that holds it can be preempted by any other work on the machine, and

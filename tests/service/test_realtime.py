@@ -201,7 +201,8 @@ def test_helper_threads_go_above_the_machine_and_come_back() -> None:
         assert seen[0] == (os.SCHED_FIFO, 3)
         names = {th.name for th, *_ in tuning.saved}
         assert "helper" in names and not names & {"loop", "MainThread"}
-        assert "helper threads at SCHED_FIFO 3" in tuning.describe()
+        assert "helper threads at SCHED_FIFO 3 (" in tuning.describe()
+        assert "helper" in tuning.describe().split("(", 1)[1]  # named, for the log line
     assert tune_helper_threads(0, ()).describe() == "helper threads at their own priority"
 
 
