@@ -983,11 +983,13 @@ class ControlService:
         self.warm_up()
         if on_start is not None:
             on_start(self.tuning)
+        self.start_watchdog()
+        self.notifier.ready(f"running at {self.rate_hz:g} Hz")
+        # the deadlines' grid from here, after the start-up's last step (the first cycle
+        # was 3.5-5 ms "late" in every demo run when it started before the watchdog)
         self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats, svc.spin_us * 1e-6)
         t_end = math.inf if duration_s is None else self.clock.now() + duration_s
-        self.start_watchdog()
-        self.notifier.ready(f"running at {self.rate_hz:g} Hz")
         try:
             while not stop.is_set():
                 # the heartbeat on its own deadlines, those due up to this cycle's first

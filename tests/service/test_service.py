@@ -313,3 +313,23 @@ def test_real_time_run_accounts_for_every_deadline() -> None:
         assert 2 * f.cycles <= n_cmd <= 2 * f.cycles + 6  # + the neutral frames at shutdown
     finally:
         h.close()
+
+
+def test_the_first_deadline_is_set_after_the_start_up(h: Harness) -> None:
+    """The deadlines' grid starts once the loop is up (the stall watchdog started, systemd
+    told): a slow start-up step made the first cycle "late" and could count a missed one."""
+    from controller.service.systemd import SdNotifier
+
+    clock = h.clock
+
+    class SlowReady(SdNotifier):
+        def ready(self, status: str = "") -> None:
+            clock.t += 0.020  # 20 ms: four periods at 200 Hz
+            super().ready(status)
+
+    h.service.notifier = SlowReady({})
+    h.service.run(duration_s=0.1)
+    f = h.service.stats.snapshot()
+    assert f.cycles >= 15
+    assert f.missed_deadlines == 0
+    assert f.lateness_us_max < 1.0
