@@ -515,15 +515,17 @@ class HilRun:
         th_sim.start()
         th_svc.start()
         # the threads that share the loop's GIL above the machine's other work (a helper
-        # preempted while it holds the GIL holds up the loop), below the loop
+        # preempted while it holds the GIL holds up the loop), below the loop. The main
+        # thread too: until the run ends it only polls (arming, progress lines, 20 Hz) and
+        # starts no program that would inherit SCHED_FIFO; it is given back below, before
+        # the summary and the plots
         prio = self.system.service.fifo_priority
         helpers = tune_helper_threads(max(1, prio - HELPER_PRIORITY_BELOW) if prio else 0,
-                                      (th_svc, threading.main_thread()))  # fmt: skip
+                                      (th_svc,))  # fmt: skip
         if helpers.refused:
             log.warning("real-time: %s; the demo runs on without", helpers.describe())
         elif self.progress and helpers.priority:
-            print(f"  real-time: {helpers.describe()} (the simulator's, the logs' writers)",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(f"  real-time: {helpers.describe()}", file=sys.stderr, flush=True)
         t_report = 0.0
         try:
             while th_svc.is_alive():
