@@ -117,7 +117,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controller.guidance.mission import load_mission
     from controller.service.logging_bus import LoggingBus
     from controller.service.loop import RECORD_COLUMNS, RECORD_UNITS, ControlService
-    from controller.service.realtime import MonotonicClock, merge, tune_process
+    from controller.service.realtime import (
+        HELPER_PRIORITY_BELOW,
+        HelperTuning,
+        MonotonicClock,
+        TuningReport,
+        merge,
+        restore_helper_threads,
+        tune_helper_threads,
+        tune_process,
+    )
     from controller.service.records import (
         CanTrafficLog,
         RunRecorder,
@@ -188,10 +197,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     log.info("control service %s: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s", version(),
              cfg.vehicle.name, cfg.controller.kind.value, cfg.service.rate_hz, cfg.serial.url,
              cfg.serial.baudrate, cfg.can.interface, cfg.can.channel)  # fmt: skip
+    helpers = HelperTuning(0, (), "")
+
+    def on_start(rep: TuningReport) -> None:
+        nonlocal helpers
+        log.info("real-time: %s", merge(rep, proc).describe())
+        if rep.sched_fifo_priority:
+            # the loop got SCHED_FIFO: the threads that share its GIL (the record's and the
+            # CAN log's writers, the MAVLink port, a mission) just below it, above the
+            # machine's other work, as the systemd unit's CPUSchedulingPolicy does (the GIL
+            # has no priority inheritance: docs/service.md); those already there are left
+            helpers = tune_helper_threads(
+                max(1, rep.sched_fifo_priority - HELPER_PRIORITY_BELOW),
+                (threading.current_thread(),))  # fmt: skip
+            if helpers.refused:
+                log.warning("real-time: %s; the service runs on without", helpers.describe())
+            elif helpers.saved:
+                log.info("real-time: %s", helpers.describe())
+
     try:
-        service.run(stop, duration_s=args.duration, on_start=lambda rep: log.info(
-            "real-time: %s", merge(rep, proc).describe()))
+        service.run(stop, duration_s=args.duration, on_start=on_start)
     finally:
+        restore_helper_threads(helpers)
         if bridge is not None:
             bridge.close()
         f = service.stats.snapshot()

@@ -89,6 +89,14 @@ def test_signal_sends_neutral_frames_then_exits_cleanly(tmp_path: Path, sig: int
     assert "neutral commands sent" in err
     assert "Traceback" not in err
     assert run_dir is not None, err
+    # the threads sharing the loop's GIL go just below it when the loop got SCHED_FIFO
+    if "real-time: SCHED_FIFO 20" in err:  # root, or LimitRTPRIO
+        line = next(x for x in err.splitlines() if "helper threads at" in x)
+        assert "helper threads at SCHED_FIFO 10 (" in line, line
+        assert "RunRecorder(" in line and "CanTrafficLog(" in line, line
+        assert "MainThread" not in line, line  # the loop's own thread stays at 20
+    else:  # refused: one warning from the loop, nothing more about its helpers
+        assert "helper threads" not in err, err
     dec = ThrusterBusDecoder()
     cmds: list[ThrusterCommand] = []
     for msg in can.LogReader(str(run_dir / "can.log")):
