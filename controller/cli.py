@@ -118,13 +118,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from controller.service.logging_bus import LoggingBus
     from controller.service.loop import RECORD_COLUMNS, RECORD_UNITS, ControlService
     from controller.service.realtime import (
-        HELPER_PRIORITY_BELOW,
         HelperTuning,
         MonotonicClock,
         TuningReport,
         merge,
         restore_helper_threads,
-        tune_helper_threads,
+        tune_helpers_below,
         tune_process,
     )
     from controller.service.records import (
@@ -202,18 +201,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     def on_start(rep: TuningReport) -> None:
         nonlocal helpers
         log.info("real-time: %s", merge(rep, proc).describe())
-        if rep.sched_fifo_priority:
-            # the loop got SCHED_FIFO: the threads that share its GIL (the record's and the
-            # CAN log's writers, the MAVLink port, a mission) just below it, above the
-            # machine's other work, as the systemd unit's CPUSchedulingPolicy does (the GIL
-            # has no priority inheritance: docs/service.md); those already there are left
-            helpers = tune_helper_threads(
-                max(1, rep.sched_fifo_priority - HELPER_PRIORITY_BELOW),
-                (threading.current_thread(),))  # fmt: skip
-            if helpers.refused:
-                log.warning("real-time: %s; the service runs on without", helpers.describe())
-            elif helpers.saved:
-                log.info("real-time: %s", helpers.describe())
+        # the loop got SCHED_FIFO: the threads that share its GIL (the record's and the CAN
+        # log's writers, the MAVLink port) just below it, above the machine's other work,
+        # as the systemd unit's CPUSchedulingPolicy does (the GIL has no priority
+        # inheritance: docs/service.md); those already there are left
+        helpers = tune_helpers_below(rep.sched_fifo_priority, (threading.current_thread(),))
+        if helpers.refused:
+            log.warning("real-time: %s; the service runs on without", helpers.describe())
+        elif helpers.saved:
+            log.info("real-time: %s", helpers.describe())
 
     try:
         service.run(stop, duration_s=args.duration, on_start=on_start)

@@ -49,13 +49,12 @@ from controller.kinematics import jacobian_into
 from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import (
-    HELPER_PRIORITY_BELOW,
     FixedRateScheduler,
     MonotonicClock,
     TuningReport,
     merge,
     restore_helper_threads,
-    tune_helper_threads,
+    tune_helpers_below,
     tune_process,
 )
 from controller.service.records import CanTrafficLog, make_run_recorder
@@ -519,9 +518,7 @@ class HilRun:
         # thread too: until the run ends it only polls (arming, progress lines, 20 Hz) and
         # starts no program that would inherit SCHED_FIFO; it is given back below, before
         # the summary and the plots
-        prio = self.system.service.fifo_priority
-        helpers = tune_helper_threads(max(1, prio - HELPER_PRIORITY_BELOW) if prio else 0,
-                                      (th_svc,))  # fmt: skip
+        helpers = tune_helpers_below(self.system.service.fifo_priority, (th_svc,))
         if helpers.refused:
             log.warning("real-time: %s; the demo runs on without", helpers.describe())
         elif self.progress and helpers.priority:

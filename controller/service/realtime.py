@@ -336,6 +336,16 @@ def tune_helper_threads(priority: int, exclude: tuple[threading.Thread, ...]) ->
     return HelperTuning(priority, tuple(saved), "")
 
 
+def tune_helpers_below(loop_priority: int | None,
+                       exclude: tuple[threading.Thread, ...]) -> HelperTuning:  # fmt: skip
+    """:func:`tune_helper_threads` at :data:`HELPER_PRIORITY_BELOW` under the loop's
+    SCHED_FIFO ``loop_priority`` (at least 1); the loop without SCHED_FIFO (0 or None):
+    nothing is changed, as its helpers would then run above it."""
+    if not loop_priority:
+        return HelperTuning(0, (), "")
+    return tune_helper_threads(max(1, loop_priority - HELPER_PRIORITY_BELOW), exclude)
+
+
 def restore_helper_threads(tuning: HelperTuning) -> None:
     """Give each thread :func:`tune_helper_threads` raised its scheduling back (those still
     running: a thread's id can be reused after it ends). Never raises."""

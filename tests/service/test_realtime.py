@@ -206,6 +206,40 @@ def test_helper_threads_go_above_the_machine_and_come_back() -> None:
     assert tune_helper_threads(0, ()).describe() == "helper threads at their own priority"
 
 
+def test_helpers_go_ten_below_the_loop_and_not_without_it() -> None:
+    """tune_helpers_below: HELPER_PRIORITY_BELOW under the loop's priority, at least 1;
+    nothing when the loop has no SCHED_FIFO (its helpers would run above it)."""
+    import threading
+
+    from controller.service.realtime import (
+        HELPER_PRIORITY_BELOW,
+        restore_helper_threads,
+        tune_helpers_below,
+    )
+
+    me = (threading.current_thread(),)
+    for loop_prio in (0, None):
+        t = tune_helpers_below(loop_prio, me)
+        assert t.priority == 0 and t.saved == () and not t.refused
+    release = threading.Event()
+    th = threading.Thread(target=release.wait, args=(10.0,), name="helper")
+    th.start()
+    try:
+        for loop_prio, want in ((20, 20 - HELPER_PRIORITY_BELOW), (5, 1)):
+            t = tune_helpers_below(loop_prio, me)
+            try:
+                if t.refused:  # an unprivileged user
+                    assert f"SCHED_FIFO {want} refused" in t.describe()
+                else:
+                    assert t.priority == want
+                    assert th.native_id is not None
+                    assert os.sched_getparam(th.native_id).sched_priority == want
+            finally:
+                restore_helper_threads(t)
+    finally:
+        release.set()
+        th.join()
+
 def test_sd_notify_sends_ready_and_rate_limited_watchdog() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "notify")
