@@ -262,6 +262,12 @@ NETNS_SETUP = ("ip link set lo up && ip link set lo multicast on && "
 MCAST_GROUP = "239.74.163.7"
 
 
+#: what a real-time child may take before its first figure (s): on a cold numba cache (the
+#: first run after a change of the sources, a fresh clone) its warm-up compiles for ≈ 90 s
+#: here, and the quick bench's run timed out at 69 s
+CHILD_START_S = 300.0
+
+
 def realtime_loop(rates: tuple[int, ...], seconds: float,
                   transport: str = "socketpair") -> dict[str, Any]:  # fmt: skip
     """The real-time loop at each rate, the simulator (``rov-hil serve``) in its own process.
@@ -286,7 +292,7 @@ def realtime_loop(rates: tuple[int, ...], seconds: float,
     else:
         raise ValueError(f"unknown transport {transport!r}")
     r = subprocess.run(cmd, capture_output=True, text=True,
-                       timeout=60 + 3 * seconds * len(rates))  # fmt: skip
+                       timeout=CHILD_START_S + 3 * seconds * len(rates))  # fmt: skip
     if r.returncode != 0:
         raise RuntimeError(f"real-time child failed: {r.stderr[-2000:]}")
     res: dict[str, Any] = json.loads(r.stdout.strip().splitlines()[-1])
@@ -385,8 +391,9 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
                                "process, udp_multicast"}.get(mode, mode)}  # fmt: skip
     for rate in rates:
         link = tmp / f"board-{rate}"
-        # the run: up to seconds + 12 s (_rt_one)
-        iface, channel, stop = start_simulator(mode, link, seconds + 20.0)
+        # the run: up to seconds + 12 s (_rt_one) after the service's warm-up (stopped
+        # when the run ends)
+        iface, channel, stop = start_simulator(mode, link, CHILD_START_S + seconds + 20.0)
         try:
             cfg = dataclasses.replace(
                 base,
@@ -422,8 +429,11 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     state: dict[str, int] = {"n": 0, "missed0": 0}
     stop = threading.Event()
 
+    cycling = threading.Event()  # the loop runs: its warm-up is over
+
     def hook(t: float) -> None:
         if not svc.modes.armed:
+            cycling.set()
             return
         n = state["n"]
         if n == 0:
@@ -441,6 +451,10 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
 
     def arm() -> None:
         try:
+            # no command is served before the first cycle: the warm-up (≈ 90 s on a cold
+            # numba cache) would time the request out
+            if not cycling.wait(CHILD_START_S):
+                raise TimeoutError(f"no cycle within {CHILD_START_S:g} s")
             time.sleep(0.6)  # surface capture (0.5 s window) and drivers answering
             for _ in range(60):
                 res = svc.request_arm(mode).result(timeout=2.0)

@@ -13,7 +13,7 @@ from hil_sim.bench import GROUPS, KEYS
 def test_bench_quick_json_has_every_key_finite() -> None:
     r = subprocess.run(
         [sys.executable, "-m", "hil_sim.bench", "--quick", "--json"],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True, text=True, timeout=600, check=True,
     )  # fmt: skip
     res = json.loads(r.stdout)
     for key, *_ in KEYS:
