@@ -166,6 +166,13 @@ class BoardEmulation:
         heapq.heappush(self._queue, (t_send, self._order, msg, us))
         self._order += 1
 
+    def idle_before(self) -> float:
+        """The time (s) before which :meth:`step` does nothing (powered, no power change
+        pending, no sample or frame due); −inf when not so."""
+        if not self.powered or self._was_off:
+            return -math.inf
+        return self._next_due
+
     def step(self, t: float, eta: FloatArray, nu: FloatArray, nu_dot: FloatArray) -> int:
         """Take the samples due at ``t`` (s) and write every frame due; returns bytes written."""
         if not self.powered:

@@ -448,8 +448,7 @@ class HilRun:
         hand_over_rows = min(LOCKSTEP_HAND_OVER_ROWS, self.recorder.ring_rows // 2)
         for k in range(n):
             before = self.sim.board.bytes_sent + self.sim.board.garbage_sent
-            for _ in range(n_sub):
-                self.sim.step(dt_p)
+            self.sim.advance(dt_p, n_sub)
             written = self.sim.board.bytes_sent + self.sim.board.garbage_sent - before
             if written:
                 # the pty hands the bytes over asynchronously: let them all through

@@ -373,6 +373,28 @@ class DisturbanceGenerator:
             )
         return p
 
+    def ahead(self, dt: float) -> tuple[FloatArray, int, int, int] | None:
+        """What the next calls ``sample(t, dt)`` return when they only read (no tether, and
+        the random wrench's series drawn for this ``dt``, or no random wrench): ``(rows,
+        first, stride, calls)``, call ``j`` returning ``rows[first + j * stride]`` for ``j <
+        calls``, then :meth:`skip` them. None: the next call must be :meth:`sample`."""
+        st = self.settings
+        if st.tether is not None or not dt > 0.0:
+            return None
+        if st.random_wrench is None:
+            if self._series is not None:
+                return None
+            return np.clip(self._state, -self._bound, self._bound)[None, :], 0, 0, 1 << 30
+        series = self._series
+        if series is None or dt != self._series_dt:
+            return None
+        return series, self._series_i, 1, SERIES_STEPS - self._series_i
+
+    def skip(self, calls: int, stride: int) -> None:
+        """``calls`` calls of ``sample`` read from :meth:`ahead`'s rows (``stride`` its)."""
+        if stride:
+            self._series_i += calls
+
     def random_wrench_series(self, n: int, dt: float) -> FloatArray:
         """The random wrench (n, 6) (N, N·m) that ``n`` calls ``sample(t, dt)`` would return
         without a tether, advancing the processes and the generator as they would."""

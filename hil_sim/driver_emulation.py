@@ -215,10 +215,15 @@ class DriverEmulation:
                 self.gates[node].reset(now, 0.0)
             self._off = set(off)
 
-    def step(self, now: float, dt: float) -> FloatArray:
-        """Advance to ``now`` (s) over ``dt`` (s); returns the thrust per thruster (N)."""
+    def step(self, now: float, dt: float, *, receive: bool = True) -> FloatArray:
+        """Advance to ``now`` (s) over ``dt`` (s); returns the thrust per thruster (N).
+        ``receive``: take the frames waiting on the bus first (False: the caller knows none
+        came since the last step)."""
         self._power(now)
-        self._receive(now)
+        if receive:
+            self._receive(now)
+        else:
+            self.last_commands = []
         hardware = self.faults.hardware
         sp = self.setpoint_rps
         if hardware or now >= self._gates_quiet_until - _EVENT_MARGIN_S:
@@ -255,6 +260,21 @@ class DriverEmulation:
             self._next_status = now + STATUS_PERIOD_S
             self._send_status()
         return self.thrust_N
+
+    @property
+    def rotor_lag_gain(self) -> FloatArray:
+        """1 − exp(−dt/τ) per rotor for the last step's dt (the lag :func:`_rotors_nb` takes)."""
+        return self._alpha
+
+    def quiet_before(self, dt: float) -> float:
+        """The time (s) before which a step of ``dt`` (s) without reading the bus is only the
+        rotors' lag (:func:`_rotors_nb` on the set-points held): powered, no fault injected,
+        ``dt`` the last step's, no gate's timer and no status due. −inf when not so."""
+        f = self.faults
+        if (not self._powered or dt != self._alpha_dt or not dt > 0.0 or self._off or f.silent
+                or f.dead or f.hardware or f.jammed or f.powered_off or f.spoofed):
+            return -math.inf
+        return min(self._gates_quiet_until - _EVENT_MARGIN_S, self._next_status)
 
     def _send(self, frame: CanFrame) -> None:
         try:

@@ -726,6 +726,16 @@ class Plant:
         """Time (s) at the end of the last step (``t + dt`` of the last call), or the reset time."""
         return self._t
 
+    def buffers(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(x, x_next, u, work, packed params)``: the state and the step's buffers, for a
+        compiled loop of :func:`_rk4_nb` steps that leaves the new state in ``x`` (then
+        :meth:`stepped_to`)."""
+        return self._x, self._x_next, self._u, self._work, self.params.packed
+
+    def stepped_to(self, t: float) -> None:
+        """A compiled loop on :meth:`buffers` left the state at time ``t`` (s)."""
+        self._t = float(t)
+
     def reset(self, x0: npt.ArrayLike, t: float = 0.0) -> None:
         """Set the state to ``x0`` (12,) (m, rad, m/s, rad/s) at time ``t`` (s)."""
         xa = _as_f64(x0, STATE_SIZE, "x0")

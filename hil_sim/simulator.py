@@ -14,16 +14,17 @@ from collections.abc import Callable
 
 import can
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import SystemConfig
-from controller.kinematics import jacobian_into, rzyx, thruster_matrix
+from controller.kinematics import STATUS_OK, jacobian_into, rzyx, thruster_matrix
 from firmware_iface.pair_bus import RawFrame, RawFrameBus
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
 from hil_sim.disturbances import DisturbanceGenerator, DisturbanceSettings
-from hil_sim.driver_emulation import DriverEmulation, RogueCommander
-from hil_sim.plant import Plant, PlantParams
+from hil_sim.driver_emulation import DriverEmulation, RogueCommander, _rotors_nb
+from hil_sim.plant import Plant, PlantParams, _rk4_nb
 from hil_sim.plant_error import TruePlant, true_plant
 from hil_sim.scenario import FaultKind, HilConfig, ScenarioConfig, plant_error_of
 
@@ -31,6 +32,64 @@ FloatArray = NDArray[np.float64]
 
 #: Injected serial garbage comes in one burst per period (s).
 GARBAGE_BURST_PERIOD_S = 0.1
+
+
+@njit(cache=True)
+def _matvec_nb(a: FloatArray, x: FloatArray, out: FloatArray) -> None:
+    """out = a x, summed in index order (the one sum both of the simulator's paths use)."""
+    for i in range(a.shape[0]):
+        acc = 0.0
+        for j in range(a.shape[1]):
+            acc += a[i, j] * x[j]
+        out[i] = acc
+
+
+@njit(cache=True)
+def _quiet_steps_nb(
+    k: int, t: float, dt: float,
+    x: FloatArray, x_next: FloatArray, u: FloatArray, work: FloatArray, prm: FloatArray,
+    speed: FloatArray, setpoint: FloatArray, alpha: FloatArray, ct_fwd: FloatArray,
+    ct_rev: FloatArray, f_min: FloatArray, f_max: FloatArray, thrust: FloatArray,
+    B: FloatArray, tau: FloatArray, p_rows: FloatArray, p_first: int, p_stride: int,
+    cur: FloatArray, cur_step_s: float, cur_period_s: float,
+    nu_dot: FloatArray, x_old: FloatArray, p_out: FloatArray, cur_out: FloatArray,
+    speed_keep: FloatArray,
+) -> int:  # fmt: skip
+    """``k`` physics steps of ``dt`` (s) from ``t`` as :meth:`HilSimulator.step` takes them
+    when nothing but the physics runs (see :meth:`HilSimulator.advance`): the rotors' lag,
+    B f, the sea's P (``p_rows``) and current (``cur`` rows: velocity, step, sine amplitude,
+    the faults' extra; NED, m/s), RK4, ν̇. ``x`` holds the state after each step; the last
+    step's start state, P and current are left in ``x_old``, ``p_out``, ``cur_out``.
+    Returns the steps taken: fewer than ``k`` when RK4 refused one (that step undone, for
+    the caller to take again and raise)."""
+    for j in range(k):
+        speed_keep[:] = speed
+        _rotors_nb(speed, setpoint, alpha, ct_fwd, ct_rev, f_min, f_max, thrust)
+        _matvec_nb(B, thrust, tau)
+        row = p_first + j * p_stride
+        s = math.sin(2.0 * math.pi * t / cur_period_s) if math.isfinite(cur_period_s) else 0.0
+        for i in range(3):
+            v = cur[0, i]
+            if t >= cur_step_s:
+                v += cur[1, i]
+            if math.isfinite(cur_period_s):
+                v += cur[2, i] * s
+            cur_out[i] = v + cur[3, i]
+        for i in range(6):
+            u[i] = tau[i]
+            u[6 + i] = p_rows[row, i]
+        for i in range(3):
+            u[12 + i] = cur_out[i]
+        if _rk4_nb(x, u, dt, prm, work, x_next) != STATUS_OK:
+            speed[:] = speed_keep
+            return j
+        for i in range(6):
+            p_out[i] = p_rows[row, i]
+            nu_dot[i] = (x_next[6 + i] - x[6 + i]) / dt
+        x_old[:] = x
+        x[:] = x_next
+        t = t + dt
+    return k
 
 
 def simulated_vehicle(system: SystemConfig, hil: HilConfig, scenario: ScenarioConfig) -> TruePlant:
@@ -143,6 +202,10 @@ class HilSimulator:
         self._last_burst = -math.inf
         self._faults = scenario.faults
         self._faults_were_active = False
+        self._current_rows: FloatArray | None = None  # _current_table(), made once
+        self._speed_keep = np.zeros(self.drivers.n)  # _quiet_steps_nb's scratch
+        self._quiet_out = (np.zeros(12), np.zeros(6), np.zeros(3))  # its last step's x, P, v_c
+        self._step_quiet(hil.physics_dt_s, 0)  # compile or load the kernel now: no step taken
 
     @property
     def eta(self) -> FloatArray:
@@ -242,14 +305,98 @@ class HilSimulator:
                 if n:
                     b.send_garbage(n)
 
-    def step(self, dt: float) -> None:
-        """One physics step of ``dt`` (s): drivers → thrust → plant → board."""
+    def advance(self, dt: float, n_steps: int) -> None:
+        """``n_steps`` physics steps of ``dt`` (s) in lockstep with the service, the same
+        steps as ``n_steps`` calls of :meth:`step` (tested to the bit):
+
+        * every frame the service sent is on the drivers' bus before the first step, and
+          nothing is sent to them until the last, so only the first step reads the bus;
+        * the steps where nothing but the physics runs (no fault, no rogue commander, the
+          vehicle released; no driver timer, status, board sample or frame due; the sea's
+          P read from its drawn series) go in one compiled call (:func:`_quiet_steps_nb`):
+          of the default scenario's five steps a control period, three or four.
+        """
+        self.step(dt)
+        done = 1
+        while done < n_steps:
+            k = self._quiet_steps(dt, n_steps - done)
+            if k:
+                done += self._step_quiet(dt, k)
+            if done < n_steps:
+                self.step(dt, receive=False)
+                done += 1
+
+    def _quiet_steps(self, dt: float, most: int) -> int:
+        """How many of the next ``most`` steps of ``dt`` (s) are only physics (:meth:`advance`)."""
+        if self.rogue is not None or self._faults_were_active or self.buoyancy_extra_N:
+            return 0
+        ahead = self.dist.ahead(dt)
+        if ahead is None:
+            return 0
+        most = min(most, ahead[3])
+        drivers_until = self.drivers.quiet_before(dt)
+        board_until = self.board.idle_before()
+        faults = self._faults
+        t = self.t
+        k = 0
+        while k < most:
+            # the step at t: drivers at t, the board at t + dt (as step() calls them)
+            if (t < self.release_s or not t < drivers_until or not t + dt < board_until
+                    or (faults and any(f.active(t) for f in faults))):
+                break
+            k += 1
+            t = t + dt
+        return k
+
+    def _step_quiet(self, dt: float, k: int) -> int:
+        """``k`` quiet steps in one compiled call; returns the steps taken (fewer when RK4
+        refused one, which :meth:`step` then takes again and raises)."""
+        ahead = self.dist.ahead(dt)
+        rows, first, stride, _calls = ahead if ahead is not None else (np.zeros((1, 6)), 0, 0, 0)
+        if ahead is None:
+            k = 0  # (the warm-up's call)
+        d = self.drivers
+        x, x_next, u, work, prm = self.plant.buffers()
+        c = self._current_rows
+        if c is None:
+            c = self._current_rows = self._current_table()
+        c[3] = self.current_extra
+        cs = self.dist.settings.current
+        x_old, p, cur = self._quiet_out  # (the last step's, as _observed holds them)
+        taken = _quiet_steps_nb(k, self.t, dt, x, x_next, u, work, prm, d.speed_rps,
+                                d.setpoint_rps, d.rotor_lag_gain, d.ct_fwd, d.ct_rev, d.f_min,
+                                d.f_max, d.thrust_N, self.B, self.tau, rows, first, stride, c,
+                                float(cs.step_time_s), float(cs.sine_period_s), self.nu_dot,
+                                x_old, p, cur, self._speed_keep)  # fmt: skip
+        if taken:
+            t = self.t
+            for _ in range(taken):
+                t = t + dt
+            self.t = t
+            self.plant.stepped_to(t)
+            self.x = x.copy()
+            self.dist.skip(taken, stride)
+            d.last_commands = []
+            self._observed = (x_old, p, cur)
+        return taken
+
+    def _current_table(self) -> FloatArray:
+        """The current's rows for :func:`_quiet_steps_nb`: velocity, step, sine amplitude
+        (NED, m/s) and a row for the faults' extra."""
+        c = self.dist.settings.current
+        return np.array([c.velocity_ned_mps, c.step_delta_ned_mps, c.sine_amplitude_ned_mps,
+                         (0.0, 0.0, 0.0)], dtype=np.float64)  # fmt: skip
+
+    def step(self, dt: float, *, receive: bool = True) -> None:
+        """One physics step of ``dt`` (s): drivers → thrust → plant → board. ``receive``:
+        the drivers read the bus first (False only when nothing can have come: see
+        :meth:`advance`)."""
         t = self.t
         self._apply_faults(t, dt)
-        thrust = self.drivers.step(t, dt)
+        thrust = self.drivers.step(t, dt, receive=receive)
         if self.rogue is not None:
             self.rogue.step(t)
-        np.dot(self.B, thrust, out=self.tau)
+        _matvec_nb(self.B, thrust, self.tau)  # (the quiet steps' sum too)
         eta = self.x[:6]
         p = self.dist.sample(t, dt, eta[3:])
         if self.buoyancy_extra_N:

@@ -109,8 +109,7 @@ def soak(duration_s: float, out: Path, progress: Progress | None = None) -> dict
     try:
         for k in range(n):
             before = sim.board.bytes_sent + sim.board.garbage_sent
-            for _ in range(n_sub):
-                sim.step(dt_p)
+            sim.advance(dt_p, n_sub)
             written = sim.board.bytes_sent + sim.board.garbage_sent - before
             if written:
                 t0 = time.monotonic()

@@ -223,3 +223,27 @@ def test_closed_with_plant_stays_finite_and_reproducible() -> None:
     assert np.isfinite(finals[0]).all()
     np.testing.assert_array_equal(finals[0], finals[1])
     assert np.hypot(finals[0][0], finals[0][1]) > 1.0  # drifted with the current
+
+
+def test_ahead_rows_are_what_sample_returns_then_skip_keeps_the_sequence() -> None:
+    """ahead() + skip() read the drawn series as sample() would, and the calls after go on
+    with the same values; a tether (or a new dt) makes the next call sample()'s."""
+    settings = DisturbanceSettings(random_wrench=RandomWrenchSettings.paper())
+    a, b = DisturbanceGenerator(settings, seed=3), DisturbanceGenerator(settings, seed=3)
+    dt = 0.001
+    assert a.ahead(dt) is None  # nothing drawn yet: sample() draws
+    want = [b.sample(0.0, dt) for _ in range(40)]
+    got = [a.sample(0.0, dt)]
+    ahead = a.ahead(dt)
+    assert ahead is not None
+    rows, first, stride, calls = ahead
+    assert (first, stride) == (1, 1) and calls >= 30
+    got += [rows[first + j * stride].copy() for j in range(30)]
+    a.skip(30, stride)
+    got += [a.sample(0.0, dt) for _ in range(9)]
+    np.testing.assert_array_equal(np.array(got), np.array(want))
+    assert a.ahead(2 * dt) is None
+    calm = DisturbanceGenerator(DisturbanceSettings(), seed=0).ahead(dt)
+    assert calm is not None and calm[2] == 0 and not calm[0].any()
+    tether = TetherSettings(force_N=(5.0, 0.0, 0.0))
+    assert DisturbanceGenerator(DisturbanceSettings(tether=tether), 0).ahead(dt) is None
