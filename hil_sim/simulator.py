@@ -202,10 +202,16 @@ class HilSimulator:
         self._last_burst = -math.inf
         self._faults = scenario.faults
         self._faults_were_active = False
-        self._current_rows: FloatArray | None = None  # _current_table(), made once
+        c = self.dist.settings.current
+        #: the current's rows for _quiet_steps_nb: velocity, step, sine amplitude (NED, m/s)
+        #: and the faults' extra (row 3, filled per call)
+        self._current_rows = np.array([c.velocity_ned_mps, c.step_delta_ned_mps,
+                                       c.sine_amplitude_ned_mps, (0.0, 0.0, 0.0)],
+                                      dtype=np.float64)  # fmt: skip
         self._speed_keep = np.zeros(self.drivers.n)  # _quiet_steps_nb's scratch
         self._quiet_out = (np.zeros(12), np.zeros(6), np.zeros(3))  # its last step's x, P, v_c
-        self._step_quiet(hil.physics_dt_s, 0)  # compile or load the kernel now: no step taken
+        # compile or load the kernel now: no step taken
+        self._step_quiet(hil.physics_dt_s, 0, (np.zeros((1, 6)), 0, 0, 0))
 
     @property
     def eta(self) -> FloatArray:
@@ -319,20 +325,23 @@ class HilSimulator:
         self.step(dt)
         done = 1
         while done < n_steps:
-            k = self._quiet_steps(dt, n_steps - done)
+            k, ahead = self._quiet_steps(dt, n_steps - done)
             if k:
-                done += self._step_quiet(dt, k)
+                assert ahead is not None
+                done += self._step_quiet(dt, k, ahead)
             if done < n_steps:
                 self.step(dt, receive=False)
                 done += 1
 
-    def _quiet_steps(self, dt: float, most: int) -> int:
-        """How many of the next ``most`` steps of ``dt`` (s) are only physics (:meth:`advance`)."""
+    def _quiet_steps(self, dt: float, most: int
+                     ) -> tuple[int, tuple[FloatArray, int, int, int] | None]:  # fmt: skip
+        """How many of the next ``most`` steps of ``dt`` (s) are only physics
+        (:meth:`advance`), and the sea's P for them (:meth:`DisturbanceGenerator.ahead`)."""
         if self.rogue is not None or self._faults_were_active or self.buoyancy_extra_N:
-            return 0
+            return 0, None
         ahead = self.dist.ahead(dt)
         if ahead is None:
-            return 0
+            return 0, None
         most = min(most, ahead[3])
         drivers_until = self.drivers.quiet_before(dt)
         board_until = self.board.idle_before()
@@ -346,20 +355,16 @@ class HilSimulator:
                 break
             k += 1
             t = t + dt
-        return k
+        return k, ahead
 
-    def _step_quiet(self, dt: float, k: int) -> int:
-        """``k`` quiet steps in one compiled call; returns the steps taken (fewer when RK4
-        refused one, which :meth:`step` then takes again and raises)."""
-        ahead = self.dist.ahead(dt)
-        rows, first, stride, _calls = ahead if ahead is not None else (np.zeros((1, 6)), 0, 0, 0)
-        if ahead is None:
-            k = 0  # (the warm-up's call)
+    def _step_quiet(self, dt: float, k: int, ahead: tuple[FloatArray, int, int, int]) -> int:
+        """``k`` quiet steps in one compiled call, the sea's P from ``ahead``; returns the
+        steps taken (fewer when RK4 refused one, which :meth:`step` then takes again and
+        raises)."""
+        rows, first, stride, _calls = ahead
         d = self.drivers
         x, x_next, u, work, prm = self.plant.buffers()
         c = self._current_rows
-        if c is None:
-            c = self._current_rows = self._current_table()
         c[3] = self.current_extra
         cs = self.dist.settings.current
         x_old, p, cur = self._quiet_out  # (the last step's, as _observed holds them)
@@ -379,13 +384,6 @@ class HilSimulator:
             d.last_commands = []
             self._observed = (x_old, p, cur)
         return taken
-
-    def _current_table(self) -> FloatArray:
-        """The current's rows for :func:`_quiet_steps_nb`: velocity, step, sine amplitude
-        (NED, m/s) and a row for the faults' extra."""
-        c = self.dist.settings.current
-        return np.array([c.velocity_ned_mps, c.step_delta_ned_mps, c.sine_amplitude_ned_mps,
-                         (0.0, 0.0, 0.0)], dtype=np.float64)  # fmt: skip
 
     def step(self, dt: float, *, receive: bool = True) -> None:
         """One physics step of ``dt`` (s): drivers → thrust → plant → board. ``receive``:

@@ -29,8 +29,8 @@ def _run(sc: ScenarioConfig, out: Path, duration_s: float, monkeypatch: pytest.M
     quiet = [0]
     step_quiet = HilSimulator._step_quiet
 
-    def counted(self: HilSimulator, dt: float, k: int) -> int:
-        taken = step_quiet(self, dt, k)
+    def counted(self: HilSimulator, dt: float, k: int, ahead: tuple) -> int:
+        taken = step_quiet(self, dt, k, ahead)
         quiet[0] += taken
         return taken
 
