@@ -45,7 +45,7 @@ from controller.config import (
 )
 from controller.dof import DOF_NAMES
 from controller.guidance.mission import make_reference
-from controller.kinematics import jacobian_into
+from controller.kinematics import STATUS_OK, jacobian_into, jacobian_into_nb
 from controller.service.logging_bus import LoggingBus
 from controller.service.loop import RECORD_COLUMNS, ControlService
 from controller.service.realtime import (
@@ -159,6 +159,33 @@ class SimClock:
 
     def sleep_until(self, t: float) -> None:
         self.t = max(self.t, t)
+
+
+@njit(cache=True)
+def _truth_row_nb(i: int, t: float, x: FloatArray, dist: FloatArray, thrust: FloatArray,
+                  rotor: FloatArray, drv_armed: float, J: FloatArray, tt: FloatArray,
+                  eta: FloatArray, eta_dot: FloatArray, dist_c: FloatArray,
+                  thrust_c: FloatArray, rotor_c: FloatArray, armed_c: FloatArray) -> int:
+    """Row ``i`` of the truth trace: t, η, η̇ = J(η) ν (``J`` a (6, 6) scratch), the sea's
+    acceleration, the thrust and the rotor speed per thruster, the drivers armed; returns
+    J's STATUS_* code (η̇ not written unless STATUS_OK)."""
+    tt[i] = t
+    for k in range(6):
+        eta[i, k] = x[k]
+        dist_c[i, k] = dist[k]
+    for k in range(thrust.shape[0]):
+        thrust_c[i, k] = thrust[k]
+        rotor_c[i, k] = rotor[k]
+    armed_c[i, 0] = drv_armed
+    status = jacobian_into_nb(x[3], x[4], x[5], J)
+    if status != STATUS_OK:
+        return status
+    for r in range(6):
+        acc = 0.0
+        for c in range(6):
+            acc += J[r, c] * x[6 + c]
+        eta_dot[i, r] = acc
+    return status
 
 
 @dataclass
@@ -321,7 +348,13 @@ class HilRun:
         self.arm_refusals: list[str] = []
         self._process_tuning: TuningReport | None = None
         self._J = np.zeros((6, 6))
-        self._eta_dot = np.zeros(6)
+        c = self.truth.cols
+        self._truth_cols = (self.truth.t, c["eta"], c["eta_dot"], c["dist_accel"], c["thrust"],
+                            c["rotor"], c["drv_armed"])  # fmt: skip
+        # compiled (or loaded) now, on a scratch row: the real-time demo records the truth in
+        # its simulator thread
+        _truth_row_nb(0, 0.0, np.zeros(12), np.zeros(6), np.zeros(8), np.zeros(8), 0.0,
+                      self._J, *(np.zeros_like(a[:1]) for a in self._truth_cols))  # fmt: skip
         if scenario.held_until_armed:
             self.sim.release_s = math.inf  # held until the service accepts the arm (_arm_step)
 
@@ -378,12 +411,17 @@ class HilRun:
 
     def _record_truth(self) -> None:
         s = self.sim
-        armed = sum(1 for g in s.drivers.gates.values() if g.state is DriverState.ARMED)
-        jacobian_into(s.x[:6], self._J)
-        np.dot(self._J, s.x[6:], out=self._eta_dot)
-        self.truth.add(s.t, eta=s.x[:6], eta_dot=self._eta_dot, dist_accel=s.disturbance_accel,
-                       thrust=s.drivers.thrust_N, rotor=s.drivers.speed_rps,
-                       drv_armed=armed)  # fmt: skip
+        tr = self.truth
+        i = tr.n
+        if i >= tr.t.size:
+            tr.dropped += 1
+            return
+        drv = s.drivers
+        armed = float([g.state for g in drv.gates.values()].count(DriverState.ARMED))
+        if _truth_row_nb(i, s.t, s.x, s.disturbance_accel, drv.thrust_N, drv.speed_rps, armed,
+                         self._J, *self._truth_cols) != STATUS_OK:  # fmt: skip
+            jacobian_into(s.x[:6], self._J)  # raises the singularity's error
+        tr.n = i + 1
 
     def _arm_step(self, t_sim: float) -> None:
         """Arm at the mission's time; a refused request is asked again after ARM_RETRY_S."""

@@ -18,7 +18,13 @@ from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import SystemConfig
-from controller.kinematics import STATUS_OK, jacobian_into, rzyx, thruster_matrix
+from controller.kinematics import (
+    STATUS_OK,
+    jacobian_into,
+    jacobian_into_nb,
+    rzyx,
+    thruster_matrix,
+)
 from firmware_iface.pair_bus import RawFrame, RawFrameBus
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.board_emulation import BoardEmulation
@@ -42,6 +48,31 @@ def _matvec_nb(a: FloatArray, x: FloatArray, out: FloatArray) -> None:
         for j in range(a.shape[1]):
             acc += a[i, j] * x[j]
         out[i] = acc
+
+
+@njit(cache=True)
+def _disturbance_nb(x: FloatArray, p: FloatArray, current_ned: FloatArray, J: FloatArray,
+                    d_lin: FloatArray, d_quad: FloatArray, m_inv: FloatArray,
+                    tmp: FloatArray, force: FloatArray, accel: FloatArray) -> int:
+    """The injected disturbance at the state ``x``: ``force`` = −P plus the current's change
+    of the linear and quadratic drag on the body-frame velocity (N, N·m), ``accel`` =
+    J(η) M⁻¹ ``force`` (m/s², rad/s²); ``J`` and ``tmp`` (6) are scratch. Returns J's
+    STATUS_* code (nothing written unless STATUS_OK)."""
+    status = jacobian_into_nb(x[3], x[4], x[5], J)
+    if status != STATUS_OK:
+        return status
+    for k in range(6):
+        force[k] = -p[k]  # P is subtracted from τ: the push is −P
+    if current_ned[0] != 0.0 or current_ned[1] != 0.0 or current_ned[2] != 0.0:
+        for k in range(3):
+            vc = J[0, k] * current_ned[0] + J[1, k] * current_ned[1] + J[2, k] * current_ned[2]
+            v = x[6 + k]
+            vr = v - vc  # the velocity through the water, body frame
+            force[k] += ((d_lin[k] * v + d_quad[k] * v * abs(v))
+                         - (d_lin[k] * vr + d_quad[k] * vr * abs(vr)))  # fmt: skip
+    _matvec_nb(m_inv, force, tmp)
+    _matvec_nb(J, tmp, accel)
+    return status
 
 
 @njit(cache=True)
@@ -195,6 +226,11 @@ class HilSimulator:
         self._J = np.zeros((6, 6))
         self._d_lin = np.array(self.base_params.D_lin)
         self._d_quad = np.array(self.base_params.D_quad)
+        self._m_inv = np.ascontiguousarray(self.base_params.M_inv)
+        self._tmp6 = np.zeros(6)
+        # compiled (or loaded) now, into scratch: the real-time demo reads it in its thread
+        _disturbance_nb(np.zeros(12), np.zeros(6), np.ones(3), self._J, self._d_lin,
+                        self._d_quad, self._m_inv, self._tmp6, np.zeros(6), np.zeros(6))
         self.buoyancy_extra_N = 0.0
         self.current_extra = np.zeros(3)
         self.can_send_failing = False
@@ -421,17 +457,10 @@ class HilSimulator:
             return
         x, p, current_ned = self._observed
         self._observed = None
-        eta, nu = x[:6], x[6:]
-        jacobian_into(eta, self._J)
-        F = self._disturbance_body
-        np.negative(p, out=F)  # P is subtracted from τ: the push is −P
-        if current_ned.any():
-            vc = self._J[:3, :3].T @ current_ned  # body frame
-            v = nu[:3]
-            vr = v - vc
-            dl, dq = self._d_lin[:3], self._d_quad[:3]
-            F[:3] += (dl * v + dq * v * np.abs(v)) - (dl * vr + dq * vr * np.abs(vr))
-        np.dot(self._J, self.base_params.M_inv @ F, out=self._disturbance_accel)
+        if _disturbance_nb(x, p, current_ned, self._J, self._d_lin, self._d_quad,
+                           self._m_inv, self._tmp6, self._disturbance_body,
+                           self._disturbance_accel) != STATUS_OK:  # fmt: skip
+            jacobian_into(x[:6], self._J)  # raises the singularity's error
 
     @property
     def depth_m(self) -> float:

@@ -247,3 +247,33 @@ def test_ahead_rows_are_what_sample_returns_then_skip_keeps_the_sequence() -> No
     assert calm is not None and calm[2] == 0 and not calm[0].any()
     tether = TetherSettings(force_N=(5.0, 0.0, 0.0))
     assert DisturbanceGenerator(DisturbanceSettings(tether=tether), 0).ahead(dt) is None
+
+
+def test_compiled_disturbance_is_the_numpy_formula() -> None:
+    """hil_sim.simulator._disturbance_nb (what the truth trace's dist_accel and the
+    simulator's disturbance_body read) against the formula in numpy: −P plus the current's
+    change of the drag, then J(η) M⁻¹ F; with and without a current."""
+    from controller.kinematics import jacobian_into
+    from hil_sim.simulator import _disturbance_nb
+
+    params = PlantParams.paper()
+    d_lin, d_quad = np.array(params.D_lin), np.array(params.D_quad)
+    m_inv = np.ascontiguousarray(params.M_inv)
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        x = rng.normal(0.0, 0.5, 12)
+        p = rng.normal(0.0, 20.0, 6)
+        current = rng.normal(0.0, 0.5, 3) if k % 2 else np.zeros(3)
+        J = np.zeros((6, 6))
+        force, accel = np.zeros(6), np.zeros(6)
+        assert _disturbance_nb(x, p, current, J, d_lin, d_quad, m_inv, np.zeros(6), force,
+                               accel) == 0  # fmt: skip
+        Jr = jacobian_into(x[:6], np.zeros((6, 6)))
+        f_ref = -p
+        if current.any():
+            v = x[6:9]
+            vr = v - Jr[:3, :3].T @ current
+            dl, dq = d_lin[:3], d_quad[:3]
+            f_ref[:3] += (dl * v + dq * v * np.abs(v)) - (dl * vr + dq * vr * np.abs(vr))
+        np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(accel, Jr @ (m_inv @ f_ref), rtol=1e-10, atol=1e-12)
