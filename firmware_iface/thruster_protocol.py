@@ -841,6 +841,19 @@ class ThrusterBusDecoder:
             fid: tuple(_field_of(IntelLayout(msg), name) for name in
                        (*_SPEED_SIGNALS[fid], *_ARM_SIGNALS[fid], "COUNTER", "CHECKSUM"))
             for fid, msg in self._cmd_msgs.items()}  # fmt: skip
+        # each command id: its first node and the four speeds' (start, mask, sign, scale,
+        # offset), then the ARM bits', COUNTER's and CHECKSUM's starts and masks, in one flat
+        # tuple unpacked at once in _decode_command (the speeds as _field does them)
+        self._cmd_flat: dict[int, tuple[Any, ...]] = {}
+        for fid, fields in self._cmd_fields.items():
+            for name, f in zip((*_ARM_SIGNALS[fid], "COUNTER", "CHECKSUM"), fields[4:],
+                               strict=True):  # fmt: skip
+                if f[2:] != (0, 1, 0):  # read raw in _decode_command
+                    raise DatabaseError(f"{self._cmd_msgs[fid].name}.{name} must be a raw "
+                                        "unsigned field")
+            self._cmd_flat[fid] = (1 if fid == CMD_A_ID else 5,
+                                   *(x for f in fields[:4] for x in f),
+                                   *(x for f in fields[4:] for x in f[:2]))  # fmt: skip
         hb = IntelLayout(self._hb_msg)
         names = ("TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM")
         self._hb_fields = tuple(_field_of(hb, name) for name in names)
@@ -900,20 +913,29 @@ class ThrusterBusDecoder:
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        word = int.from_bytes(data, "little")
-        f = self._cmd_fields[arbitration_id]  # the DBC's layout (cantools' values)
-        checksum = int(_field(word, f[9]))
+        # the fields written out, as in _decode_status (the DBC's layout, cantools' values)
+        (first, a0, m0, g0, k0, o0, a1, m1, g1, k1, o1, a2, m2, g2, k2, o2, a3, m3, g3, k3, o3,
+         b0, n0, b1, n1, b2, n2, b3, n3, c, nc, x, nx) = self._cmd_flat[arbitration_id]
+        w = int.from_bytes(data, "little")
+        r0 = (w >> a0) & m0
+        if g0 and r0 & g0:
+            r0 -= m0 + 1
+        r1 = (w >> a1) & m1
+        if g1 and r1 & g1:
+            r1 -= m1 + 1
+        r2 = (w >> a2) & m2
+        if g2 and r2 & g2:
+            r2 -= m2 + 1
+        r3 = (w >> a3) & m3
+        if g3 and r3 & g3:
+            r3 -= m3 + 1
+        checksum = (w >> x) & nx
         cmd = ThrusterCommand(
-            arbitration_id=arbitration_id,
-            first_node=1 if arbitration_id == CMD_A_ID else 5,
-            speeds_rps=(float(_field(word, f[0])), float(_field(word, f[1])),
-                        float(_field(word, f[2])), float(_field(word, f[3]))),
-            arm=(bool(_field(word, f[4])), bool(_field(word, f[5])), bool(_field(word, f[6])),
-                 bool(_field(word, f[7]))),
-            counter=int(_field(word, f[8])),
-            checksum=checksum,
-            checksum_ok=checksum == command_checksum(arbitration_id, data),
-        )
+            arbitration_id, first,
+            (float(r0 * k0 + o0), float(r1 * k1 + o1), float(r2 * k2 + o2), float(r3 * k3 + o3)),
+            ((w >> b0) & n0 != 0, (w >> b1) & n1 != 0, (w >> b2) & n2 != 0, (w >> b3) & n3 != 0),
+            (w >> c) & nc, checksum, checksum == command_checksum(arbitration_id, data),
+        )  # fmt: skip
         self.stats.commands += 1
         return cmd
 
@@ -958,6 +980,21 @@ class CommandVerdict(enum.Enum):
 _SPEED_CHECK_RPS = SPEED_CMD_MAX_RPS + 1e-6
 
 
+#: the members the drivers' gates test a frame against (a module global is read ≈ 10×
+#: faster than an enum class's attribute)
+_S_ARMED = DriverState.ARMED
+_S_BOOT = DriverState.BOOT
+_S_DISARMED = DriverState.DISARMED
+_S_FAULT = DriverState.FAULT
+_S_WATCHDOG = DriverState.WATCHDOG
+_V_ACCEPT = CommandVerdict.ACCEPT
+_V_IGNORED = CommandVerdict.IGNORED
+_V_REJECT_CHECKSUM = CommandVerdict.REJECT_CHECKSUM
+_V_REJECT_REPEAT = CommandVerdict.REJECT_REPEAT
+_V_REJECT_STALE = CommandVerdict.REJECT_STALE
+_V_SYNC = CommandVerdict.SYNC
+
+
 class CommandValidator:
     """Per-driver counter and checksum check of THR_CMD_A/B (docs/protocol.md §2.5)."""
 
@@ -981,19 +1018,19 @@ class CommandValidator:
             raise ValueError(f"T{self.node} listens to 0x{self.frame_id:03X}, "
                              f"not 0x{cmd.arbitration_id:03X}")
         if not cmd.checksum_ok:
-            return CommandVerdict.REJECT_CHECKSUM
+            return _V_REJECT_CHECKSUM
         for v in cmd.speeds_rps:
             if not -_SPEED_CHECK_RPS <= v <= _SPEED_CHECK_RPS:
-                return CommandVerdict.REJECT_CHECKSUM
+                return _V_REJECT_CHECKSUM
         last, self._last = self._last, cmd.counter
         if last is None:
-            return CommandVerdict.SYNC
+            return _V_SYNC
         delta = (cmd.counter - last) % COUNTER_MODULUS
         if delta == 0:
-            return CommandVerdict.REJECT_REPEAT
+            return _V_REJECT_REPEAT
         if delta <= self.max_counter_step:
-            return CommandVerdict.ACCEPT
-        return CommandVerdict.REJECT_STALE
+            return _V_ACCEPT
+        return _V_REJECT_STALE
 
 
 class StatusValidator:
@@ -1061,7 +1098,7 @@ class DriverCommandGate:
         self.watchdog_s = float(watchdog_s)
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.rating_rps = float(rating_rps)
-        self.state = DriverState.DISARMED
+        self.state = _S_DISARMED
         self.faults = DriverFault.NONE
         self._setpoint_rps = 0.0
         self._last_valid_s = -math.inf
@@ -1074,7 +1111,7 @@ class DriverCommandGate:
     def reset(self, now_s: float, boot_s: float = BOOT_MAX_S) -> None:
         """Power-up or reset at ``now_s`` (s): BOOT for ``boot_s`` (s), everything forgotten."""
         self.validator.reset()
-        self.state = DriverState.BOOT if boot_s > 0.0 else DriverState.DISARMED
+        self.state = _S_BOOT if boot_s > 0.0 else _S_DISARMED
         self.faults = DriverFault.NONE
         self._setpoint_rps = 0.0
         self._last_valid_s = -math.inf
@@ -1089,29 +1126,29 @@ class DriverCommandGate:
     def on_command(self, cmd: ThrusterCommand, now_s: float) -> CommandVerdict:
         """Process one THR_CMD frame for this node received at ``now_s`` (s)."""
         self.update(now_s)
-        if self.state is DriverState.BOOT:
-            return CommandVerdict.IGNORED
+        if self.state is _S_BOOT:
+            return _V_IGNORED
         verdict = self.validator.check(cmd)
-        if verdict is not CommandVerdict.ACCEPT:
-            if verdict is not CommandVerdict.SYNC:
+        if verdict is not _V_ACCEPT:
+            if verdict is not _V_SYNC:
                 self.faults |= DriverFault.CMD_REJECTED
             return verdict
         if self.faults:  # (Flag arithmetic is slow in Python: the usual NONE skips it)
             self.faults &= _NOT_CMD_REJECTED
         if not cmd.arm_for(self.node):
             self._stop()
-            if self.state is DriverState.FAULT and self.faults & _HARDWARE_FAULTS:
+            if self.state is _S_FAULT and self.faults & _HARDWARE_FAULTS:
                 return verdict
             if self._hb_stop:  # an ESTOP (or another version) still holds
                 self._trip()
                 return verdict
-            self.state = DriverState.DISARMED
+            self.state = _S_DISARMED
             self.faults &= ~DriverFault.WATCHDOG
             self._armable = True
-        elif self.state is DriverState.ARMED or (
-            self.state is DriverState.DISARMED and self._armable and self._heartbeat_ok(now_s)
+        elif self.state is _S_ARMED or (
+            self.state is _S_DISARMED and self._armable and self._heartbeat_ok(now_s)
         ):
-            self.state = DriverState.ARMED
+            self.state = _S_ARMED
             sp = cmd.speed_for(self.node)
             self._setpoint_rps = min(max(sp, -self.rating_rps), self.rating_rps)
             self._last_valid_s = now_s
@@ -1120,24 +1157,24 @@ class DriverCommandGate:
     def on_heartbeat(self, hb: TopsideHeartbeat, now_s: float) -> None:
         """Process a TOPSIDE_HEARTBEAT received at ``now_s`` (s)."""
         self.update(now_s)
-        if self.state is DriverState.BOOT or not hb.checksum_ok:
+        if self.state is _S_BOOT or not hb.checksum_ok:
             return
         self._hb_t = now_s
         self._hb_stop = hb.stops_drivers
         self._hb_active = hb.lets_drivers_run
         if self._hb_stop:
-            if self.state is not DriverState.FAULT:
+            if self.state is not _S_FAULT:
                 self._trip()
-        elif not self._hb_active and self.state is DriverState.ARMED:
+        elif not self._hb_active and self.state is _S_ARMED:
             self._trip()  # STANDBY: the topside is not commanding motion
 
     def raise_fault(self, faults: DriverFault) -> None:
         """A hardware fault (not WATCHDOG/CMD_REJECTED): stop the motor, go to FAULT."""
-        if self.state is DriverState.BOOT:
+        if self.state is _S_BOOT:
             return
         self.faults |= faults & _HARDWARE_FAULTS
         self._stop()
-        self.state = DriverState.FAULT
+        self.state = _S_FAULT
         self._armable = False
 
     def clear_fault(self, faults: DriverFault) -> None:
@@ -1146,11 +1183,11 @@ class DriverCommandGate:
 
     def update(self, now_s: float) -> None:
         """Advance the boot timer and the watchdogs to ``now_s`` (s); call every control tick."""
-        if self.state is DriverState.BOOT:
+        if self.state is _S_BOOT:
             if now_s >= self._boot_until_s:
-                self.state = DriverState.DISARMED
+                self.state = _S_DISARMED
             return
-        if self.state is DriverState.ARMED and (
+        if self.state is _S_ARMED and (
             now_s - self._last_valid_s > self.watchdog_s
             or now_s - self._hb_t > self.heartbeat_timeout_s
         ):
@@ -1160,9 +1197,9 @@ class DriverCommandGate:
         """The earliest time (s) at which :meth:`update` may change the state by itself: the
         end of BOOT, or (ARMED) the command watchdog's or the heartbeat's timeout; inf when
         only a frame, :meth:`reset` or :meth:`raise_fault` can change it."""
-        if self.state is DriverState.BOOT:
+        if self.state is _S_BOOT:
             return self._boot_until_s
-        if self.state is DriverState.ARMED:
+        if self.state is _S_ARMED:
             return min(self._last_valid_s + self.watchdog_s,
                        self._hb_t + self.heartbeat_timeout_s)  # fmt: skip
         return math.inf
@@ -1170,13 +1207,13 @@ class DriverCommandGate:
     def setpoint_rps(self, now_s: float) -> float:
         """Propeller speed the driver regulates to at ``now_s`` (rev/s); 0 unless ARMED."""
         self.update(now_s)
-        return self._setpoint_rps if self.state is DriverState.ARMED else 0.0
+        return self._setpoint_rps if self.state is _S_ARMED else 0.0
 
     def _stop(self) -> None:
         self._setpoint_rps = 0.0
 
     def _trip(self) -> None:
         self._stop()
-        self.state = DriverState.WATCHDOG
+        self.state = _S_WATCHDOG
         self.faults |= DriverFault.WATCHDOG
         self._armable = False

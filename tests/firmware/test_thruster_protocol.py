@@ -301,6 +301,25 @@ def test_decoder_counts_unknown_and_malformed(db: cantools.database.can.Database
     assert dec.stats.statuses == 0
 
 
+@given(st.sampled_from([0x100, 0x101]), st.binary(min_size=8, max_size=8))
+def test_command_decoding_is_cantools_for_any_payload(arbitration_id: int, data: bytes) -> None:
+    """The decoder's written-out fields against cantools' decode_message, raw and scaled,
+    over any payload (signed speeds, any ARM bits, counter, checksum)."""
+    cmd = ThrusterBusDecoder(_DB).decode(arbitration_id, data)
+    assert isinstance(cmd, ThrusterCommand)
+    msg = _DB.get_message_by_frame_id(arbitration_id)
+    ref = msg.decode(data, decode_choices=False, scaling=True)
+    first = 1 if arbitration_id == 0x100 else 5
+    assert cmd.first_node == first
+    for k in range(4):
+        assert cmd.speeds_rps[k] == float(ref[f"T{first + k}_SPEED_CMD"])
+        assert type(cmd.speeds_rps[k]) is float
+        assert cmd.arm[k] is bool(ref[f"T{first + k}_ARM"])
+    assert cmd.counter == ref["COUNTER"] and type(cmd.counter) is int
+    assert cmd.checksum == ref["CHECKSUM"] and type(cmd.checksum) is int
+    assert cmd.checksum_ok is (cmd.checksum == tp.command_checksum(arbitration_id, data))
+
+
 @given(st.integers(0, 0x7FF), st.binary(max_size=8))
 def test_decoder_never_raises(arbitration_id: int, data: bytes) -> None:
     dec = ThrusterBusDecoder(_DB)
