@@ -33,7 +33,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.config.loader import bounded
-from controller.kinematics import rzyx
 from firmware_iface.board_protocol import (
     Accel,
     AngularRate,
@@ -148,12 +147,17 @@ class BoardEmulation:
             psi_m = float(eta[5]) - self.cfg.magnetic_declination_rad + self._noise(m, 1)[0]
             return Heading(psi_m % (2.0 * math.pi))
         if stream == "accel":
-            R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
-            u, v, w, p, q, r = (float(c) for c in nu)
-            # ν̇ + ω × v, the cross product written out (np.cross costs 20 µs a call)
-            a_body = nu_dot[:3] + np.array((q * w - r * v, r * u - p * w, p * v - q * u))
-            f = a_body - R.T @ np.array([0.0, 0.0, self.cfg.gravity_m_s2]) + self._noise(m, 3)
-            return Accel(float(f[0]), float(f[1]), float(f[2]))
+            # f = ν̇ + ω × v − Rᵀ (0, 0, g) + noise, in floats: Rᵀ (0, 0, g) is g times R's
+            # last row (−sin θ, cos θ sin φ, cos θ cos φ), the cross product written out
+            # (numpy's small arrays cost ≈ 20 µs a sample here)
+            phi, theta = float(eta[3]), float(eta[4])
+            cth = math.cos(theta)
+            g = self.cfg.gravity_m_s2
+            u, v, w, p, q, r = nu.tolist()
+            nz = self._noise(m, 3).tolist()
+            return Accel((float(nu_dot[0]) + (q * w - r * v)) - (-math.sin(theta)) * g + nz[0],
+                         (float(nu_dot[1]) + (r * u - p * w)) - (cth * math.sin(phi)) * g + nz[1],
+                         (float(nu_dot[2]) + (p * v - q * u)) - (cth * math.cos(phi)) * g + nz[2])
         if stream == "rates":
             n = self._noise(m, 3)
             return AngularRate(float(nu[3] + n[0]), float(nu[4] + n[1]), float(nu[5] + n[2]))
