@@ -76,6 +76,22 @@ def _disturbance_nb(x: FloatArray, p: FloatArray, current_ned: FloatArray, J: Fl
 
 
 @njit(cache=True)
+def _current_nb(cur: FloatArray, t: float, step_s: float, period_s: float,
+                out: FloatArray) -> None:
+    """The current at ``t`` (s), NED (m/s), as DisturbanceGenerator.current_ned adds it up,
+    plus the faults' extra: ``cur`` rows velocity, step (from ``step_s``), sine amplitude
+    (period ``period_s``, inf: none), extra."""
+    s = math.sin(2.0 * math.pi * t / period_s) if math.isfinite(period_s) else 0.0
+    for i in range(3):
+        v = cur[0, i]
+        if t >= step_s:
+            v += cur[1, i]
+        if math.isfinite(period_s):
+            v += cur[2, i] * s
+        out[i] = v + cur[3, i]
+
+
+@njit(cache=True)
 def _quiet_steps_nb(
     k: int, t: float, dt: float,
     x: FloatArray, x_next: FloatArray, u: FloatArray, work: FloatArray, prm: FloatArray,
@@ -98,14 +114,7 @@ def _quiet_steps_nb(
         _rotors_nb(speed, setpoint, alpha, ct_fwd, ct_rev, f_min, f_max, thrust)
         _matvec_nb(B, thrust, tau)
         row = p_first + j * p_stride
-        s = math.sin(2.0 * math.pi * t / cur_period_s) if math.isfinite(cur_period_s) else 0.0
-        for i in range(3):
-            v = cur[0, i]
-            if t >= cur_step_s:
-                v += cur[1, i]
-            if math.isfinite(cur_period_s):
-                v += cur[2, i] * s
-            cur_out[i] = v + cur[3, i]
+        _current_nb(cur, t, cur_step_s, cur_period_s, cur_out)
         for i in range(6):
             u[i] = tau[i]
             u[6 + i] = p_rows[row, i]
@@ -437,7 +446,11 @@ class HilSimulator:
             # net buoyancy ΔB pulls up (−z in NED); the paper's P is subtracted from τ
             R = rzyx(float(eta[3]), float(eta[4]), float(eta[5]))
             p[:3] -= R.T @ np.array([0.0, 0.0, -self.buoyancy_extra_N])
-        current = self.dist.current_ned(t) + self.current_extra
+        rows = self._current_rows
+        rows[3] = self.current_extra
+        current = np.empty(3)
+        cs = self.dist.settings.current
+        _current_nb(rows, t, float(cs.step_time_s), float(cs.sine_period_s), current)
         x_old = self.x  # never written in place: the plant returns a new state
         self._observed = (x_old, p, current)  # read once a cycle, of five or more steps
         if t < self.release_s:  # held on the launch frame: the sea cannot move it
