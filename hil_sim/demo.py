@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import os
+import select
 import sys
 import termios
 import threading
@@ -367,6 +368,23 @@ class HilRun:
         with contextlib.suppress(OSError):  # the service end closed: the run is over
             os.write(self.master, data)
 
+    def hand_over(self, written: int, timeout_s: float = 0.2) -> None:
+        """Lockstep: wait until the ``written`` bytes the board just wrote are readable on the
+        pty's slave end (the kernel hands them over asynchronously), at most ``timeout_s``.
+        Almost always (98 % of a default run's) they are there at the first look; else it
+        waits in select() on the slave, woken when they come (a 50-µs sleep between looks
+        took 138 µs each here, the timer's slack; a pty's hand-over ≈ 20 µs)."""
+        if self._pending() >= written:
+            return
+        t_end = time.monotonic() + timeout_s
+        slave = self.slave
+        while self._pending() < written:
+            left = t_end - time.monotonic()
+            if left <= 0.0:
+                return
+            # readable at once while part of the bytes are there: a short spin on FIONREAD
+            select.select((slave,), (), (), left)
+
     def _pending(self) -> int:
         buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
         return int.from_bytes(buf, "little")
@@ -489,10 +507,7 @@ class HilRun:
             self.sim.advance(dt_p, n_sub)
             written = self.sim.board.bytes_sent + self.sim.board.garbage_sent - before
             if written:
-                # the pty hands the bytes over asynchronously: let them all through
-                t0 = time.monotonic()
-                while self._pending() < written and time.monotonic() - t0 < 0.2:
-                    time.sleep(0.00005)
+                self.hand_over(written)
             self.clock.t = self.sim.t
             self._arm_step(self.sim.t)
             deadline, woke = sched.wait()

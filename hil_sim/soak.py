@@ -112,9 +112,7 @@ def soak(duration_s: float, out: Path, progress: Progress | None = None) -> dict
             sim.advance(dt_p, n_sub)
             written = sim.board.bytes_sent + sim.board.garbage_sent - before
             if written:
-                t0 = time.monotonic()
-                while run._pending() < written and time.monotonic() - t0 < 0.2:
-                    time.sleep(0.00005)
+                run.hand_over(written)
             run.clock.t = sim.t
             run._arm_step(sim.t)
             deadline, woke = sched.wait()
