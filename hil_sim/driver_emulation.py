@@ -33,7 +33,6 @@ from firmware_iface.thruster_protocol import (
     HEARTBEAT_PERIOD_S,
     STATUS_PERIOD_S,
     CanFrame,
-    CommandVerdict,
     DriverCommandGate,
     DriverFault,
     DriverState,
@@ -126,7 +125,9 @@ class DriverEmulation:
         self.send_errors = 0
         self.resets = dict.fromkeys(self.nodes, 0)  # power-ups after the first
         self.last_commands: list[ThrusterCommand] = []
-        self._verdicts: dict[CommandVerdict, int] = {}
+        # verdict's value → frames; keyed by the value, not the member: a plain Enum's hash is
+        # a Python call, eight a frame
+        self._verdicts: dict[str, int] = {}
         # no gate's set-point changes before this time (s) unless a frame, a reset, a power
         # change or a hardware fault comes: step() skips the gates' update until then
         self._gates_quiet_until = -math.inf
@@ -169,7 +170,7 @@ class DriverEmulation:
     @property
     def verdicts(self) -> dict[str, int]:
         """How many command frames each driver judged so, by verdict."""
-        return {v.value: n for v, n in self._verdicts.items()}
+        return dict(self._verdicts)
 
     def _take(self, m: object, now: float) -> None:
         f = self.faults
@@ -183,7 +184,7 @@ class DriverEmulation:
                 gate = gates.get(node)
                 if gate is None or (deaf_any and self._deaf(node)):
                     continue
-                v = gate.on_command(m, now)
+                v = gate.on_command(m, now)._value_
                 verdicts[v] = verdicts.get(v, 0) + 1
         elif isinstance(m, TopsideHeartbeat):
             self._gates_quiet_until = -math.inf
