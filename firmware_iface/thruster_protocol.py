@@ -770,6 +770,29 @@ def _field(word: int, f: _Field) -> float:
     return raw * scale + offset
 
 
+def _scaled4(w: int, a0: int, m0: int, g0: int, k0: float, o0: float,
+             a1: int, m1: int, g1: int, k1: float, o1: float,
+             a2: int, m2: int, g2: int, k2: float, o2: float,
+             a3: int, m3: int, g3: int, k3: float, o3: float,
+             ) -> tuple[float, float, float, float]:  # fmt: skip
+    """Four fields of the payload ``w`` at once, each (start, mask, sign, scale, offset) as
+    :func:`_field` takes it, with its arithmetic: written out, since a status comes 160
+    times a second and a command frame 400 (a call per field was half of the decoding)."""
+    r0 = (w >> a0) & m0
+    if g0 and r0 & g0:
+        r0 -= m0 + 1
+    r1 = (w >> a1) & m1
+    if g1 and r1 & g1:
+        r1 -= m1 + 1
+    r2 = (w >> a2) & m2
+    if g2 and r2 & g2:
+        r2 -= m2 + 1
+    r3 = (w >> a3) & m3
+    if g3 and r3 & g3:
+        r3 -= m3 + 1
+    return float(r0 * k0 + o0), float(r1 * k1 + o1), float(r2 * k2 + o2), float(r3 * k3 + o3)
+
+
 #: DRV_STATE's raw value → DriverState (a KeyError for a value the protocol does not define:
 #: the frame is malformed, as DriverState(value)'s ValueError made it)
 _STATE_OF: dict[int, DriverState] = {int(s): s for s in DriverState}
@@ -826,10 +849,11 @@ class ThrusterBusDecoder:
             fault_bits = bits
         self._fault_bits = tuple(sorted(fault_bits, key=lambda b: b[0]))
         self._fault_any = sum(1 << b for b, _ in self._fault_bits)
-        # each status id: its node and its six fields' (start, mask, sign, scale, offset) in
-        # one flat tuple, unpacked at once in _decode_status
+        # each status id: its node, its four scaled fields' (start, mask, sign, scale,
+        # offset) in one flat tuple for _scaled4, then DRV_STATE's and COUNTER's start and mask
         self._status_flat: dict[int, tuple[Any, ...]] = {
-            fid: (self._status_msgs[fid][0], *(x for f in fields for x in f))
+            fid: (self._status_msgs[fid][0], tuple(x for f in fields[:4] for x in f),
+                  *fields[4][:2], *fields[5][:2])
             for fid, fields in self._status_fields.items()}  # fmt: skip
         for fid, fields in self._status_fields.items():
             for name, f in zip(("DRV_STATE", "COUNTER"), fields[4:], strict=True):
@@ -841,9 +865,9 @@ class ThrusterBusDecoder:
             fid: tuple(_field_of(IntelLayout(msg), name) for name in
                        (*_SPEED_SIGNALS[fid], *_ARM_SIGNALS[fid], "COUNTER", "CHECKSUM"))
             for fid, msg in self._cmd_msgs.items()}  # fmt: skip
-        # each command id: its first node and the four speeds' (start, mask, sign, scale,
-        # offset), then the ARM bits', COUNTER's and CHECKSUM's starts and masks, in one flat
-        # tuple unpacked at once in _decode_command (the speeds as _field does them)
+        # each command id: its first node, the four speeds' (start, mask, sign, scale,
+        # offset) in one flat tuple for _scaled4, then the ARM bits', COUNTER's and
+        # CHECKSUM's starts and masks
         self._cmd_flat: dict[int, tuple[Any, ...]] = {}
         for fid, fields in self._cmd_fields.items():
             for name, f in zip((*_ARM_SIGNALS[fid], "COUNTER", "CHECKSUM"), fields[4:],
@@ -852,7 +876,7 @@ class ThrusterBusDecoder:
                     raise DatabaseError(f"{self._cmd_msgs[fid].name}.{name} must be a raw "
                                         "unsigned field")
             self._cmd_flat[fid] = (1 if fid == CMD_A_ID else 5,
-                                   *(x for f in fields[:4] for x in f),
+                                   tuple(x for f in fields[:4] for x in f),
                                    *(x for f in fields[4:] for x in f[:2]))  # fmt: skip
         hb = IntelLayout(self._hb_msg)
         names = ("TOP_STATE", "PROTOCOL_VERSION", "COUNTER", "CHECKSUM")
@@ -878,34 +902,19 @@ class ThrusterBusDecoder:
         return None
 
     def _decode_status(self, arbitration_id: int, data: bytes) -> DriverStatus | None:
-        # the fields written out (what _field does for each: a status comes 160 times a
-        # second, and a call per field was half of its decoding)
-        (node, a0, m0, g0, k0, o0, a1, m1, g1, k1, o1, a2, m2, g2, k2, o2, a3, m3, g3, k3, o3,
-         a4, m4, _g4, _k4, _o4, a5, m5, _g5, _k5, _o5) = self._status_flat[arbitration_id]
+        node, four, a4, m4, a5, m5 = self._status_flat[arbitration_id]
         if len(data) != 8:
             self.stats.malformed += 1
             return None
         w = int.from_bytes(data, "little")
-        r0 = (w >> a0) & m0
-        if g0 and r0 & g0:
-            r0 -= m0 + 1
-        r1 = (w >> a1) & m1
-        if g1 and r1 & g1:
-            r1 -= m1 + 1
-        r2 = (w >> a2) & m2
-        if g2 and r2 & g2:
-            r2 -= m2 + 1
-        r3 = (w >> a3) & m3
-        if g3 and r3 & g3:
-            r3 -= m3 + 1
+        speed, current, voltage, temperature = _scaled4(w, *four)
         faults = DriverFault.NONE
         if w & self._fault_any:
             for bit, flag in self._fault_bits:
                 if w >> bit & 1:
                     faults |= flag
-        status = DriverStatus(node, float(r0 * k0 + o0), float(r1 * k1 + o1),
-                              float(r2 * k2 + o2), float(r3 * k3 + o3), faults,
-                              _STATE_OF[(w >> a4) & m4], (w >> a5) & m5)  # fmt: skip
+        status = DriverStatus(node, speed, current, voltage, temperature, faults,
+                              _STATE_OF[(w >> a4) & m4], (w >> a5) & m5)
         self.stats.statuses += 1
         return status
 
@@ -913,26 +922,11 @@ class ThrusterBusDecoder:
         if len(data) != 8:
             self.stats.malformed += 1
             return None
-        # the fields written out, as in _decode_status (the DBC's layout, cantools' values)
-        (first, a0, m0, g0, k0, o0, a1, m1, g1, k1, o1, a2, m2, g2, k2, o2, a3, m3, g3, k3, o3,
-         b0, n0, b1, n1, b2, n2, b3, n3, c, nc, x, nx) = self._cmd_flat[arbitration_id]
+        first, four, b0, n0, b1, n1, b2, n2, b3, n3, c, nc, x, nx = self._cmd_flat[arbitration_id]
         w = int.from_bytes(data, "little")
-        r0 = (w >> a0) & m0
-        if g0 and r0 & g0:
-            r0 -= m0 + 1
-        r1 = (w >> a1) & m1
-        if g1 and r1 & g1:
-            r1 -= m1 + 1
-        r2 = (w >> a2) & m2
-        if g2 and r2 & g2:
-            r2 -= m2 + 1
-        r3 = (w >> a3) & m3
-        if g3 and r3 & g3:
-            r3 -= m3 + 1
         checksum = (w >> x) & nx
         cmd = ThrusterCommand(
-            arbitration_id, first,
-            (float(r0 * k0 + o0), float(r1 * k1 + o1), float(r2 * k2 + o2), float(r3 * k3 + o3)),
+            arbitration_id, first, _scaled4(w, *four),
             ((w >> b0) & n0 != 0, (w >> b1) & n1 != 0, (w >> b2) & n2 != 0, (w >> b3) & n3 != 0),
             (w >> c) & nc, checksum, checksum == command_checksum(arbitration_id, data),
         )  # fmt: skip

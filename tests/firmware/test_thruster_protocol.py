@@ -320,6 +320,29 @@ def test_command_decoding_is_cantools_for_any_payload(arbitration_id: int, data:
     assert cmd.checksum_ok is (cmd.checksum == tp.command_checksum(arbitration_id, data))
 
 
+@given(st.integers(1, 8), st.binary(min_size=8, max_size=8))
+def test_status_decoding_is_cantools_for_any_payload(node: int, data: bytes) -> None:
+    """THR_STATUS_n's written-out fields against cantools' decode_message over any payload
+    (a DRV_STATE the protocol does not define: malformed, None)."""
+    fid = tp.status_id(node)
+    got = ThrusterBusDecoder(_DB).decode(fid, data)
+    ref = _DB.get_message_by_frame_id(fid).decode(data, decode_choices=False, scaling=True)
+    if ref["DRV_STATE"] not in {int(s) for s in DriverState}:
+        assert got is None
+        return
+    assert isinstance(got, DriverStatus)
+    assert got.node == node
+    for name, value in (("SPEED", got.speed_rps), ("CURRENT", got.current_A),
+                        ("VOLTAGE", got.voltage_V), ("TEMPERATURE", got.temperature_C)):
+        assert value == float(ref[name]) and type(value) is float, name
+    assert got.state is DriverState(ref["DRV_STATE"]) and got.counter == ref["COUNTER"]
+    want = DriverFault.NONE
+    for sig, flag in tp._FAULT_SIGNALS:
+        if ref[sig]:
+            want |= flag
+    assert got.faults == want
+
+
 @given(st.integers(0, 0x7FF), st.binary(max_size=8))
 def test_decoder_never_raises(arbitration_id: int, data: bytes) -> None:
     dec = ThrusterBusDecoder(_DB)
