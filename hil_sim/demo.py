@@ -73,7 +73,7 @@ from hil_sim.scenario import (
     load_hil_config,
     load_scenario,
 )
-from hil_sim.simulator import FaultyBus, HilSimulator
+from hil_sim.simulator import FaultyBus, HilSimulator, _matvec_nb
 
 log = logging.getLogger("rov.hil.demo")
 FloatArray = NDArray[np.float64]
@@ -181,11 +181,7 @@ def _truth_row_nb(i: int, t: float, x: FloatArray, dist: FloatArray, thrust: Flo
     status = jacobian_into_nb(x[3], x[4], x[5], J)
     if status != STATUS_OK:
         return status
-    for r in range(6):
-        acc = 0.0
-        for c in range(6):
-            acc += J[r, c] * x[6 + c]
-        eta_dot[i, r] = acc
+    _matvec_nb(J, x[6:], eta_dot[i])
     return status
 
 
