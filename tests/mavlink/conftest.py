@@ -81,9 +81,10 @@ class Rig:
         return got()[0]
 
     def wait_text(self, part: str, since: float = 0.0, timeout: float = 3.0) -> str:
-        self.until(lambda: any(part in t for t in self.gcs.texts(since)), timeout,
-                   f"STATUSTEXT with {part!r}")  # fmt: skip
-        return next(t for t in self.gcs.texts(since) if part in t)
+        # a whole text: a chunked one is waited for until its last chunk came
+        self.until(lambda: any(part in t for t in self.gcs.texts(since, complete=True)),
+                   timeout, f"STATUSTEXT with {part!r}")  # fmt: skip
+        return next(t for t in self.gcs.texts(since, complete=True) if part in t)
 
     def injector(self, **kw: Any) -> Injector:
         addr = self.bridge.local_address

@@ -16,6 +16,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from hil_sim.harness import Harness
 
 M = mavlink2
+#: characters in one STATUSTEXT (MAVLink common.xml); a shorter chunk ends a chunked text
+STATUSTEXT_CHUNK = 50
 
 
 class GcsClient:
@@ -92,21 +94,27 @@ class GcsClient:
         with self._lock:
             return [(t, m) for t, m in self.received if t >= since and m.get_type() == typ]
 
-    def texts(self, since: float = 0.0) -> list[str]:
-        """STATUSTEXTs since ``since``, MAVLink 2 chunks (same ``id``) joined, in order."""
+    def texts(self, since: float = 0.0, complete: bool = False) -> list[str]:
+        """STATUSTEXTs since ``since``, MAVLink 2 chunks (same ``id``) joined, in order.
+        ``complete``: only the texts whose last chunk (shorter than 50 characters) came; a
+        chunked text is otherwise returned as far as it has come."""
         out: list[str] = []
+        done: list[bool] = []
         open_: dict[int, int] = {}  # text id → index in out
         for m in self.messages("STATUSTEXT", since):
             tid = getattr(m, "id", 0)
             if tid == 0:
                 out.append(m.text)
+                done.append(True)
                 continue
             if getattr(m, "chunk_seq", 0) == 0 or tid not in open_:
                 open_[tid] = len(out)
                 out.append(m.text)
+                done.append(False)
             else:
                 out[open_[tid]] += m.text
-        return out
+            done[open_[tid]] = len(m.text) < STATUSTEXT_CHUNK
+        return [t for t, d in zip(out, done, strict=True) if d or not complete]
 
     def close(self) -> None:
         self._stop.set()
