@@ -252,6 +252,16 @@ class CanLink:
         """
         self._check_open()
         a, b = self.encoder.encode_payloads(speeds_rps, armed)
+        return self.send_payloads(a, b)
+
+    def send_payloads(self, a: bytes, b: bytes) -> SendResult:
+        """Send THR_CMD_A's payload ``a`` and THR_CMD_B's ``b`` (8 bytes each, from
+        :attr:`encoder`), back to back: :meth:`send_command` without the encoding (the
+        control loop encodes with :meth:`ThrusterCommandEncoder.encode_masked
+        <firmware_iface.thruster_protocol.ThrusterCommandEncoder.encode_masked>`). Returns
+        the worst result of the two sends; the second frame is attempted even if the first
+        failed."""
+        self._check_open()
         pair = self._pair
         if pair is not None and pair.raw_frames:
             ra = self._send_msg(None, CMD_A_ID, a)

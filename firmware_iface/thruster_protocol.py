@@ -441,6 +441,37 @@ def _pack_nb(speeds: npt.NDArray[np.float64], arms: npt.NDArray[np.bool_], count
     return -1
 
 
+# the packer's integer layout as one array (:attr:`CommandFramePacker.layout_i`): each
+# field's offset in it (speed start bits and masks, ARM bits: 8 each, by node 1..8;
+# COUNTER start bits and masks, the CRC state after the identifier: 2 each, by frame; the
+# CRC-8 table: 256)
+_L_SP_START, _L_SP_MASK, _L_ARM_BIT = 0, 8, 16
+_L_C_START, _L_C_MASK, _L_CRC0, _L_TABLE = 24, 26, 28, 30
+_L_SIZE = 30 + 256
+
+
+@njit(cache=True)
+def _pack_masked_nb(speeds: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
+                    armed: bool, counter: int, lim: float, lay: npt.NDArray[np.int64],
+                    sp_scale: npt.NDArray[np.float64], out: npt.NDArray[np.uint8],
+                    sent: npt.NDArray[np.float64], arms: npt.NDArray[np.bool_]) -> int:  # fmt: skip
+    """The loop's command in one compiled call: ``arms`` = ``arm_cmd`` while ``armed``
+    (else all 0), ``sent`` = ``speeds`` × ``arms`` (IEEE: what numpy's multiply by the
+    bools gives), then :func:`_pack_nb` of ``sent`` into ``out``. Returns its code, or −2
+    (nothing written) unless all four vectors have 8 elements."""
+    n = NUM_THRUSTERS
+    if speeds.shape[0] != n or arm_cmd.shape[0] != n or sent.shape[0] != n or arms.shape[0] != n:
+        return -2
+    for i in range(n):
+        a = armed and arm_cmd[i]
+        arms[i] = a
+        sent[i] = speeds[i] * (1.0 if a else 0.0)
+    return _pack_nb(sent, arms, counter, lim, lay[_L_SP_START:_L_SP_START + 8],
+                    lay[_L_SP_MASK:_L_SP_MASK + 8], sp_scale, lay[_L_ARM_BIT:_L_ARM_BIT + 8],
+                    lay[_L_C_START:_L_C_START + 2], lay[_L_C_MASK:_L_C_MASK + 2],
+                    lay[_L_CRC0:_L_CRC0 + 2], lay[_L_TABLE:_L_SIZE], out)  # fmt: skip
+
+
 class CommandFramePacker:
     """THR_CMD_A and THR_CMD_B packed by a codec precompiled from the DBC at start-up.
 
@@ -492,6 +523,10 @@ class CommandFramePacker:
             np.array([f[1] for f in fr], dtype=np.int64),
             np.array(_CRC8_TABLE, dtype=np.int64),
         )
+        li = self._layout
+        #: the integer layout in one array (the ``_L_*`` offsets), for :func:`_pack_masked_nb`
+        self.layout_i = np.concatenate([li[0], li[1], li[3], li[4], li[5], li[6], li[7]])
+        assert self.layout_i.shape == (_L_SIZE,)
         self._out = np.zeros((2, 8), dtype=np.uint8)
         self._self_test(db)
 
@@ -529,8 +564,14 @@ class CommandFramePacker:
             ([12.34, -56.78, 0.025, -0.075, 33.3, 0.0, -7.5, 50.0],
              [True, False, True, True, False, True, True, False], 7),
         )
+        sent, arms_out = np.zeros(NUM_THRUSTERS), np.zeros(NUM_THRUSTERS, dtype=np.bool_)
         for speeds, arms, counter in cases:
             got = self.pack(speeds, arms, counter)
+            # and the loop's masked packer (compiled or loaded here, not in the first cycle)
+            _pack_masked_nb(np.array(speeds), np.array(arms), True, counter, sys.float_info.max,
+                            self.layout_i, self._layout[2], self._out, sent, arms_out)  # fmt: skip
+            if self.payloads() != got:
+                raise DatabaseError("the masked command packer disagrees with the packer")
             for k, msg in enumerate(msgs):
                 values: dict[str, Any] = {"COUNTER": counter, "CHECKSUM": 0}
                 for j, name in enumerate(_SPEED_SIGNALS[msg.frame_id]):
@@ -609,6 +650,29 @@ class ThrusterCommandEncoder:
             self._refuse(arr.tolist())  # also NaN: nothing was packed
         self._counter = (counter + 1) % COUNTER_MODULUS
         return self.packer.payloads()
+
+    def encode_masked(self, speeds_rps: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
+                      armed: bool, sent: npt.NDArray[np.float64],
+                      arms: npt.NDArray[np.bool_]) -> tuple[bytes, bytes]:  # fmt: skip
+        """The control loop's :meth:`encode_payloads`, in one compiled call: the ARM bits
+        ``arm_cmd`` while ``armed`` (else all 0) into ``arms``, the speeds sent (rev/s,
+        ``speeds_rps`` × ARM: a disarmed node's 0) into ``sent``, then the same payloads
+        and checks as ``encode_payloads(sent, arms)``. Every array is the caller's own,
+        preallocated: float64 or bool, shape (8,), contiguous (numba refuses another
+        dtype)."""
+        packer = self.packer
+        counter = self._counter
+        code = _pack_masked_nb(speeds_rps, arm_cmd, armed, counter, self.max_speed_rps,
+                               packer.layout_i, packer._layout[2], packer._out, sent, arms)
+        if code != -1:
+            if code == -2:
+                raise CommandRangeError("speeds, ARM bits and their outputs must have shape "
+                                        f"({NUM_THRUSTERS},), got {speeds_rps.shape}, "
+                                        f"{arm_cmd.shape}, {sent.shape}, {arms.shape}")
+            self._refuse(sent.tolist())  # also NaN: nothing was packed
+        self._counter = (counter + 1) % COUNTER_MODULUS
+        out = packer._out
+        return out[0].tobytes(), out[1].tobytes()
 
     def _refuse(self, speeds: list[float]) -> None:
         """Raise CommandRangeError for the first speed outside ±max_speed_rps (or NaN)."""

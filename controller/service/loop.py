@@ -769,16 +769,15 @@ class ControlService:
         """This cycle's two command frames, back to back: each driver's ARM bit from its
         arming sequence (all 0 while disarmed), a disarmed driver's speed 0."""
         arm = self._arm_sent
-        if armed:
-            np.copyto(arm, self.drivers.arm_cmd)
-        else:
-            arm[:] = False
         sent = self._speeds_sent
-        np.multiply(self.pipeline.speeds, arm, out=sent)
+        can_ = self.can
         with self._send_lock:
             if self._stop.is_set():
                 return
-            res = self.can.send_command(sent, arm)
+            # the ARM bits, the speeds × ARM and both payloads in one compiled call
+            a, b = can_.encoder.encode_masked(self.pipeline.speeds, self.drivers.arm_cmd,
+                                              armed, sent, arm)  # fmt: skip
+            res = can_.send_payloads(a, b)
             # arm.any(), 15× faster: a bool array's bytes are 0 or 1
             self.armed_on_bus = arm.tobytes() != self._none_armed and res is SendResult.OK
         if now >= self._next_heartbeat - _HB_EPS_S:  # (run() sends it on time when it can)

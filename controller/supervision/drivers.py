@@ -33,6 +33,7 @@ import enum
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from firmware_iface.thruster_protocol import (
@@ -60,6 +61,19 @@ ARMED_GRACE_S = 0.12
 #: A driver stopped for a speed fault is re-armed after this long (s).
 SPEED_RETRY_S = 2.0
 _REARMABLE = (DriverState.DISARMED, DriverState.WATCHDOG, DriverState.FAULT)
+
+
+@njit(cache=True)
+def _speed_model_nb(cmd_rps: FloatArray, sent_rps: FloatArray, model_rps: FloatArray,
+                    alpha: FloatArray, sent: bool, step: bool) -> None:  # fmt: skip
+    """The speed model's cycle: the command ← what was sent (if it went out), then one
+    first-order step ``model += (cmd − model)·α`` (if ``step``), in numpy's order."""
+    if sent:
+        for i in range(cmd_rps.shape[0]):
+            cmd_rps[i] = sent_rps[i]
+    if step:
+        for i in range(model_rps.shape[0]):
+            model_rps[i] += (cmd_rps[i] - model_rps[i]) * alpha[i]
 
 
 class Phase(enum.IntEnum):
@@ -156,7 +170,8 @@ class DriverMonitor:
         self._alpha_dt = math.nan
         self.model_rps = np.zeros(n)  # expected rotor speed (rev/s)
         self._cmd_rps = np.zeros(n)  # last speed sent (rev/s), 0 when ARM = 0
-        self._tmp = np.zeros(n)
+        # compiled (or loaded) here, not in the first cycle; no state changes
+        _speed_model_nb(self._cmd_rps, self._cmd_rps, self.model_rps, self._alpha, False, False)
         self._model_init = [False] * n
         self._depart_since = [math.inf] * n
         self._depart_rps = [0.0] * n  # reported speed at the departure (for the text)
@@ -395,7 +410,6 @@ class DriverMonitor:
         """What the service put on the bus at ``t`` (s): the speeds (rev/s, 0 where ARM = 0)
         and ARM bits; ``sent``: the frames went out. Advances the speed model by ``dt`` (s)."""
         if sent:
-            self._cmd_rps[:] = speeds_rps
             arm_bytes = arm.tobytes()
             if not self._transient and arm_bytes == self._all_true:  # arm.all(), 15× faster
                 self._off_since.fill(math.inf)  # everybody armed: nothing to count
@@ -412,14 +426,10 @@ class DriverMonitor:
                         if self.phase[i] is Phase.SEQUENCE and self._ready[i]:
                             self._seq_frames[i] += 1
                 self._off_set = off_set
-        if dt > 0.0:
-            if dt != self._alpha_dt:
-                self._alpha_dt = dt
-                self._alpha[:] = 1.0 - np.exp(-dt / self._tau)
-            tmp = self._tmp
-            np.subtract(self._cmd_rps, self.model_rps, out=tmp)
-            tmp *= self._alpha
-            self.model_rps += tmp
+        if dt > 0.0 and dt != self._alpha_dt:
+            self._alpha_dt = dt
+            self._alpha[:] = 1.0 - np.exp(-dt / self._tau)
+        _speed_model_nb(self._cmd_rps, speeds_rps, self.model_rps, self._alpha, sent, dt > 0.0)
 
     # ------------------------------------------------------------------ views
 

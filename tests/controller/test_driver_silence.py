@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
+
 from controller.supervision.drivers import DriverMonitor
 from firmware_iface.thruster_protocol import DriverFault, DriverState, DriverStatus
 
@@ -39,3 +41,32 @@ def test_silence_is_its_definition_every_cycle() -> None:
                 silent_seen += bool(mon.silent[i])
     assert silent_seen > 1000  # the stream really had silences
     assert checked == 20 * 3000 * 8
+
+
+def test_the_speed_model_is_numpys_first_order_step() -> None:
+    """after_send's compiled model (_speed_model_nb) takes the numpy steps it replaced, to the
+    bit: the command ← what went out, then model += (command − model)·(1 − e^(−dt/τ)); a
+    frame that did not go out keeps the last command."""
+    nodes = tuple(range(1, 9))
+    tau = (0.05, 0.04, 0.06, 0.05, 0.08, 0.05, 0.03, 0.05)
+    mon = DriverMonitor(nodes, 0.1, time_constants_s=tau)
+    rng = np.random.default_rng(3)
+    cmd, model = np.zeros(8), np.zeros(8)
+    t = 0.0
+    for k in range(400):
+        dt = (0.005, 0.0049, 0.0, 0.011)[k % 4]
+        t += dt
+        sent_rps = rng.uniform(-80.0, 80.0, 8)
+        arm = rng.random(8) < 0.8
+        sent_rps *= arm
+        ok = k % 7 != 3
+        mon.after_send(t, dt, sent_rps, arm, ok)
+        if ok:
+            cmd[:] = sent_rps
+        if dt > 0.0:
+            alpha = 1.0 - np.exp(-dt / np.array(tau))
+            tmp = cmd - model
+            tmp *= alpha
+            model += tmp
+        assert mon.model_rps.tobytes() == model.tobytes(), k
+    assert np.abs(model).max() > 10.0  # the model did follow the commands

@@ -164,6 +164,47 @@ def test_heartbeat_unpacker_equals_cantools(data: bytes) -> None:
         int(ref["PROTOCOL_VERSION"]), int(ref["COUNTER"]), int(ref["CHECKSUM"]))
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(speed, grid, st.sampled_from([150.0, -101.0, float("nan")])),
+                min_size=8, max_size=8),
+       st.lists(st.booleans(), min_size=8, max_size=8), st.booleans(),
+       st.integers(min_value=0, max_value=15))  # fmt: skip
+def test_the_loops_masked_encoding_is_cantools(speeds: list[float], arm_cmd: list[bool],
+                                               armed: bool, counter: int) -> None:
+    """encode_masked (the loop's one compiled call) puts cantools' bytes of the speeds × ARM
+    on the wire, fills the ARM bits and speeds sent, and refuses what encode_payloads
+    refuses (a speed out of range or NaN, also a disarmed node's NaN), without advancing
+    the counter."""
+    enc = ThrusterCommandEncoder(_DB, initial_counter=counter, max_speed_rps=100.0)
+    arms_ref = [armed and a for a in arm_cmd]
+    sent_ref = np.array(speeds) * np.array(arms_ref)  # what the loop sent before: numpy's
+    sent, arms = np.full(8, 7.0), np.zeros(8, dtype=bool)
+    if not all(-100.0 <= v <= 100.0 for v in sent_ref):
+        with pytest.raises(tp.CommandRangeError, match=r"T\d speed"):
+            enc.encode_masked(np.array(speeds), np.array(arm_cmd), armed, sent, arms)
+        assert enc.counter == counter
+        return
+    a, b = enc.encode_masked(np.array(speeds), np.array(arm_cmd), armed, sent, arms)
+    assert arms.tolist() == arms_ref
+    assert sent.tobytes() == sent_ref.tobytes()  # to the bit, −0.0 included
+    assert a == _cantools_frame(CMD_A_ID, speeds, arms_ref, counter)
+    assert b == _cantools_frame(CMD_B_ID, speeds, arms_ref, counter)
+    assert enc.counter == (counter + 1) % 16
+
+
+def test_the_masked_encoding_refuses_a_vector_of_another_size() -> None:
+    enc = ThrusterCommandEncoder(_DB)
+    for speeds, arm_cmd, sent, arms in (
+        (np.zeros(6), np.ones(8, bool), np.zeros(8), np.zeros(8, bool)),
+        (np.zeros(8), np.ones(6, bool), np.zeros(8), np.zeros(8, bool)),
+        (np.zeros(8), np.ones(8, bool), np.zeros(9), np.zeros(8, bool)),
+        (np.zeros(8), np.ones(8, bool), np.zeros(8), np.zeros(4, bool)),
+    ):
+        with pytest.raises(tp.CommandRangeError, match=r"shape \(8,\)"):
+            enc.encode_masked(speeds, arm_cmd, True, sent, arms)
+    assert enc.counter == 0
+
+
 @pytest.mark.parametrize("bad", [float("inf"), float("-inf"), float("nan")])
 def test_packer_refuses_a_speed_that_is_not_finite(bad: float) -> None:
     """pack() (no encoder range check in front) refuses ±inf and NaN rather than putting
