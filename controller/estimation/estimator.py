@@ -234,6 +234,7 @@ class StateEstimator:
         self._F, self._N, self._S, self._Q = E[0], E[1], E[2], E[3]
         self._Xf, self._ring = E[6], E[13]
         eta, eta_dot, valid, self._ostat, dist = self.out_arrays
+        self._ostat_bytes = b""  # the codes the output's statuses were last filled from
         self._out = EstimatorOutput(E[4], E[5], E[12][K.V3_ACCEL_NED], eta, eta_dot, valid,
                                     dist)  # fmt: skip
         self._out.surface_pressure_Pa = cfg.surface_pressure_Pa
@@ -409,11 +410,15 @@ class StateEstimator:
         K.est_estimate_nb(self.state, self.out_arrays, t)
         o = self._out
         o.t = t
-        st, code = o.status, self._ostat
-        for s in range(6):
-            st[s] = _STATUS_OF_CODE[code[s]]
-        o.accel_fused = bool(code[K.O_ACCEL_FUSED])
-        o.rates_from_board = bool(code[K.O_RATES_FROM_BOARD])
+        code = self._ostat
+        b = code.tobytes()
+        if b != self._ostat_bytes:  # the statuses and flags, refilled when one changed
+            self._ostat_bytes = b
+            st = o.status
+            for s in range(6):
+                st[s] = _STATUS_OF_CODE[code[s]]
+            o.accel_fused = bool(code[K.O_ACCEL_FUSED])
+            o.rates_from_board = bool(code[K.O_RATES_FROM_BOARD])
         return o
 
     @property

@@ -239,15 +239,20 @@ def warm_reference_kernels() -> None:
     """Compile (or load from numba's cache) this module's kernels, off the control loop."""
     z = np.zeros(6)
     _quintic_eval_nb(np.zeros((6, 6)), 0.0, z, z.copy(), z.copy())
+    _eval_segment(np.zeros((6, 6)), 1.0, 0.0, z, z.copy(), z.copy())
 
 
+@njit(cache=True)
 def _eval_segment(
     C: FloatArray, T: float, tau: float, p: FloatArray, v: FloatArray, a: FloatArray
 ) -> None:
+    """One segment's quintic ``C`` at ``tau`` (s from its start) into ``p``, ``v``, ``a``;
+    from ``T`` on at rest at its end (one compiled call: the loop's per-cycle sample)."""
     if tau >= T:  # at rest at the end: exactly p1, zero rate and acceleration
         _quintic_eval_nb(C, T, p, v, a)
-        v[:] = 0.0
-        a[:] = 0.0
+        for i in range(6):
+            v[i] = 0.0
+            a[i] = 0.0
     else:
         _quintic_eval_nb(C, max(tau, 0.0), p, v, a)
 

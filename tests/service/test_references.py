@@ -283,3 +283,26 @@ def test_sample_series_equals_sample_at_each_time(make: Any) -> None:
     for i, ti in enumerate(t):
         ref.sample(float(ti), q, w, b)
         assert (p[i] == q).all() and (v[i] == w).all() and (a[i] == b).all(), ti
+
+
+def test_a_segment_sample_is_the_quintic_and_rest_after_its_end() -> None:
+    """The compiled segment sample (one call a cycle) is the quintic inside [0, T), the
+    start before it, and exactly its end at rest (zero rate and acceleration) from T on."""
+    from controller.guidance.references import _eval_segment, _quintic_eval_nb
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        p0, v0, a0, p1 = (rng.uniform(-3.0, 3.0, 6) for _ in range(4))
+        T = float(rng.uniform(0.5, 20.0))
+        C = quintic_coefficients(p0, v0, a0, p1, T)
+        tau = float(rng.choice([-0.3, 0.0, rng.uniform(0.0, T), T, T + 1.0]))
+        got = [np.full(6, np.nan) for _ in range(3)]
+        _eval_segment(C, T, tau, *got)
+        want = [np.zeros(6) for _ in range(3)]
+        _quintic_eval_nb(C, min(max(tau, 0.0), T), *want)
+        if tau >= T:
+            want[1][:] = 0.0
+            want[2][:] = 0.0
+            np.testing.assert_allclose(want[0], p1, rtol=1e-9, atol=1e-9)
+        for g, w in zip(got, want, strict=True):
+            assert g.tobytes() == w.tobytes()
