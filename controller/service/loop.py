@@ -154,6 +154,7 @@ _LOST = (SourceStatus.STALE, SourceStatus.OUT_OF_RANGE, SourceStatus.FROZEN)
 _REPORTED = (Failsafe.GCS_LINK,)
 _Z_ONLY = (False, False, True, False, False, False)
 _STATUS_CODE = {s: i for i, s in enumerate(CycleStatus)}
+_NON_FINITE, _SINGULAR = CycleStatus.NON_FINITE, CycleStatus.SINGULAR
 #: What each action does, appended to the event of a failsafe raised while armed.
 _ACTION_TEXT = {
     FailsafeAction.WARN: "",
@@ -286,6 +287,7 @@ class ControlService:
         self._max_depth_hyst_m = cfg.failsafe.max_depth_hysteresis_m
         self._sensor_texts = tuple(partial(self._sensor_text, k) for k in range(3))
         self._neutral_dof = np.zeros(6, dtype=bool)
+        self._neutral_of = b""  # the validity's bytes _neutral_dof was made from
         # ModeManager.update runs only when what it looks at changed (mode, validity,
         # drivers answering, neutral) or a command or failsafe action ran (_mode_dirty)
         self._mode_dirty = True
@@ -627,7 +629,11 @@ class ControlService:
             for f in self.failsafes.active:
                 if action_in(f, mode, self._actions) is FailsafeAction.ASCEND:
                     ascend = True
-        neutral_dof = np.logical_not(est.valid, out=self._neutral_dof)
+        neutral_dof = self._neutral_dof
+        vb = est.valid.tobytes()
+        if vb != self._neutral_of:  # not valid → neutral, redone when the validity changes
+            self._neutral_of = vb
+            np.logical_not(est.valid, out=neutral_dof)
         pilot_fresh = now - self.pilot_t <= self._pilot_timeout_s
         status = self.pipeline.compute(
             now,
@@ -646,10 +652,10 @@ class ControlService:
             ascend,
             est.disturbance,
         )
-        if status in (CycleStatus.NON_FINITE, CycleStatus.SINGULAR):
+        if status is _NON_FINITE or status is _SINGULAR:  # (an enum class's attribute: 88 ns)
             self.failsafes.raise_once(
                 now,
-                Failsafe.NON_FINITE if status is CycleStatus.NON_FINITE else Failsafe.SINGULAR,
+                Failsafe.NON_FINITE if status is _NON_FINITE else Failsafe.SINGULAR,
                 "speeds forced to zero",
             )
         self.cycle_status = status
