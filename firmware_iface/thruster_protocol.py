@@ -153,9 +153,10 @@ class CanFrame(NamedTuple):
     data: bytes
 
 
-@dataclass(frozen=True, slots=True)
-class DriverStatus:
-    """THR_STATUS_n, decoded. Units: rev/s, A, V, °C."""
+class DriverStatus(NamedTuple):
+    """THR_STATUS_n, decoded. Units: rev/s, A, V, °C. (Immutable; a NamedTuple, not a
+    frozen dataclass: made for every status a driver sends, and a frozen dataclass's
+    ``__init__`` sets each field through ``object.__setattr__``, 1.5 vs 0.4 µs.)"""
 
     node: int
     speed_rps: float
@@ -167,10 +168,10 @@ class DriverStatus:
     counter: int
 
 
-@dataclass(frozen=True, slots=True)
-class ThrusterCommand:
+class ThrusterCommand(NamedTuple):
     """THR_CMD_A or THR_CMD_B, decoded. ``speeds_rps`` and ``arm`` (the per-node ARM bits,
-    protocol version 2) are for nodes first_node..first_node+3."""
+    protocol version 2) are for nodes first_node..first_node+3. (A NamedTuple, as
+    :class:`DriverStatus`: every driver decodes two a cycle.)"""
 
     arbitration_id: int
     first_node: int

@@ -155,16 +155,10 @@ def test_every_single_bit_flip_of_a_command_is_rejected() -> None:
                 v = dec.decode(frame.arbitration_id, bytes(data))
                 assert isinstance(v, ThrusterCommand)
                 val = CommandValidator(v.first_node)
-                val.check(dataclass_replace_counter(v, (v.counter - 1) % 16))  # sync
+                val.check(v._replace(counter=(v.counter - 1) % 16))  # sync
                 assert val.check(v) is CommandVerdict.REJECT_CHECKSUM
                 n_flips += 1
     assert n_flips == 16 * 2 * 64
-
-
-def dataclass_replace_counter(v: ThrusterCommand, counter: int) -> ThrusterCommand:
-    import dataclasses
-
-    return dataclasses.replace(v, counter=counter)
 
 
 def test_canlink_poll_survives_random_traffic() -> None:
