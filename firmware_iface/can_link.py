@@ -34,6 +34,7 @@ from types import TracebackType
 from typing import Any, NamedTuple
 
 import can
+import numpy as np
 import numpy.typing as npt
 from cantools.database.can import Database
 
@@ -254,14 +255,28 @@ class CanLink:
         a, b = self.encoder.encode_payloads(speeds_rps, armed)
         return self.send_payloads(a, b)
 
+    def send_masked(self, speeds_rps: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
+                    armed: bool, sent: npt.NDArray[np.float64],
+                    arms: npt.NDArray[np.bool_]) -> SendResult:  # fmt: skip
+        """The control loop's :meth:`send_command`: encoded by
+        :meth:`ThrusterCommandEncoder.encode_masked
+        <firmware_iface.thruster_protocol.ThrusterCommandEncoder.encode_masked>` (which fills
+        ``sent``, the speeds × ARM, and ``arms``, the ARM bits: ``arm_cmd`` while ``armed``),
+        then :meth:`send_payloads`. Raises as :meth:`send_command` does, before anything is
+        sent."""
+        self._check_open()
+        a, b = self.encoder.encode_masked(speeds_rps, arm_cmd, armed, sent, arms)
+        return self.send_payloads(a, b)
+
     def send_payloads(self, a: bytes, b: bytes) -> SendResult:
         """Send THR_CMD_A's payload ``a`` and THR_CMD_B's ``b`` (8 bytes each, from
         :attr:`encoder`), back to back: :meth:`send_command` without the encoding (the
-        control loop encodes with :meth:`ThrusterCommandEncoder.encode_masked
-        <firmware_iface.thruster_protocol.ThrusterCommandEncoder.encode_masked>`). Returns
+        control loop's :meth:`send_masked` encodes, then calls this). Returns
         the worst result of the two sends; the second frame is attempted even if the first
-        failed."""
+        failed. A payload that is not 8 bytes raises ValueError (nothing is sent)."""
         self._check_open()
+        if len(a) != 8 or len(b) != 8:
+            raise ValueError(f"THR_CMD payloads are 8 bytes, got {len(a)} and {len(b)}")
         pair = self._pair
         if pair is not None and pair.raw_frames:
             ra = self._send_msg(None, CMD_A_ID, a)

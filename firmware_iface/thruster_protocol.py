@@ -451,7 +451,10 @@ _L_C_START, _L_C_MASK, _L_CRC0, _L_TABLE = 24, 26, 28, 30
 _L_SIZE = 30 + 256
 
 
-@njit(cache=True)
+# one signature, compiled (or loaded) at import: another dtype or a strided or read-only
+# array is refused (TypeError) rather than compiled again inside the control loop
+@njit("int64(float64[::1], boolean[::1], boolean, int64, float64, int64[::1], float64[::1], "
+      "uint8[:, ::1], float64[::1], boolean[::1])", cache=True)
 def _pack_masked_nb(speeds: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
                     armed: bool, counter: int, lim: float, lay: npt.NDArray[np.int64],
                     sp_scale: npt.NDArray[np.float64], out: npt.NDArray[np.uint8],
@@ -568,11 +571,19 @@ class CommandFramePacker:
         sent, arms_out = np.zeros(NUM_THRUSTERS), np.zeros(NUM_THRUSTERS, dtype=np.bool_)
         for speeds, arms, counter in cases:
             got = self.pack(speeds, arms, counter)
-            # and the loop's masked packer (compiled or loaded here, not in the first cycle)
-            _pack_masked_nb(np.array(speeds), np.array(arms), True, counter, sys.float_info.max,
-                            self.layout_i, self._layout[2], self._out, sent, arms_out)  # fmt: skip
-            if self.payloads() != got:
-                raise DatabaseError("the masked command packer disagrees with the packer")
+            # and the loop's masked packer, armed and disarmed, into a spoiled buffer
+            for armed in (True, False):
+                self._out[:] = 0xA5
+                sent[:] = np.nan
+                code = _pack_masked_nb(np.array(speeds), np.array(arms), armed, counter,
+                                       sys.float_info.max, self.layout_i, self._layout[2],
+                                       self._out, sent, arms_out)  # fmt: skip
+                want_arms = [armed and a for a in arms]
+                want = got if armed else self.pack(speeds, [False] * 8, counter)
+                if (code != -1 or self.payloads() != want or arms_out.tolist() != want_arms
+                        or sent.tolist() != [v if a else 0.0 for v, a in zip(speeds, want_arms,
+                                                                            strict=True)]):
+                    raise DatabaseError("the masked command packer disagrees with the packer")
             for k, msg in enumerate(msgs):
                 values: dict[str, Any] = {"COUNTER": counter, "CHECKSUM": 0}
                 for j, name in enumerate(_SPEED_SIGNALS[msg.frame_id]):
@@ -659,8 +670,8 @@ class ThrusterCommandEncoder:
         ``arm_cmd`` while ``armed`` (else all 0) into ``arms``, the speeds sent (rev/s,
         ``speeds_rps`` × ARM: a disarmed node's 0) into ``sent``, then the same payloads
         and checks as ``encode_payloads(sent, arms)``. Every array is the caller's own,
-        preallocated: float64 or bool, shape (8,), contiguous (numba refuses another
-        dtype)."""
+        preallocated: float64 or bool, shape (8,), contiguous and writable (another dtype
+        or layout raises TypeError: the kernel has one signature, compiled at import)."""
         packer = self.packer
         counter = self._counter
         code = _pack_masked_nb(speeds_rps, arm_cmd, armed, counter, self.max_speed_rps,

@@ -781,9 +781,7 @@ class ControlService:
             if self._stop.is_set():
                 return
             # the ARM bits, the speeds × ARM and both payloads in one compiled call
-            a, b = can_.encoder.encode_masked(self.pipeline.speeds, self.drivers.arm_cmd,
-                                              armed, sent, arm)  # fmt: skip
-            res = can_.send_payloads(a, b)
+            res = can_.send_masked(self.pipeline.speeds, self.drivers.arm_cmd, armed, sent, arm)
             # arm.any(), 15× faster: a bool array's bytes are 0 or 1
             self.armed_on_bus = arm.tobytes() != self._none_armed and res is SendResult.OK
         if now >= self._next_heartbeat - _HB_EPS_S:  # (run() sends it on time when it can)

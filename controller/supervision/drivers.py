@@ -63,17 +63,23 @@ SPEED_RETRY_S = 2.0
 _REARMABLE = (DriverState.DISARMED, DriverState.WATCHDOG, DriverState.FAULT)
 
 
-@njit(cache=True)
+@njit("boolean(float64[::1], float64[::1], float64[::1], float64[::1], boolean, boolean)",
+      cache=True)  # one signature, compiled at import: nothing compiles in the loop
 def _speed_model_nb(cmd_rps: FloatArray, sent_rps: FloatArray, model_rps: FloatArray,
-                    alpha: FloatArray, sent: bool, step: bool) -> None:  # fmt: skip
+                    alpha: FloatArray, sent: bool, step: bool) -> bool:  # fmt: skip
     """The speed model's cycle: the command ← what was sent (if it went out), then one
-    first-order step ``model += (cmd − model)·α`` (if ``step``), in numpy's order."""
+    first-order step ``model += (cmd − model)·α`` (if ``step``), in numpy's order. False
+    (nothing changed) unless the four vectors have one length."""
+    n = cmd_rps.shape[0]
+    if sent_rps.shape[0] != n or model_rps.shape[0] != n or alpha.shape[0] != n:
+        return False
     if sent:
         for i in range(cmd_rps.shape[0]):
             cmd_rps[i] = sent_rps[i]
     if step:
         for i in range(model_rps.shape[0]):
             model_rps[i] += (cmd_rps[i] - model_rps[i]) * alpha[i]
+    return True
 
 
 class Phase(enum.IntEnum):
@@ -170,8 +176,6 @@ class DriverMonitor:
         self._alpha_dt = math.nan
         self.model_rps = np.zeros(n)  # expected rotor speed (rev/s)
         self._cmd_rps = np.zeros(n)  # last speed sent (rev/s), 0 when ARM = 0
-        # compiled (or loaded) here, not in the first cycle; no state changes
-        _speed_model_nb(self._cmd_rps, self._cmd_rps, self.model_rps, self._alpha, False, False)
         self._model_init = [False] * n
         self._depart_since = [math.inf] * n
         self._depart_rps = [0.0] * n  # reported speed at the departure (for the text)
@@ -429,7 +433,9 @@ class DriverMonitor:
         if dt > 0.0 and dt != self._alpha_dt:
             self._alpha_dt = dt
             self._alpha[:] = 1.0 - np.exp(-dt / self._tau)
-        _speed_model_nb(self._cmd_rps, speeds_rps, self.model_rps, self._alpha, sent, dt > 0.0)
+        if not _speed_model_nb(self._cmd_rps, speeds_rps, self.model_rps, self._alpha, sent,
+                               dt > 0.0):  # fmt: skip
+            raise ValueError(f"after_send: {speeds_rps.shape[0]} speeds for {self.n} drivers")
 
     # ------------------------------------------------------------------ views
 

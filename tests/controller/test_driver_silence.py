@@ -7,6 +7,7 @@ from __future__ import annotations
 import random
 
 import numpy as np
+import pytest
 
 from controller.supervision.drivers import DriverMonitor
 from firmware_iface.thruster_protocol import DriverFault, DriverState, DriverStatus
@@ -70,3 +71,10 @@ def test_the_speed_model_is_numpys_first_order_step() -> None:
             model += tmp
         assert mon.model_rps.tobytes() == model.tobytes(), k
     assert np.abs(model).max() > 10.0  # the model did follow the commands
+
+
+def test_the_speed_model_refuses_speeds_for_another_number_of_drivers() -> None:
+    mon = DriverMonitor(tuple(range(1, 9)), 0.1)
+    with pytest.raises(ValueError, match="3 speeds for 8 drivers"):
+        mon.after_send(0.0, 0.005, np.ones(3), np.ones(8, dtype=bool), True)
+    assert not mon.model_rps.any()

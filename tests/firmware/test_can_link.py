@@ -193,6 +193,29 @@ def test_nan_command_is_refused_before_the_bus(pair: tuple[CanLink, can.BusABC])
     assert link.stats.tx_frames == 0
 
 
+def test_the_loops_masked_send_is_send_command(pair: tuple[CanLink, can.BusABC]) -> None:
+    """send_masked (the loop's path) puts send_command's frames on the bus for the speeds
+    × ARM, and refuses a bad payload or a closed link before anything is sent."""
+    link, drivers = pair
+    speeds = np.array([10.0, -10.0, 5.5, -5.5, 60.0, -60.0, 0.05, 0.0])
+    arm_cmd = np.array([True, False, True, True, False, True, True, True])
+    sent, arms = np.zeros(8), np.zeros(8, dtype=bool)
+    assert link.send_masked(speeds, arm_cmd, True, sent, arms) is SendResult.OK
+    masked = [bytes(m.data) for m in drain(drivers)]
+    link.encoder.counter = 0
+    assert link.send_command(speeds * arm_cmd, arm_cmd) is SendResult.OK
+    assert masked == [bytes(m.data) for m in drain(drivers)]
+    assert arms.tolist() == arm_cmd.tolist() and sent.tolist() == (speeds * arm_cmd).tolist()
+    with pytest.raises(ValueError, match="8 bytes"):
+        link.send_payloads(bytes(8), bytes(3))
+    assert drain(drivers) == []
+    link.shutdown()
+    counter = link.encoder.counter
+    with pytest.raises(LinkClosedError):
+        link.send_masked(speeds, arm_cmd, True, sent, arms)
+    assert link.encoder.counter == counter
+
+
 def test_heartbeat_and_driver_side_decoding(pair: tuple[CanLink, can.BusABC],
                                             virtual_channel: str) -> None:
     """The simulator side can use a CanLink too: it receives commands and heartbeats."""

@@ -202,6 +202,12 @@ def test_the_masked_encoding_refuses_a_vector_of_another_size() -> None:
     ):
         with pytest.raises(tp.CommandRangeError, match=r"shape \(8,\)"):
             enc.encode_masked(speeds, arm_cmd, True, sent, arms)
+    # another dtype or a strided array: refused, not compiled again inside the loop
+    for speeds, sent in ((np.zeros(8, dtype=np.float32), np.zeros(8)),
+                         (np.zeros(16)[::2], np.zeros(8))):  # fmt: skip
+        with pytest.raises(TypeError):
+            enc.encode_masked(speeds, np.ones(8, bool), True, sent, np.zeros(8, bool))
+    assert len(tp._pack_masked_nb.signatures) == 1
     assert enc.counter == 0
 
 

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from controller.supervision.failsafes import Failsafe
+from controller.supervision.modes import VehicleMode
 from firmware_iface.thruster_protocol import DriverFault
 from hil_sim.harness import Harness
 
@@ -75,3 +76,21 @@ def test_a_driver_fault_is_acted_on_in_the_next_cycle(h: Harness) -> None:
         raise AssertionError("the driver's fault was never acted on")
     # read at the end of cycle faulted_at, acted on at the start of the next one
     assert faulted_at and k == faulted_at[0] + 1, (faulted_at, k)
+
+
+def test_a_dof_lost_and_found_again_returns_to_closed_loop(h: Harness) -> None:
+    """The neutral-DOF mask (redone only when the validity changes) follows the validity
+    both ways: the compass lost takes yaw out of closed loop, its return puts it back."""
+    svc = h.service
+    h.step(20)
+    assert svc.pipeline.closed.all()
+    h.truth.send["heading"] = False
+    h.step(200)  # 1 s: the heading goes stale
+    assert not svc.estimator.output.valid[5]
+    assert svc._neutral_dof.tolist() == [False] * 5 + [True]
+    assert not svc.pipeline.closed[5] and svc.pipeline.closed[:5].all()
+    h.truth.send["heading"] = True
+    h.step(200)
+    assert svc.modes.mode is VehicleMode.TRACK
+    assert not svc._neutral_dof.any()
+    assert svc.pipeline.closed.all()
