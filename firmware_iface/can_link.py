@@ -253,7 +253,7 @@ class CanLink:
         """
         self._check_open()
         a, b = self.encoder.encode_payloads(speeds_rps, armed)
-        return self.send_payloads(a, b)
+        return self._send_pair(a, b)
 
     def send_masked(self, speeds_rps: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
                     armed: bool, sent: npt.NDArray[np.float64],
@@ -266,17 +266,20 @@ class CanLink:
         sent."""
         self._check_open()
         a, b = self.encoder.encode_masked(speeds_rps, arm_cmd, armed, sent, arms)
-        return self.send_payloads(a, b)
+        return self._send_pair(a, b)
 
     def send_payloads(self, a: bytes, b: bytes) -> SendResult:
         """Send THR_CMD_A's payload ``a`` and THR_CMD_B's ``b`` (8 bytes each, from
-        :attr:`encoder`), back to back: :meth:`send_command` without the encoding (the
-        control loop's :meth:`send_masked` encodes, then calls this). Returns
+        :attr:`encoder`), back to back: :meth:`send_command` without the encoding. Returns
         the worst result of the two sends; the second frame is attempted even if the first
         failed. A payload that is not 8 bytes raises ValueError (nothing is sent)."""
         self._check_open()
         if len(a) != 8 or len(b) != 8:
             raise ValueError(f"THR_CMD payloads are 8 bytes, got {len(a)} and {len(b)}")
+        return self._send_pair(a, b)
+
+    def _send_pair(self, a: bytes, b: bytes) -> SendResult:
+        """The two command payloads on the bus (the link checked open, 8 bytes each)."""
         pair = self._pair
         if pair is not None and pair.raw_frames:
             ra = self._send_msg(None, CMD_A_ID, a)

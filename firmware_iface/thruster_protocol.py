@@ -554,8 +554,19 @@ class CommandFramePacker:
         first bad speed (nothing packed)."""
         return int(_pack_nb(speeds, arms, counter, limit_rps, *self._layout, self._out))
 
+    def pack_masked(self, speeds: npt.NDArray[np.float64], arm_cmd: npt.NDArray[np.bool_],
+                    armed: bool, counter: int, limit_rps: float, sent: npt.NDArray[np.float64],
+                    arms: npt.NDArray[np.bool_]) -> int:  # fmt: skip
+        """:meth:`pack_checked` of the speeds × ARM (the ARM bits ``arm_cmd`` while ``armed``,
+        written to ``arms``; the speeds sent to ``sent``), in one compiled call
+        (:func:`_pack_masked_nb`): −1, the index of the first bad speed, or −2 for a vector
+        that is not (8,)."""
+        return int(_pack_masked_nb(speeds, arm_cmd, armed, counter, limit_rps, self.layout_i,
+                                   self._layout[2], self._out, sent, arms))  # fmt: skip
+
     def payloads(self) -> tuple[bytes, bytes]:
-        """The two payloads the last successful :meth:`pack_checked` built."""
+        """The two payloads the last successful :meth:`pack_checked` or :meth:`pack_masked`
+        built."""
         out = self._out
         return out[0].tobytes(), out[1].tobytes()
 
@@ -575,9 +586,8 @@ class CommandFramePacker:
             for armed in (True, False):
                 self._out[:] = 0xA5
                 sent[:] = np.nan
-                code = _pack_masked_nb(np.array(speeds), np.array(arms), armed, counter,
-                                       sys.float_info.max, self.layout_i, self._layout[2],
-                                       self._out, sent, arms_out)  # fmt: skip
+                code = self.pack_masked(np.array(speeds), np.array(arms), armed, counter,
+                                        sys.float_info.max, sent, arms_out)  # fmt: skip
                 want_arms = [armed and a for a in arms]
                 want = got if armed else self.pack(speeds, [False] * 8, counter)
                 if (code != -1 or self.payloads() != want or arms_out.tolist() != want_arms
@@ -674,8 +684,8 @@ class ThrusterCommandEncoder:
         or layout raises TypeError: the kernel has one signature, compiled at import)."""
         packer = self.packer
         counter = self._counter
-        code = _pack_masked_nb(speeds_rps, arm_cmd, armed, counter, self.max_speed_rps,
-                               packer.layout_i, packer._layout[2], packer._out, sent, arms)
+        code = packer.pack_masked(speeds_rps, arm_cmd, armed, counter, self.max_speed_rps,
+                                  sent, arms)  # fmt: skip
         if code != -1:
             if code == -2:
                 raise CommandRangeError("speeds, ARM bits and their outputs must have shape "
@@ -683,8 +693,7 @@ class ThrusterCommandEncoder:
                                         f"{arm_cmd.shape}, {sent.shape}, {arms.shape}")
             self._refuse(sent.tolist())  # also NaN: nothing was packed
         self._counter = (counter + 1) % COUNTER_MODULUS
-        out = packer._out
-        return out[0].tobytes(), out[1].tobytes()
+        return packer.payloads()
 
     def _refuse(self, speeds: list[float]) -> None:
         """Raise CommandRangeError for the first speed outside ±max_speed_rps (or NaN)."""

@@ -74,10 +74,10 @@ def _speed_model_nb(cmd_rps: FloatArray, sent_rps: FloatArray, model_rps: FloatA
     if sent_rps.shape[0] != n or model_rps.shape[0] != n or alpha.shape[0] != n:
         return False
     if sent:
-        for i in range(cmd_rps.shape[0]):
+        for i in range(n):
             cmd_rps[i] = sent_rps[i]
     if step:
-        for i in range(model_rps.shape[0]):
+        for i in range(n):
             model_rps[i] += (cmd_rps[i] - model_rps[i]) * alpha[i]
     return True
 

@@ -53,7 +53,7 @@ def main(cycles: int = 4000) -> None:
         wrap(svc.board_input, "on_arrays", "  board_input.on_arrays (in _poll_board)")
         wrap(svc.board, "_read", "  serial _read (in _poll_board)")
         wrap(svc.can.encoder, "encode_masked", "  encode_masked (in _send)")
-        wrap(svc.can, "send_payloads", "  send_payloads (in _send)")
+        wrap(svc.can, "_send_pair", "  _send_pair (in _send)")
         wrap(svc.drivers, "after_send", "  drivers.after_send (in _send)")
         wrap(svc.can, "poll", "  can.poll (in _receive_can)")
         wrap(svc.drivers, "on_status", "  drivers.on_status (in _receive_can)")

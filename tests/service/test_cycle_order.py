@@ -31,7 +31,7 @@ def test_commands_go_out_before_the_statuses_are_read(h: Harness) -> None:
     svc = h.service
     calls: list[str] = []
     can = svc.can
-    send, poll = can.send_payloads, can.poll
+    send, poll = can.send_masked, can.poll
 
     def sending(*a: Any) -> Any:
         calls.append("send")
@@ -42,7 +42,7 @@ def test_commands_go_out_before_the_statuses_are_read(h: Harness) -> None:
         calls.append(f"poll:{len(out)}")
         return out
 
-    can.send_payloads = sending  # type: ignore[method-assign]
+    can.send_masked = sending  # type: ignore[method-assign]
     can.poll = polling  # type: ignore[method-assign]
     statuses = 0
     for _ in range(40):  # 0.2 s: four status bursts of the eight drivers
