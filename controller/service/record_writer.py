@@ -49,10 +49,11 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[n:]
 
 
-def _status(fd: int, rows: int, dropped: int, errors: int, error: str) -> bool:
-    """One report (a line well under PIPE_BUF: written whole or not at all). False if the
-    parent is gone."""
-    line = json.dumps({"rows": rows, "dropped": dropped, "errors": errors, "error": error[:500]})
+def _status(fd: int, rows: int, dropped: int, errors: int, error: str, size: int) -> bool:
+    """One report (a line well under PIPE_BUF: written whole or not at all); ``size``: the
+    file's bytes that hold the ``rows`` rows. False if the parent is gone."""
+    line = json.dumps({"rows": rows, "dropped": dropped, "errors": errors, "error": error[:500],
+                       "size": size})  # fmt: skip
     try:
         os.write(fd, (line + "\n").encode("utf-8"))
     except BlockingIOError:  # the parent is busy: the next report carries the counts
@@ -104,7 +105,7 @@ def run(spec: dict[str, int]) -> int:
                 dropped += k
                 with contextlib.suppress(OSError):  # best effort: leave only whole rows
                     os.ftruncate(file_fd, good)
-        if not _status(status_fd, rows, dropped, errors, error):
+        if not _status(status_fd, rows, dropped, errors, error, good):
             return 1
     if pending:  # a row cut short: the parent stopped mid-row (it never does)
         dropped += 1
@@ -114,7 +115,7 @@ def run(spec: dict[str, int]) -> int:
         errors += 1
         error = error or f"closing the file: {exc}"
     os.set_blocking(status_fd, True)  # the last report: the parent reads until the end
-    _status(status_fd, rows, dropped, errors, error)
+    _status(status_fd, rows, dropped, errors, error, good)
     return 0
 
 

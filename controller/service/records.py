@@ -511,7 +511,7 @@ class ProcessRunRecorder(RunRecorder):
         self._status_buf = b""
         self._sent_rows = 0  # rows handed to the process (a row cut short counts)
         self._row_bytes: Final = 8 * len(self._columns)
-        self._child = {"rows": 0, "dropped": 0, "errors": 0}
+        self._child = {"rows": 0, "dropped": 0, "errors": 0, "size": self._good_size}
         self._child_error = ""
         self._child_lost = False  # the process died or could not start (counted once)
         self._status_lock = threading.Lock()  # the status pipe: the writer and any reader
@@ -553,6 +553,7 @@ class ProcessRunRecorder(RunRecorder):
 
     def _spawn(self) -> None:
         assert self._file is not None
+        self._child["size"] = self._good_size  # the header: the file's bytes before any row
         data_r, data_w = os.pipe()
         status_r, status_w = os.pipe()
         try:
@@ -626,7 +627,7 @@ class ProcessRunRecorder(RunRecorder):
             return
         try:
             last = json.loads(lines[-1])
-            self._child = {k: int(last[k]) for k in ("rows", "dropped", "errors")}
+            self._child = {k: int(last[k]) for k in ("rows", "dropped", "errors", "size")}
         except (ValueError, KeyError, TypeError):  # not the writer's line: keep the last one
             return
         if last["error"] and not self._child_error:
@@ -747,6 +748,11 @@ class ProcessRunRecorder(RunRecorder):
                     self._read_status(block_s=0.1)
                 if code != 0 and not self._child_lost:
                     self._lost(f"the record writer process exited with status {code}")
+                if code != 0 and self._file is not None:
+                    # it may have died between writing rows and reporting them: the file
+                    # keeps exactly the rows it reported (the rest are counted dropped below)
+                    with contextlib.suppress(OSError):
+                        os.ftruncate(self._file.fileno(), self._child["size"])
                 lost = self._sent_rows - self._child["rows"] - self._child["dropped"]
                 if lost > 0:  # handed over, never reported written: dropped
                     self._dropped_io += lost
