@@ -12,6 +12,7 @@ machine, never asserted by tests (docs/benchmarks.md).
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import math
 import os
@@ -22,7 +23,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -411,7 +412,7 @@ def _rt_child(rates: list[int], seconds: float, mode: str) -> dict[str, Any]:
 
 def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
             make_reference: Any, clock_cls: Any, tune_process: Any, service_cls: Any,
-            can_cls: Any, serial_cls: Any) -> dict[str, float]:  # fmt: skip
+            can_cls: Any, serial_cls: Any) -> dict[str, Any]:  # fmt: skip
     """One service at ``rate``: armed in TRACK, then ``seconds`` of figures (armed only)."""
     import threading
 
@@ -425,6 +426,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     cap = int(seconds * rate) + 10
     lateness = np.empty(cap)
     cycle_us = np.empty(cap)
+    starts = np.empty(cap)  # each cycle's start (s, the monotonic clock)
+    missed = np.empty(cap)  # the loop's missed deadlines, as the cycle started
     mono = time.monotonic
     state: dict[str, int] = {"n": 0, "missed0": 0}
     stop = threading.Event()
@@ -441,6 +444,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         if n < cap:
             lateness[n] = svc.last_lateness_us
             cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
+            starts[n] = t
+            missed[n] = svc.stats.missed_deadlines
             state["n"] = n + 1
         else:
             stop.set()
@@ -490,14 +495,50 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         f"loop_cycle_us_p50_{sfx}": float(np.percentile(cycle_us[:n], 50)),
         f"loop_cycle_us_p99_{sfx}": float(np.percentile(cycle_us[:n], 99)),
         f"loop_cycles_{sfx}": float(n),
+        f"missed_at_{sfx}": missed_deadline_times(starts[:n], lat, missed[:n], 1.0 / rate),
     }
+
+
+def missed_deadline_times(starts: np.ndarray, lateness_us: np.ndarray, missed: np.ndarray,
+                          period_s: float) -> list[float]:  # fmt: skip
+    """The deadlines (s, the cycles' clock) the loop skipped, from each cycle's start (s), its
+    wake-up lateness (µs) and the scheduler's missed count as it started: between cycles
+    ``i - 1`` and ``i`` the count grew by ``m``, so the deadlines ``d + period``, …,
+    ``d + m·period`` after cycle ``i - 1``'s own ``d = start - lateness`` were skipped
+    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`)."""
+    out: list[float] = []
+    for i in np.flatnonzero(np.diff(missed) > 0) + 1:
+        d = float(starts[i - 1]) - float(lateness_us[i - 1]) * 1e-6
+        out.extend(d + j * period_s for j in range(1, int(missed[i] - missed[i - 1]) + 1))
+    return out
+
+
+def missed_in_stops(missed_at: Sequence[float], stops: Sequence[Sequence[float]]) -> int:
+    """How many of the deadlines ``missed_at`` (s) fell in a stop ``(start, end)`` (s, the same
+    clock) of the stall probe (:data:`_STALL_PROBE`): from the end of a 1-ms sleep that took
+    over 2 ms to its wake-up, the machine did not run the probe, at SCHED_FIFO above the
+    burners. A deadline the loop skipped lies in whatever held it off (a stop that ends
+    before the next deadline makes a late cycle, not a skipped one). The rest count against
+    the loop: skipped while the probe ran, which includes a stop of the loop's vCPU alone
+    while the probe ran on the other (the probe is not pinned: pinned below the loop's
+    priority, it would also stop for the loop's own work, its heartbeat spin included)."""
+    spans = sorted((float(a), float(b)) for a, b in stops)
+    begins = [a for a, _ in spans]
+    n = 0
+    for d in missed_at:
+        # one sleeper's stops do not overlap (consecutive wake-ups): the last one begun
+        k = bisect.bisect_right(begins, d) - 1
+        n += k >= 0 and d <= spans[k][1]
+    return n
 
 
 #: the machine-stall probe: a process that only sleeps 1 ms at a time (SCHED_FIFO when
 #: permitted, below the loop's priority so that it never delays the loop it is beside) and,
-#: on SIGUSR1, reports every wake-up gap over 20 ms, the longest, and whether it got its
-#: priority. Above the burners, a gap it sees is the whole machine not running it: no
-#: policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
+#: on SIGUSR1, reports its wake-up gaps over 2 ms (how many, the time lost in them, and for
+#: each the time it was due to wake and was not run, from the end of its 1-ms sleep to its
+#: wake-up, on CLOCK_MONOTONIC, the loop's clock), those over 20 ms, the longest, and
+#: whether it got its priority. Above the burners, a gap it sees is the machine not running
+#: it: no policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
 _STALL_PROBE = """
 import json, os, signal, time
 try:
@@ -507,15 +548,18 @@ except (OSError, AttributeError, KeyError, ValueError):
     fifo = False
 done = []
 signal.signal(signal.SIGUSR1, lambda *_: done.append(1))
-last = time.monotonic(); worst = 0.0; n = 0; n2 = 0; lost = 0.0
+last = time.monotonic(); worst = 0.0; n = 0; n2 = 0; lost = 0.0; gaps = []
 while not done:
     time.sleep(0.001)
-    now = time.monotonic(); gap = now - last; last = now
+    now = time.monotonic(); gap = now - last
     worst = max(worst, gap); n += gap > 0.02
     if gap > 0.002:  # a 1-ms sleep that took over 2 ms: the machine stopped the sleeper
         n2 += 1; lost += gap - 0.001
+        if len(gaps) < 100000:  # the time it was due and not run
+            gaps.append((last + 0.001, now))
+    last = now
 print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "gaps_2ms": n2, "lost_ms": lost * 1e3,
-                  "fifo": fifo}))
+                  "fifo": fifo, "stops": gaps}))
 """
 
 
@@ -551,11 +595,23 @@ def _probed(run: Callable[[], dict[str, Any]]) -> tuple[dict[str, Any], dict[str
     return res, stall, steal_ms() - steal0
 
 
+def _attribute_misses(res: dict[str, Any], stall: dict[str, Any]) -> None:
+    """Replace each rate's ``missed_at_<rate>hz`` (the skipped deadlines' times) in ``res``
+    with ``loop_missed_in_stops_<rate>hz``: how many of them the stall probe saw the machine
+    stopped at (:func:`missed_in_stops`; NaN when the probe reported nothing)."""
+    stops = stall.get("stops")
+    for key in [k for k in res if k.startswith("missed_at_")]:
+        at = res.pop(key)
+        n = float(missed_in_stops(at, stops)) if stops is not None else math.nan
+        res[f"loop_missed_in_stops_{key.removeprefix('missed_at_')}"] = n
+
+
 def realtime(seconds: float) -> dict[str, Any]:
     """The real-time loop at each of :data:`RATES`, the stall probe beside it: the gaps a
     bare 1-ms sleeper saw over 2 ms, and the time it lost in them, tell the deadlines the
     machine took from the ones the loop missed (keys ``machine_*_realtime``)."""
     res, stall, steal = _probed(lambda: realtime_loop(RATES, seconds))
+    _attribute_misses(res, stall)
     res["machine_gaps_2ms_realtime"] = float(stall.get("gaps_2ms", math.nan))
     res["machine_lost_ms_realtime"] = float(stall.get("lost_ms", math.nan))
     res["machine_stall_ms_max_realtime"] = float(stall.get("worst_ms", math.nan))
@@ -587,6 +643,7 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
             p.kill()
         for p in procs:
             p.wait(10.0)
+    _attribute_misses(res, stall)
     out: dict[str, Any] = {f"{k}_loaded": v for k, v in res.items() if k.startswith("loop_")}
     out["loaded_burners"] = float(burners)
     out["machine_stall_ms_max_loaded"] = float(stall.get("worst_ms", math.nan))
@@ -634,6 +691,8 @@ KEYS: list[tuple[str, str, str, str]] = [
         (f"loop_lateness_us_max_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
          "report"),
         (f"loop_missed_cycles_{r}hz", f"deadlines skipped by overruns, {r} Hz", "", "0"),
+        (f"loop_missed_in_stops_{r}hz", f"of those, in a stop of the machine, {r} Hz", "",
+         "report"),
         (f"loop_cycle_us_p50_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
          "report"),
         (f"loop_cycle_us_p99_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
@@ -645,6 +704,8 @@ KEYS: list[tuple[str, str, str, str]] = [
           (f"loop_lateness_us_p99_{LOADED_RATE}hz", "wake-up lateness", "µs", "≤ 500"),
           (f"loop_lateness_us_max_{LOADED_RATE}hz", "wake-up lateness", "µs", "report"),
           (f"loop_missed_cycles_{LOADED_RATE}hz", "deadlines skipped", "", "0"),
+          (f"loop_missed_in_stops_{LOADED_RATE}hz", "of those, in a stop of the machine", "",
+           "report"),
           (f"loop_cycle_us_p50_{LOADED_RATE}hz", "cycle time", "µs", "report"),
           (f"loop_cycle_us_p99_{LOADED_RATE}hz", "cycle time", "µs", "report"),
       )],
