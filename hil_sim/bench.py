@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -428,6 +428,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     cycle_us = np.empty(cap)
     starts = np.empty(cap)  # each cycle's start (s, the monotonic clock)
     missed = np.empty(cap)  # the loop's missed deadlines, as the cycle started
+    cpus = np.empty(cap, dtype=np.int64)  # the CPU it started on (-1: unknown)
+    getcpu = _sched_getcpu()
     mono = time.monotonic
     state: dict[str, int] = {"n": 0, "missed0": 0}
     stop = threading.Event()
@@ -446,6 +448,7 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
             cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
             starts[n] = t
             missed[n] = svc.stats.missed_deadlines
+            cpus[n] = getcpu()
             state["n"] = n + 1
         else:
             stop.set()
@@ -495,45 +498,91 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         f"loop_cycle_us_p50_{sfx}": float(np.percentile(cycle_us[:n], 50)),
         f"loop_cycle_us_p99_{sfx}": float(np.percentile(cycle_us[:n], 99)),
         f"loop_cycles_{sfx}": float(n),
-        f"missed_at_{sfx}": missed_deadline_times(starts[:n], lat, missed[:n], 1.0 / rate),
+        f"missed_at_{sfx}": missed_deadline_times(starts[:n], lat, missed[:n], 1.0 / rate,
+                                                  cpus[:n]),
     }
 
 
+def _sched_getcpu() -> Callable[[], int]:
+    """The CPU the calling thread runs on (glibc's ``sched_getcpu``; -1 where there is none)."""
+    import ctypes
+
+    try:
+        f = ctypes.CDLL(None, use_errno=True).sched_getcpu
+    except (OSError, AttributeError):
+        return lambda: -1
+    f.restype = ctypes.c_int
+    f.argtypes = []
+    return f
+
+
+#: a skipped deadline: (its time in s, the CPU of the cycle before it, of the cycle after it)
+Missed = tuple[float, int, int]
+#: the stall probes' stops by CPU (:func:`_probed`); ANY_CPU: an unpinned probe's
+ANY_CPU = -1
+
+
 def missed_deadline_times(starts: np.ndarray, lateness_us: np.ndarray, missed: np.ndarray,
-                          period_s: float) -> list[float]:  # fmt: skip
-    """The deadlines (s, the cycles' clock) the loop skipped, from each cycle's start (s), its
-    wake-up lateness (µs) and the scheduler's missed count as it started: between cycles
-    ``i - 1`` and ``i`` the count grew by ``m``, so the deadlines ``d + period``, …,
+                          period_s: float, cpus: np.ndarray) -> list[Missed]:  # fmt: skip
+    """The deadlines the loop skipped, from each cycle's start (s, the cycles' clock), its
+    wake-up lateness (µs), the scheduler's missed count as it started and its CPU: between
+    cycles ``i - 1`` and ``i`` the count grew by ``m``, so the deadlines ``d + period``, …,
     ``d + m·period`` after cycle ``i - 1``'s own ``d = start - lateness`` were skipped
-    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`)."""
-    out: list[float] = []
+    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`),
+    each with the CPUs of cycles ``i - 1`` and ``i``."""
+    out: list[Missed] = []
     for i in np.flatnonzero(np.diff(missed) > 0) + 1:
         d = float(starts[i - 1]) - float(lateness_us[i - 1]) * 1e-6
-        out.extend(d + j * period_s for j in range(1, int(missed[i] - missed[i - 1]) + 1))
+        c0, c1 = int(cpus[i - 1]), int(cpus[i])
+        out.extend((d + j * period_s, c0, c1)
+                   for j in range(1, int(missed[i] - missed[i - 1]) + 1))  # fmt: skip
     return out
 
 
-def missed_in_stops(missed_at: Sequence[float], stops: Sequence[Sequence[float]]) -> int:
-    """How many of the deadlines ``missed_at`` (s) fell in a stop ``(start, end)`` (s, the same
-    clock) of the stall probe (:data:`_STALL_PROBE`): from the end of a 1-ms sleep that took
-    over 2 ms to its wake-up, the machine did not run the probe, at SCHED_FIFO above the
-    burners. A deadline the loop skipped lies in whatever held it off (a stop that ends
-    before the next deadline makes a late cycle, not a skipped one). The rest count against
-    the loop: skipped while the probe ran, which includes a stop of the loop's vCPU alone
-    while the probe ran on the other (the probe is not pinned: pinned below the loop's
-    priority, it would also stop for the loop's own work, its heartbeat spin included)."""
-    spans = sorted((float(a), float(b)) for a, b in stops)
-    begins = [a for a, _ in spans]
+def missed_in_stops(missed_at: Sequence[Sequence[float]],
+                    stops: Mapping[int, Sequence[Sequence[float]]], period_s: float) -> int:
+    """How many of the skipped deadlines ``missed_at`` ((time s, CPU before, CPU after), from
+    :func:`missed_deadline_times`) the machine took: the stall probe (:data:`_STALL_PROBE`)
+    of a CPU the loop ran on around the deadline was not run for at least half of the
+    period before it. ``stops``: per CPU, the probe's stops ``(start, end)`` (s, the same
+    clock), from the end of a 1-ms sleep that took over 2 ms to its wake-up; key
+    :data:`ANY_CPU`: an unpinned probe's, which count for every CPU (below the loop, it
+    sees a stop of the CPU it is on, or of both).
+
+    Why the period before: a deadline is skipped when the cycle before it ends after it,
+    and the loop, the highest priority but the kernel's, shares that period only with the
+    machine's stops. A stop that ends just before the deadline skips it too (a wake-up
+    4.9 ms late at 200 Hz, then the cycle), though the deadline is not in the stop. Half a
+    period: the loop's own cycle is under a twentieth of it (p99), so a period that lost
+    half to the machine lost the deadline to it. The rest count against the loop: skipped
+    while the probes ran, or on a CPU with no probe, or with its CPU unknown (-1)."""
+    index: dict[int, tuple[list[float], list[float]]] = {}
+    for cpu, gaps in stops.items():
+        spans = sorted((float(a), float(b)) for a, b in gaps)
+        index[int(cpu)] = ([a for a, _ in spans], [b for _, b in spans])
     n = 0
-    for d in missed_at:
-        # one sleeper's stops do not overlap (consecutive wake-ups): the last one begun
-        k = bisect.bisect_right(begins, d) - 1
-        n += k >= 0 and d <= spans[k][1]
+    for d, *around in missed_at:
+        cpus = {int(c) for c in around if int(c) >= 0}
+        if ANY_CPU in index and cpus:
+            cpus.add(ANY_CPU)
+        for cpu in cpus & index.keys():
+            begins, ends = index[cpu]
+            # one sleeper's stops do not overlap and are in order: walk back from the last
+            # one begun before d while they still reach into (d - period, d)
+            lost = 0.0
+            k = bisect.bisect_left(begins, d) - 1
+            while k >= 0 and ends[k] > d - period_s:
+                lost += min(ends[k], d) - max(begins[k], d - period_s)
+                k -= 1
+            if lost >= 0.5 * period_s:
+                n += 1
+                break
     return n
 
 
 #: the machine-stall probe: a process that only sleeps 1 ms at a time (SCHED_FIFO when
-#: permitted, below the loop's priority so that it never delays the loop it is beside) and,
+#: permitted: unpinned below the loop's priority, so that it never delays the loop it is
+#: beside, or pinned to CPU ``CPU`` above it, :func:`_probed`) and,
 #: on SIGUSR1, reports its wake-up gaps over 2 ms (how many, the time lost in them, and for
 #: each the time it was due to wake and was not run, from the end of its 1-ms sleep to its
 #: wake-up, on CLOCK_MONOTONIC, the loop's clock), those over 20 ms, the longest, and
@@ -541,6 +590,9 @@ def missed_in_stops(missed_at: Sequence[float], stops: Sequence[Sequence[float]]
 #: it: no policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
 _STALL_PROBE = """
 import json, os, signal, time
+cpu = int(os.environ.get("CPU", "-1"))
+if cpu >= 0:
+    os.sched_setaffinity(0, {cpu})
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(os.environ["PRIO"])))
     fifo = True
@@ -559,7 +611,7 @@ while not done:
             gaps.append((last + 0.001, now))
     last = now
 print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "gaps_2ms": n2, "lost_ms": lost * 1e3,
-                  "fifo": fifo, "stops": gaps}))
+                  "fifo": fifo, "cpu": cpu, "stops": gaps}))
 """
 
 
@@ -574,35 +626,62 @@ def steal_ms() -> float:
         return math.nan
 
 
-def _probed(run: Callable[[], dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any], float]:
-    """``run()`` beside the stall probe (SCHED_FIFO 10 below the loop's priority, when
-    permitted): (its result, the probe's figures, the steal time over it in ms)."""
+def _probed(run: Callable[[], dict[str, Any]],
+            pinned: bool = False) -> tuple[dict[str, Any], dict[str, Any], float]:  # fmt: skip
+    """``run()`` beside the stall probe: (its result, the probes' figures, the steal time over
+    it in ms). One probe on any CPU at SCHED_FIFO 10 below the loop's priority, when
+    permitted; ``pinned``: one on each CPU this process may use, 10 above the loop's (a
+    probe below the loop and pinned would stop for the loop's own work, its heartbeat spin
+    included; above it, it takes a few µs of the loop's CPU at each wake-up, 1 kHz). The
+    figures: the longest gap of any probe, the counts and lost time summed over them, FIFO
+    if every probe got it, and ``stops`` per CPU (:data:`ANY_CPU` for the unpinned probe;
+    for :func:`missed_in_stops`); empty if no probe reported."""
     steal0 = steal_ms()
-    prio = max(1, load_system_config().service.fifo_priority - 10)
-    probe = subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
-                             env={**os.environ, "PRIO": str(prio)},
-                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                             stderr=subprocess.DEVNULL, text=True)  # fmt: skip
+    loop_prio = load_system_config().service.fifo_priority
+    if pinned:
+        prio = min(99, loop_prio + 10)
+        cpus = sorted(os.sched_getaffinity(0))
+    else:
+        prio, cpus = max(1, loop_prio - 10), [ANY_CPU]
+    probes = [subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
+                               env={**os.environ, "PRIO": str(prio), "CPU": str(cpu)},
+                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+              for cpu in cpus]  # fmt: skip
+    reports: list[dict[str, Any]] = []
     try:
         res = run()
-        probe.send_signal(signal.SIGUSR1)  # the run is over: report
-        got, _ = probe.communicate(timeout=30.0)
+        for probe in probes:
+            probe.send_signal(signal.SIGUSR1)  # the run is over: report
+        for probe in probes:
+            got, _ = probe.communicate(timeout=30.0)
+            if got.strip():
+                reports.append(json.loads(got))
     finally:
-        if probe.poll() is None:
-            probe.kill()
-            probe.wait(10.0)
-    stall = json.loads(got) if got.strip() else {}
+        for probe in probes:
+            if probe.poll() is None:
+                probe.kill()
+                probe.wait(10.0)
+    stall: dict[str, Any] = {}
+    if reports:
+        stall = {"worst_ms": max(r["worst_ms"] for r in reports),
+                 "stalls": sum(r["stalls"] for r in reports),
+                 "gaps_2ms": sum(r["gaps_2ms"] for r in reports),
+                 "lost_ms": sum(r["lost_ms"] for r in reports),
+                 "fifo": all(r["fifo"] for r in reports),
+                 "stops": {int(r["cpu"]): r["stops"] for r in reports}}  # fmt: skip
     return res, stall, steal_ms() - steal0
 
 
 def _attribute_misses(res: dict[str, Any], stall: dict[str, Any]) -> None:
     """Replace each rate's ``missed_at_<rate>hz`` (the skipped deadlines' times) in ``res``
-    with ``loop_missed_in_stops_<rate>hz``: how many of them the stall probe saw the machine
-    stopped at (:func:`missed_in_stops`; NaN when the probe reported nothing)."""
+    with ``loop_missed_in_stops_<rate>hz``: how many of them the machine took, by the stall
+    probes (:func:`missed_in_stops`; NaN when no probe reported)."""
     stops = stall.get("stops")
     for key in [k for k in res if k.startswith("missed_at_")]:
         at = res.pop(key)
-        n = float(missed_in_stops(at, stops)) if stops is not None else math.nan
+        period_s = 1.0 / float(key.removeprefix("missed_at_").removesuffix("hz"))
+        n = float(missed_in_stops(at, stops, period_s)) if stops is not None else math.nan
         res[f"loop_missed_in_stops_{key.removeprefix('missed_at_')}"] = n
 
 
@@ -630,14 +709,16 @@ _BURNER = ("import os\n"
 def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     """The 200 Hz real-time run again, beside ``burners`` CPU-bound processes at the user's
     priority (started here, ended by their PIDs afterwards): keys with ``_loaded``. Beside
-    them, the stall probe (:data:`_STALL_PROBE`) and the hypervisor's steal time over the
-    run tell a loop that fell behind from a machine that stopped."""
+    them, the stall probes (:data:`_STALL_PROBE`, one pinned to each CPU, above the loop)
+    and the hypervisor's steal time over the run tell a loop that fell behind from a
+    machine that stopped: ``loop_missed_in_stops_200hz_loaded`` of the skipped deadlines
+    fell in a stop of a CPU the loop was on."""
     procs = [subprocess.Popen([sys.executable, "-c", _BURNER],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
     try:
         time.sleep(0.5)  # let them take their share before the run starts
-        res, stall, steal = _probed(lambda: realtime_loop((LOADED_RATE,), seconds))
+        res, stall, steal = _probed(lambda: realtime_loop((LOADED_RATE,), seconds), pinned=True)
     finally:
         for p in procs:
             p.kill()
@@ -722,9 +803,10 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("machine_stall_ms_max_realtime", "its longest wake-up gap", "ms", "report"),
     ("host_steal_ms_realtime", "hypervisor steal time over the real-time runs", "ms",
      "report"),
-    ("machine_stall_ms_max_loaded", "longest wake-up gap of a bare 1-ms sleeper beside "
-     "the loaded run (the machine stopped)", "ms", "report"),
-    ("machine_stalls_loaded", "its wake-up gaps over 20 ms", "", "report"),
+    ("machine_stall_ms_max_loaded", "longest wake-up gap of bare 1-ms sleepers beside "
+     "the loaded run, one pinned to each CPU above the loop (the machine stopped)", "ms",
+     "report"),
+    ("machine_stalls_loaded", "their wake-up gaps over 20 ms", "", "report"),
     ("host_steal_ms_loaded", "hypervisor steal time over the loaded run", "ms", "report"),
     ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
      "≥ 20"),
