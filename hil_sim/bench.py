@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import contextlib
 import json
 import math
 import os
@@ -426,9 +427,10 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     cap = int(seconds * rate) + 10
     lateness = np.empty(cap)
     cycle_us = np.empty(cap)
-    starts = np.empty(cap)  # each cycle's start (s, the monotonic clock)
+    deadlines = np.empty(cap)  # each cycle's deadline (s, the monotonic clock)
     missed = np.empty(cap)  # the loop's missed deadlines, as the cycle started
-    cpus = np.empty(cap, dtype=np.int64)  # the CPU it started on (-1: unknown)
+    ends = np.empty(cap)  # each cycle's end, as the hook runs (s)
+    cpus = np.empty(cap, dtype=np.int64)  # the CPU at the end, where it sleeps (-1: unknown)
     getcpu = _sched_getcpu()
     mono = time.monotonic
     state: dict[str, int] = {"n": 0, "missed0": 0}
@@ -446,9 +448,10 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         if n < cap:
             lateness[n] = svc.last_lateness_us
             cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
-            starts[n] = t
+            deadlines[n] = svc.last_deadline_s
             missed[n] = svc.stats.missed_deadlines
             cpus[n] = getcpu()
+            ends[n] = mono()
             state["n"] = n + 1
         else:
             stop.set()
@@ -498,8 +501,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         f"loop_cycle_us_p50_{sfx}": float(np.percentile(cycle_us[:n], 50)),
         f"loop_cycle_us_p99_{sfx}": float(np.percentile(cycle_us[:n], 99)),
         f"loop_cycles_{sfx}": float(n),
-        f"missed_at_{sfx}": missed_deadline_times(starts[:n], lat, missed[:n], 1.0 / rate,
-                                                  cpus[:n]),
+        f"missed_at_{sfx}": missed_deadline_times(deadlines[:n], ends[:n], missed[:n],
+                                                  1.0 / rate, cpus[:n]),
     }
 
 
@@ -516,67 +519,56 @@ def _sched_getcpu() -> Callable[[], int]:
     return f
 
 
-#: a skipped deadline: (its time in s, the CPU of the cycle before it, of the cycle after it)
-Missed = tuple[float, int, int]
-#: the stall probes' stops by CPU (:func:`_probed`); ANY_CPU: an unpinned probe's
-ANY_CPU = -1
+#: a skipped deadline: (its time, the deadline of the cycle before it, that cycle's end, all
+#: s on the loop's clock; the CPU that cycle ended on, where the loop then slept)
+Missed = tuple[float, float, float, int]
 
 
-def missed_deadline_times(starts: np.ndarray, lateness_us: np.ndarray, missed: np.ndarray,
+def missed_deadline_times(deadlines: np.ndarray, ends: np.ndarray, missed: np.ndarray,
                           period_s: float, cpus: np.ndarray) -> list[Missed]:  # fmt: skip
-    """The deadlines the loop skipped, from each cycle's start (s, the cycles' clock), its
-    wake-up lateness (µs), the scheduler's missed count as it started and its CPU: between
+    """The deadlines the loop skipped, from each cycle's deadline and end (s, the cycles'
+    clock), the scheduler's missed count as it started and the CPU it ended on: between
     cycles ``i - 1`` and ``i`` the count grew by ``m``, so the deadlines ``d + period``, …,
-    ``d + m·period`` after cycle ``i - 1``'s own ``d = start - lateness`` were skipped
-    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`),
-    each with the CPUs of cycles ``i - 1`` and ``i``."""
+    ``d + m·period`` after cycle ``i - 1``'s own ``d`` were skipped
+    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`).
+    Misses after the last cycle recorded are not in the list."""
     out: list[Missed] = []
     for i in np.flatnonzero(np.diff(missed) > 0) + 1:
-        d = float(starts[i - 1]) - float(lateness_us[i - 1]) * 1e-6
-        c0, c1 = int(cpus[i - 1]), int(cpus[i])
-        out.extend((d + j * period_s, c0, c1)
+        d, end, cpu = float(deadlines[i - 1]), float(ends[i - 1]), int(cpus[i - 1])
+        out.extend((d + j * period_s, d, end, cpu)
                    for j in range(1, int(missed[i] - missed[i - 1]) + 1))  # fmt: skip
     return out
 
 
 def missed_in_stops(missed_at: Sequence[Sequence[float]],
-                    stops: Mapping[int, Sequence[Sequence[float]]], period_s: float) -> int:
-    """How many of the skipped deadlines ``missed_at`` ((time s, CPU before, CPU after), from
-    :func:`missed_deadline_times`) the machine took: the stall probe (:data:`_STALL_PROBE`)
-    of a CPU the loop ran on around the deadline was not run for at least half of the
-    period before it. ``stops``: per CPU, the probe's stops ``(start, end)`` (s, the same
-    clock), from the end of a 1-ms sleep that took over 2 ms to its wake-up; key
-    :data:`ANY_CPU`: an unpinned probe's, which count for every CPU (below the loop, it
-    sees a stop of the CPU it is on, or of both).
+                    stops: Mapping[int, Sequence[Sequence[float]]]) -> int:
+    """How many of the skipped deadlines ``missed_at`` (from :func:`missed_deadline_times`)
+    the machine took: without the time the stall probe (:data:`_STALL_PROBE`) on the loop's
+    CPU was not run between the cycle's own deadline and its end, that cycle would have
+    ended by the skipped deadline. ``stops``: per CPU, the probe's stops ``(start, end)``
+    (s, the same clock; sorted, never overlapping), from the end of a 1-ms sleep that took
+    over 2 ms to its wake-up.
 
-    Why the period before: a deadline is skipped when the cycle before it ends after it,
-    and the loop, the highest priority but the kernel's, shares that period only with the
-    machine's stops. A stop that ends just before the deadline skips it too (a wake-up
-    4.9 ms late at 200 Hz, then the cycle), though the deadline is not in the stop. Half a
-    period: the loop's own cycle is under a twentieth of it (p99), so a period that lost
-    half to the machine lost the deadline to it. The rest count against the loop: skipped
-    while the probes ran, or on a CPU with no probe, or with its CPU unknown (-1)."""
+    The CPU is the one the cycle before the deadline ended on: the loop then sleeps there,
+    its timer fires there, and a running thread is not moved off a vCPU that stopped. The
+    rest count against the loop: skipped while its CPU's probe ran, or on a CPU with no
+    probe, or with its CPU unknown (-1)."""
     index: dict[int, tuple[list[float], list[float]]] = {}
     for cpu, gaps in stops.items():
         spans = sorted((float(a), float(b)) for a, b in gaps)
         index[int(cpu)] = ([a for a, _ in spans], [b for _, b in spans])
     n = 0
-    for d, *around in missed_at:
-        cpus = {int(c) for c in around if int(c) >= 0}
-        if ANY_CPU in index and cpus:
-            cpus.add(ANY_CPU)
-        for cpu in cpus & index.keys():
-            begins, ends = index[cpu]
-            # one sleeper's stops do not overlap and are in order: walk back from the last
-            # one begun before d while they still reach into (d - period, d)
-            lost = 0.0
-            k = bisect.bisect_left(begins, d) - 1
-            while k >= 0 and ends[k] > d - period_s:
-                lost += min(ends[k], d) - max(begins[k], d - period_s)
-                k -= 1
-            if lost >= 0.5 * period_s:
-                n += 1
-                break
+    for skipped, d, end, on in missed_at:
+        if int(on) not in index:
+            continue
+        begins, finishes = index[int(on)]
+        # the stops that reach into (d, end): walk back from the last one begun before end
+        lost = 0.0
+        k = bisect.bisect_left(begins, end) - 1
+        while k >= 0 and finishes[k] > d:
+            lost += min(finishes[k], end) - max(begins[k], d)
+            k -= 1
+        n += end - lost <= skipped
     return n
 
 
@@ -589,29 +581,37 @@ def missed_in_stops(missed_at: Sequence[Sequence[float]],
 #: whether it got its priority. Above the burners, a gap it sees is the machine not running
 #: it: no policy inside the guest can prevent it (a virtual machine's host taking its vCPUs).
 _STALL_PROBE = """
-import json, os, signal, time
-cpu = int(os.environ.get("CPU", "-1"))
-if cpu >= 0:
-    os.sched_setaffinity(0, {cpu})
+import ctypes, json, os, signal, time
+pin = int(os.environ.get("CPU", "-1"))
+try:
+    if pin >= 0:
+        os.sched_setaffinity(0, {pin})
+    pinned = pin >= 0
+except (OSError, ValueError):
+    pinned = False
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(os.environ["PRIO"])))
     fifo = True
 except (OSError, AttributeError, KeyError, ValueError):
     fifo = False
+try:
+    getcpu = ctypes.CDLL(None).sched_getcpu
+except (OSError, AttributeError):
+    getcpu = lambda: -1
 done = []
 signal.signal(signal.SIGUSR1, lambda *_: done.append(1))
-last = time.monotonic(); worst = 0.0; n = 0; n2 = 0; lost = 0.0; gaps = []
+last = time.monotonic(); worst = 0.0; n = 0; n2 = 0; lost = 0.0; gaps = {}; kept = 0
 while not done:
     time.sleep(0.001)
     now = time.monotonic(); gap = now - last
     worst = max(worst, gap); n += gap > 0.02
     if gap > 0.002:  # a 1-ms sleep that took over 2 ms: the machine stopped the sleeper
         n2 += 1; lost += gap - 0.001
-        if len(gaps) < 100000:  # the time it was due and not run
-            gaps.append((last + 0.001, now))
+        if kept < 100000:  # the time it was due and not run, by the CPU it woke on
+            gaps.setdefault(getcpu(), []).append((last + 0.001, now)); kept += 1
     last = now
 print(json.dumps({"worst_ms": worst * 1e3, "stalls": n, "gaps_2ms": n2, "lost_ms": lost * 1e3,
-                  "fifo": fifo, "cpu": cpu, "stops": gaps}))
+                  "fifo": fifo, "pinned": pinned, "stops": gaps}))
 """
 
 
@@ -633,23 +633,28 @@ def _probed(run: Callable[[], dict[str, Any]],
     permitted; ``pinned``: one on each CPU this process may use, 10 above the loop's (a
     probe below the loop and pinned would stop for the loop's own work, its heartbeat spin
     included; above it, it takes a few µs of the loop's CPU at each wake-up, 1 kHz). The
-    figures: the longest gap of any probe, the counts and lost time summed over them, FIFO
-    if every probe got it, and ``stops`` per CPU (:data:`ANY_CPU` for the unpinned probe;
-    for :func:`missed_in_stops`); empty if no probe reported."""
+    figures: the longest gap of any probe, the counts and lost time summed over them, and
+    ``stops`` by the CPU each probe woke on after it (for :func:`missed_in_stops`);
+    ``trusted`` when every probe reported with SCHED_FIFO (and its pin) on the side of the
+    loop's priority it was meant to be; empty if no probe reported."""
     steal0 = steal_ms()
     loop_prio = load_system_config().service.fifo_priority
     if pinned:
-        prio = min(99, loop_prio + 10)
-        cpus = sorted(os.sched_getaffinity(0))
-    else:
-        prio, cpus = max(1, loop_prio - 10), [ANY_CPU]
-    probes = [subprocess.Popen([sys.executable, "-c", _STALL_PROBE],
-                               env={**os.environ, "PRIO": str(prio), "CPU": str(cpu)},
-                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL, text=True)
-              for cpu in cpus]  # fmt: skip
+        prio, cpus = loop_prio + 10, sorted(os.sched_getaffinity(0))
+        ordered = loop_prio + 10 <= 99
+    else:  # a loop at SCHED_OTHER (priority 0) has no "below" at FIFO
+        prio, cpus = loop_prio - 10, [-1]
+        ordered = prio >= 1
+    prio = min(99, max(1, prio))
+    probes: list[subprocess.Popen[str]] = []
     reports: list[dict[str, Any]] = []
     try:
+        for cpu in cpus:
+            probes.append(subprocess.Popen(
+                [sys.executable, "-c", _STALL_PROBE],
+                env={**os.environ, "PRIO": str(prio), "CPU": str(cpu)},
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                text=True))  # fmt: skip
         res = run()
         for probe in probes:
             probe.send_signal(signal.SIGUSR1)  # the run is over: report
@@ -661,27 +666,35 @@ def _probed(run: Callable[[], dict[str, Any]],
         for probe in probes:
             if probe.poll() is None:
                 probe.kill()
+        for probe in probes:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 probe.wait(10.0)
     stall: dict[str, Any] = {}
     if reports:
+        stops: dict[int, list[Any]] = {}
+        for r in reports:
+            for cpu, spans in r["stops"].items():
+                stops.setdefault(int(cpu), []).extend(spans)
         stall = {"worst_ms": max(r["worst_ms"] for r in reports),
                  "stalls": sum(r["stalls"] for r in reports),
                  "gaps_2ms": sum(r["gaps_2ms"] for r in reports),
                  "lost_ms": sum(r["lost_ms"] for r in reports),
-                 "fifo": all(r["fifo"] for r in reports),
-                 "stops": {int(r["cpu"]): r["stops"] for r in reports}}  # fmt: skip
+                 "fifo": len(reports) == len(probes) and all(r["fifo"] for r in reports),
+                 "stops": stops}  # fmt: skip
+        stall["trusted"] = stall["fifo"] and ordered and all(
+            r["pinned"] == pinned for r in reports)
     return res, stall, steal_ms() - steal0
 
 
 def _attribute_misses(res: dict[str, Any], stall: dict[str, Any]) -> None:
-    """Replace each rate's ``missed_at_<rate>hz`` (the skipped deadlines' times) in ``res``
-    with ``loop_missed_in_stops_<rate>hz``: how many of them the machine took, by the stall
-    probes (:func:`missed_in_stops`; NaN when no probe reported)."""
-    stops = stall.get("stops")
+    """Replace each rate's ``missed_at_<rate>hz`` (the skipped deadlines) in ``res`` with
+    ``loop_missed_in_stops_<rate>hz``: how many of them the machine took, by the stall
+    probes (:func:`missed_in_stops`). NaN when no probe reported, or when the probes could
+    not be trusted (:func:`_probed`: at SCHED_OTHER a probe stops for any other work)."""
+    stops = stall.get("stops") if stall.get("trusted") else None
     for key in [k for k in res if k.startswith("missed_at_")]:
         at = res.pop(key)
-        period_s = 1.0 / float(key.removeprefix("missed_at_").removesuffix("hz"))
-        n = float(missed_in_stops(at, stops, period_s)) if stops is not None else math.nan
+        n = float(missed_in_stops(at, stops)) if stops is not None else math.nan
         res[f"loop_missed_in_stops_{key.removeprefix('missed_at_')}"] = n
 
 
@@ -691,6 +704,7 @@ def realtime(seconds: float) -> dict[str, Any]:
     machine took from the ones the loop missed (keys ``machine_*_realtime``)."""
     res, stall, steal = _probed(lambda: realtime_loop(RATES, seconds))
     _attribute_misses(res, stall)
+    res["machine_stall_probe_trusted_realtime"] = bool(stall.get("trusted", False))
     res["machine_gaps_2ms_realtime"] = float(stall.get("gaps_2ms", math.nan))
     res["machine_lost_ms_realtime"] = float(stall.get("lost_ms", math.nan))
     res["machine_stall_ms_max_realtime"] = float(stall.get("worst_ms", math.nan))
@@ -712,7 +726,7 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     them, the stall probes (:data:`_STALL_PROBE`, one pinned to each CPU, above the loop)
     and the hypervisor's steal time over the run tell a loop that fell behind from a
     machine that stopped: ``loop_missed_in_stops_200hz_loaded`` of the skipped deadlines
-    fell in a stop of a CPU the loop was on."""
+    the machine took (:func:`missed_in_stops`)."""
     procs = [subprocess.Popen([sys.executable, "-c", _BURNER],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for _ in range(burners)]  # fmt: skip
@@ -730,6 +744,7 @@ def realtime_loaded(seconds: float, burners: int = 2) -> dict[str, Any]:
     out["machine_stall_ms_max_loaded"] = float(stall.get("worst_ms", math.nan))
     out["machine_stalls_loaded"] = float(stall.get("stalls", math.nan))
     out["machine_stall_probe_fifo_loaded"] = bool(stall.get("fifo", False))
+    out["machine_stall_probe_trusted_loaded"] = bool(stall.get("trusted", False))
     out["host_steal_ms_loaded"] = steal
     return out
 
@@ -772,7 +787,7 @@ KEYS: list[tuple[str, str, str, str]] = [
         (f"loop_lateness_us_max_{r}hz", f"real-time loop wake-up lateness, {r} Hz", "µs",
          "report"),
         (f"loop_missed_cycles_{r}hz", f"deadlines skipped by overruns, {r} Hz", "", "0"),
-        (f"loop_missed_in_stops_{r}hz", f"of those, in a stop of the machine, {r} Hz", "",
+        (f"loop_missed_in_stops_{r}hz", f"of those, the machine's (stall probe), {r} Hz", "",
          "report"),
         (f"loop_cycle_us_p50_{r}hz", f"cycle time in the real-time loop, {r} Hz", "µs",
          "report"),
@@ -785,7 +800,7 @@ KEYS: list[tuple[str, str, str, str]] = [
           (f"loop_lateness_us_p99_{LOADED_RATE}hz", "wake-up lateness", "µs", "≤ 500"),
           (f"loop_lateness_us_max_{LOADED_RATE}hz", "wake-up lateness", "µs", "report"),
           (f"loop_missed_cycles_{LOADED_RATE}hz", "deadlines skipped", "", "0"),
-          (f"loop_missed_in_stops_{LOADED_RATE}hz", "of those, in a stop of the machine", "",
+          (f"loop_missed_in_stops_{LOADED_RATE}hz", "of those, the machine's (stall probes)", "",
            "report"),
           (f"loop_cycle_us_p50_{LOADED_RATE}hz", "cycle time", "µs", "report"),
           (f"loop_cycle_us_p99_{LOADED_RATE}hz", "cycle time", "µs", "report"),

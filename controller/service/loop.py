@@ -268,6 +268,7 @@ class ControlService:
         self.stall_events = 0
         self._status_log_t = -math.inf
         self.last_lateness_us = 0.0  # wake-up lateness of the current cycle, µs
+        self.last_deadline_s = math.nan  # the current cycle's deadline in run() (clock s)
         self.on_can_frame = on_can_frame
         self.event_log: deque[FailsafeEvent | ModeEvent] = deque(maxlen=1024)
         #: called at the end of every cycle with the cycle time, on the loop's thread: an
@@ -1002,6 +1003,7 @@ class ControlService:
                 deadline, woke = sched.wait()
                 if woke >= t_end:
                     break
+                self.last_deadline_s = deadline
                 self.cycle((woke - deadline) * 1e6)
                 sched.done(deadline, woke)
                 if woke - self._status_log_t >= self.cfg.service.status_log_period_s:

@@ -18,6 +18,11 @@ def test_bench_quick_json_has_every_key_finite() -> None:
     res = json.loads(r.stdout)
     for key, *_ in KEYS:
         assert key in res, key
+        if key.startswith("loop_missed_in_stops_") and math.isnan(res[key]):
+            # no attribution without probes at SCHED_FIFO on the right side of the loop
+            group = "loaded" if key.endswith("_loaded") else "realtime"
+            assert res[f"machine_stall_probe_trusted_{group}"] == 0.0, key
+            continue
         assert isinstance(res[key], float) and math.isfinite(res[key]), (key, res[key])
         if "missed" in key or key.startswith(("machine_stalls", "machine_gaps", "machine_lost",
                                               "host_steal")):

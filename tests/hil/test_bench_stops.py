@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from controller.service.realtime import FixedRateScheduler, LoopStats
-from hil_sim.bench import ANY_CPU, missed_deadline_times, missed_in_stops
+from hil_sim.bench import missed_deadline_times, missed_in_stops
 
 
 class _Clock:
@@ -26,48 +26,52 @@ class _Clock:
 def test_the_skipped_deadlines_are_the_schedulers() -> None:
     """A 200-Hz scheduler on a clock the test moves: cycle 3 runs 12 ms (the machine stops),
     which skips the deadlines at +20 and +25 ms; the times come back from what the bench
-    records at each cycle's start (start, lateness, missed so far)."""
+    records at each cycle (its deadline, the missed count as it starts, its end, its CPU)."""
     clock = _Clock()
     sched = FixedRateScheduler(200.0, clock, LoopStats(late_threshold_us=1250.0))
-    starts, lateness, missed, cpus = [], [], [], []
+    deadlines, missed, ends, cpus = [], [], [], []
     for k in range(8):
         deadline, woke = sched.wait()
         clock.t = woke + 0.0004  # woke 400 µs late
-        starts.append(clock.t)
-        lateness.append((clock.t - deadline) * 1e6)
+        deadlines.append(deadline)
         missed.append(sched.stats.missed_deadlines)
-        cpus.append(1 if k < 4 else 0)  # it woke on the other CPU after the stop
         clock.t += 0.012 if k == 3 else 0.0001
+        ends.append(clock.t)
+        cpus.append(1 if k < 4 else 0)  # it woke on the other CPU after the stop
         sched.done(deadline, woke)
-    at = missed_deadline_times(np.array(starts), np.array(lateness), np.array(missed, float),
+    at = missed_deadline_times(np.array(deadlines), np.array(ends), np.array(missed, float),
                                0.005, np.array(cpus))  # fmt: skip
-    assert [t for t, *_ in at] == pytest.approx([100.020, 100.025], abs=1e-9)
-    assert [tuple(c) for _, *c in at] == [(1, 0), (1, 0)]
     assert sched.stats.missed_deadlines == 2
+    assert [a[0] for a in at] == pytest.approx([100.020, 100.025], abs=1e-9)
+    # each with the deadline and end of cycle 3, and the CPU it ended on
+    for _, d, end, cpu in at:
+        assert (d, end, cpu) == (pytest.approx(100.015), pytest.approx(100.0274), 1)
 
 
-def test_a_deadline_is_the_machines_when_its_cpu_lost_half_the_period_before_it() -> None:
-    p = 0.005
-    stops = {0: [(10.0, 10.004), (2.0, 2.010), (5.0, 5.0024)], 1: [(20.0, 20.01)]}  # any order
-    on0 = [(t, 0, 0) for t in (2.005, 2.012, 5.003, 5.0049, 10.0049, 10.0091, 11.0, 1.0)]
-    # 2.005: 5 ms lost of 5; 2.012: 3 ms of (2.007, 2.012); 5.003: 2.4 of 3 ms reached,
-    # before 5.0 nothing (≥ 2.5 no); 5.0049: 2.4 (no); 10.0049: 4 (yes); 10.0091: 0.3 (no)
-    assert missed_in_stops(on0, stops, p) == 3
-    # only the part inside the period counts (2.4 ms of a stop begun long before), and the
-    # stops of one period add up: 0.2 + 2.2 ms no, 0.3 + 2.3 ms yes
-    assert missed_in_stops([(5.0049, 0, 0)], {0: [(4.0, 5.0023)]}, p) == 0
-    assert missed_in_stops([(5.0049, 0, 0)], {0: [(4.999, 5.0001), (5.0002, 5.0024)]}, p) == 0
-    assert missed_in_stops([(5.0049, 0, 0)], {0: [(4.999, 5.0002), (5.0003, 5.0026)]}, p) == 1
-    assert missed_in_stops([], stops, p) == 0
-    assert missed_in_stops(on0, {}, p) == 0
-    # CPU 1's stop holds only a loop on CPU 1, before or after the deadline; once each
-    assert missed_in_stops([(2.005, 1, 1), (20.005, 0, 0), (20.005, 0, 1), (20.006, 1, 1)],
-                           stops, p) == 2  # fmt: skip
-    # the loop's CPU unknown, or one without a probe: the loop's
-    assert missed_in_stops([(2.005, -1, -1), (2.005, 7, 7)], stops, p) == 0
+def test_a_deadline_is_the_machines_when_the_cycle_would_have_made_it_without_the_stop() -> None:
+    # a cycle due at 10.000 that ended at 10.0074, skipping 10.005 (and ran on CPU 0)
+    miss = (10.005, 10.000, 10.0074, 0)
+    assert missed_in_stops([miss], {0: [(10.0001, 10.0050)]}) == 1  # 4.9 ms lost: 2.5 ≤ 5
+    assert missed_in_stops([miss], {0: [(10.0001, 10.0020)]}) == 0  # 1.9 lost: 5.5 > 5
+    # only the part between the cycle's deadline and its end counts
+    assert missed_in_stops([miss], {0: [(9.0, 10.0020)]}) == 0  # 2.0 of it: 5.4 > 5
+    assert missed_in_stops([miss], {0: [(9.0, 10.0030)]}) == 1  # 3.0: 4.4 ≤ 5
+    assert missed_in_stops([miss], {0: [(10.0070, 11.0)]}) == 0  # 0.4: 7.0 > 5
+    # several stops of one probe add up (sorted or not): 1.2 + 1.3 = 2.5 → 4.9 ≤ 5
+    assert missed_in_stops([miss], {0: [(10.0040, 10.0053), (10.0010, 10.0022)]}) == 1
+    assert missed_in_stops([miss], {0: [(10.0040, 10.0052), (10.0010, 10.0021)]}) == 0
+    # another CPU's stop, no probe for the loop's CPU, or its CPU unknown: the loop's
+    assert missed_in_stops([miss], {1: [(10.0001, 10.0050)]}) == 0
+    assert missed_in_stops([(10.005, 10.0, 10.0074, -1)], {0: [(10.0001, 10.005)]}) == 0
+    assert missed_in_stops([], {0: [(10.0001, 10.005)]}) == 0
 
 
-def test_an_unpinned_probes_stops_count_for_any_cpu() -> None:
-    stops = {ANY_CPU: [(2.0, 2.010)]}
-    assert missed_in_stops([(2.005, 0, 0), (2.005, 1, 0), (2.016, 1, 1), (2.005, -1, -1)],
-                           stops, 0.005) == 2  # fmt: skip
+def test_a_long_stop_takes_every_deadline_it_skipped() -> None:
+    """A cycle due at 2.000 held off 21 ms: the four deadlines after it are the machine's.
+    The same stop and 6 ms of the loop's own: without the stop it would have ended at
+    2.0062, after 2.005, so that one is the loop's and the four later ones the machine's."""
+    stops = {1: [(2.0002, 2.0212)]}
+    took = [(2.0 + 0.005 * j, 2.0, 2.0214, 1) for j in range(1, 5)]
+    assert missed_in_stops(took, stops) == 4
+    slow = [(2.0 + 0.005 * j, 2.0, 2.0272, 1) for j in range(1, 6)]
+    assert missed_in_stops(slow, stops) == 4
