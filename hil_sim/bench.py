@@ -429,9 +429,18 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
     cycle_us = np.empty(cap)
     deadlines = np.empty(cap)  # each cycle's deadline (s, the monotonic clock)
     missed = np.empty(cap)  # the loop's missed deadlines, as the cycle started
+    starts = np.empty(cap)  # each cycle's start (s)
     ends = np.empty(cap)  # each cycle's end, as the hook runs (s)
-    cpus = np.empty(cap, dtype=np.int64)  # the CPU at the end, where it sleeps (-1: unknown)
+    cpus = np.empty((cap, 2), dtype=np.int64)  # its CPU at start (where it woke) and end
     getcpu = _sched_getcpu()
+    woke_on = [-1]  # the CPU the current cycle started on (-1: unknown)
+    service_cycle = svc.cycle
+
+    def cycle(lateness_us: float = 0.0) -> Any:  # the CPU first, then the service's cycle
+        woke_on[0] = getcpu()
+        return service_cycle(lateness_us)
+
+    svc.cycle = cycle
     mono = time.monotonic
     state: dict[str, int] = {"n": 0, "missed0": 0}
     stop = threading.Event()
@@ -450,7 +459,9 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
             cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
             deadlines[n] = svc.last_deadline_s
             missed[n] = svc.stats.missed_deadlines
-            cpus[n] = getcpu()
+            starts[n] = t
+            cpus[n, 0] = woke_on[0]
+            cpus[n, 1] = getcpu()
             ends[n] = mono()
             state["n"] = n + 1
         else:
@@ -501,8 +512,8 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         f"loop_cycle_us_p50_{sfx}": float(np.percentile(cycle_us[:n], 50)),
         f"loop_cycle_us_p99_{sfx}": float(np.percentile(cycle_us[:n], 99)),
         f"loop_cycles_{sfx}": float(n),
-        f"missed_at_{sfx}": missed_deadline_times(deadlines[:n], ends[:n], missed[:n],
-                                                  1.0 / rate, cpus[:n]),
+        f"missed_at_{sfx}": missed_deadline_times(deadlines[:n], starts[:n], ends[:n],
+                                                  missed[:n], 1.0 / rate, cpus[:n]),
     }
 
 
@@ -519,55 +530,93 @@ def _sched_getcpu() -> Callable[[], int]:
     return f
 
 
-#: a skipped deadline: (its time, the deadline of the cycle before it, that cycle's end, all
-#: s on the loop's clock; the CPU that cycle ended on, where the loop then slept)
-Missed = tuple[float, float, float, int]
+#: a skipped deadline: (its time; the cycle before it: its deadline, start and end, all s on
+#: the loop's clock; the CPU that cycle woke on, the one it ended on, and the one the cycle
+#: before that ended on, where the loop went to sleep)
+Missed = tuple[float, float, float, float, int, int, int]
 
 
-def missed_deadline_times(deadlines: np.ndarray, ends: np.ndarray, missed: np.ndarray,
-                          period_s: float, cpus: np.ndarray) -> list[Missed]:  # fmt: skip
-    """The deadlines the loop skipped, from each cycle's deadline and end (s, the cycles'
-    clock), the scheduler's missed count as it started and the CPU it ended on: between
-    cycles ``i - 1`` and ``i`` the count grew by ``m``, so the deadlines ``d + period``, …,
-    ``d + m·period`` after cycle ``i - 1``'s own ``d`` were skipped
-    (:meth:`FixedRateScheduler.done <controller.service.realtime.FixedRateScheduler.done>`).
-    Misses after the last cycle recorded are not in the list."""
+def missed_deadline_times(deadlines: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                          missed: np.ndarray, period_s: float,
+                          cpus: np.ndarray) -> list[Missed]:  # fmt: skip
+    """The deadlines the loop skipped, from each cycle's deadline, start and end (s, the
+    cycles' clock), the scheduler's missed count as it started and its CPUs (``(n, 2)``:
+    woke on, ended on): between cycles ``i - 1`` and ``i`` the count grew by ``m``, so the
+    deadlines ``d + period``, …, ``d + m·period`` after cycle ``i - 1``'s own ``d`` were
+    skipped (:meth:`FixedRateScheduler.done
+    <controller.service.realtime.FixedRateScheduler.done>`), each with cycle ``i - 1``'s
+    figures and the CPU cycle ``i - 2`` ended on. Misses after the last cycle recorded are
+    not in the list."""
     out: list[Missed] = []
     for i in np.flatnonzero(np.diff(missed) > 0) + 1:
-        d, end, cpu = float(deadlines[i - 1]), float(ends[i - 1]), int(cpus[i - 1])
-        out.extend((d + j * period_s, d, end, cpu)
-                   for j in range(1, int(missed[i] - missed[i - 1]) + 1))  # fmt: skip
+        k = i - 1
+        row = (float(deadlines[k]), float(starts[k]), float(ends[k]), int(cpus[k, 0]),
+               int(cpus[k, 1]), int(cpus[k - 1, 1]) if k > 0 else -1)  # fmt: skip
+        out.extend((row[0] + j * period_s, *row)
+                   for j in range(1, int(missed[i] - missed[k]) + 1))  # fmt: skip
     return out
+
+
+#: a loop woken this soon after a stop of the CPU it slept on ends was woken by that CPU
+#: coming back (s)
+WOKEN_BY_RESUME_S = 0.001
+
+
+def _stop_ends_near(index: dict[int, tuple[list[float], list[float]]], cpu: int,
+                    t: float) -> bool:  # fmt: skip
+    """A stop of ``cpu``'s probe ended within :data:`WOKEN_BY_RESUME_S` before ``t`` (s)."""
+    if cpu not in index:
+        return False
+    begins, finishes = index[cpu]
+    k = bisect.bisect_left(begins, t) - 1
+    return k >= 0 and t - WOKEN_BY_RESUME_S <= finishes[k] <= t + WOKEN_BY_RESUME_S
+
+
+def _lost(index: dict[int, tuple[list[float], list[float]]], cpu: int, a: float,
+          b: float) -> float:  # fmt: skip
+    """The time (s) the probe of ``cpu`` was not run within ``(a, b)`` (NaN: no probe)."""
+    if cpu not in index:
+        return math.nan
+    begins, finishes = index[cpu]
+    lost = 0.0
+    k = bisect.bisect_left(begins, b) - 1  # the last stop begun before b, and back
+    while k >= 0 and finishes[k] > a:
+        lost += min(finishes[k], b) - max(begins[k], a)
+        k -= 1
+    return lost
 
 
 def missed_in_stops(missed_at: Sequence[Sequence[float]],
                     stops: Mapping[int, Sequence[Sequence[float]]]) -> int:
     """How many of the skipped deadlines ``missed_at`` (from :func:`missed_deadline_times`)
-    the machine took: without the time the stall probe (:data:`_STALL_PROBE`) on the loop's
+    the machine took: without the time the stall probe (:data:`_STALL_PROBE`) of the loop's
     CPU was not run between the cycle's own deadline and its end, that cycle would have
     ended by the skipped deadline. ``stops``: per CPU, the probe's stops ``(start, end)``
     (s, the same clock; sorted, never overlapping), from the end of a 1-ms sleep that took
     over 2 ms to its wake-up.
 
-    The CPU is the one the cycle before the deadline ended on: the loop then sleeps there,
-    its timer fires there, and a running thread is not moved off a vCPU that stopped. The
-    rest count against the loop: skipped while its CPU's probe ran, or on a CPU with no
-    probe, or with its CPU unknown (-1)."""
+    Which CPU: from the deadline to the cycle's start the loop waited to be woken, on the
+    CPU it woke on; or, when that differs from the CPU it went to sleep on (where the cycle
+    before ended) and a stop of that CPU ended within :data:`WOKEN_BY_RESUME_S` of the
+    wake-up, on that one: its timer was there, it fired as the CPU came back, and the
+    probe's own timer, above the loop, took that CPU first and put the loop on the other
+    (seen: a wake-up 0.02 ms after the other CPU's 8.5-ms stop ended). During the cycle
+    the loop ran on the CPU it woke on, or on the one it ended on if it moved: when the two
+    differ, only what both probes lost counts. The rest count against the loop: skipped
+    while its CPU's probe ran, or on a CPU with no probe, or with its CPU unknown (-1)."""
     index: dict[int, tuple[list[float], list[float]]] = {}
     for cpu, gaps in stops.items():
         spans = sorted((float(a), float(b)) for a, b in gaps)
         index[int(cpu)] = ([a for a, _ in spans], [b for _, b in spans])
     n = 0
-    for skipped, d, end, on in missed_at:
-        if int(on) not in index:
-            continue
-        begins, finishes = index[int(on)]
-        # the stops that reach into (d, end): walk back from the last one begun before end
-        lost = 0.0
-        k = bisect.bisect_left(begins, end) - 1
-        while k >= 0 and finishes[k] > d:
-            lost += min(finishes[k], end) - max(begins[k], d)
-            k -= 1
+    for skipped, d, start, end, woke_on, ended_on, slept_on in missed_at:
+        c0, c1, c_sleep = int(woke_on), int(ended_on), int(slept_on)
+        running = _lost(index, c0, start, end)
+        if c1 != c0:
+            other = _lost(index, c1, start, end)
+            running = math.nan if math.isnan(other) else min(running, other)
+        waited_on = c_sleep if c_sleep != c0 and _stop_ends_near(index, c_sleep, start) else c0
+        lost = _lost(index, waited_on, d, start) + running  # NaN (no probe, -1): not counted
         n += end - lost <= skipped
     return n
 
