@@ -601,8 +601,11 @@ def missed_in_stops(missed_at: Sequence[Sequence[float]],
     wake-up, on that one: its timer was there, it fired as the CPU came back, and the
     probe's own timer, above the loop, took that CPU first and put the loop on the other
     (seen: a wake-up 0.02 ms after the other CPU's 8.5-ms stop ended). During the cycle
-    the loop ran on the CPU it woke on, or on the one it ended on if it moved: when the two
-    differ, only what both probes lost counts. The rest count against the loop: skipped
+    the loop ran on the CPU it woke on, or on the one it ended on if it moved (a probe above
+    it takes its CPU for a moment and the loop is put on the other): then on the one whose
+    stop ended within :data:`WOKEN_BY_RESUME_S` of the cycle's end (seen: a cycle that
+    woke on time on CPU 1 ended 8.7 ms later on CPU 0), else only what both lost counts.
+    The rest count against the loop: skipped
     while its CPU's probe ran, or on a CPU with no probe, or with its CPU unknown (-1)."""
     index: dict[int, tuple[list[float], list[float]]] = {}
     for cpu, gaps in stops.items():
@@ -612,9 +615,11 @@ def missed_in_stops(missed_at: Sequence[Sequence[float]],
     for skipped, d, start, end, woke_on, ended_on, slept_on in missed_at:
         c0, c1, c_sleep = int(woke_on), int(ended_on), int(slept_on)
         running = _lost(index, c0, start, end)
-        if c1 != c0:
+        if c1 != c0:  # moved: held where a stop ended as the cycle did, else both lost it
+            held = [c for c in (c1, c0) if _stop_ends_near(index, c, end)]
             other = _lost(index, c1, start, end)
-            running = math.nan if math.isnan(other) else min(running, other)
+            running = (_lost(index, held[0], start, end) if held
+                       else math.nan if math.isnan(other) else min(running, other))
         waited_on = c_sleep if c_sleep != c0 and _stop_ends_near(index, c_sleep, start) else c0
         lost = _lost(index, waited_on, d, start) + running  # NaN (no probe, -1): not counted
         n += end - lost <= skipped

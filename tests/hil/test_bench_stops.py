@@ -105,3 +105,11 @@ def test_a_loop_woken_as_the_cpu_it_slept_on_came_back_waited_on_that_cpu() -> N
     assert missed_in_stops([woke_late], {0: [(9.99974, 10.00627)], 1: []}) == 0
     # slept and woke on CPU 1 (the other CPU's stop is no excuse)
     assert missed_in_stops([(*woke_late[:6], 1)], {0: [(9.99974, 10.00825)], 1: []}) == 0
+
+
+def test_a_cycle_moved_during_a_stop_was_held_where_the_stop_ended_as_it_did() -> None:
+    """Seen: a cycle woke on time on CPU 1 and ended 8.7 ms later on CPU 0 (put there while
+    the probe above it had CPU 1 for a moment, as CPU 0 stopped)."""
+    moved = (10.005, 10.000, 10.00001, 10.00875, 1, 0, 1)
+    assert missed_in_stops([moved], {0: [(10.0001, 10.0086)], 1: []}) == 1
+    assert missed_in_stops([moved], {0: [(10.0001, 10.0060)], 1: []}) == 0  # ended 2.75 ms before
