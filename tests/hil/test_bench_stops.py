@@ -8,19 +8,7 @@ import pytest
 
 from controller.service.realtime import FixedRateScheduler, LoopStats
 from hil_sim.bench import missed_deadline_times, missed_in_stops
-
-
-class _Clock:
-    """A clock the test moves."""
-
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.t = max(self.t, t)
+from hil_sim.demo import SimClock
 
 
 def test_the_skipped_deadlines_are_the_schedulers() -> None:
@@ -28,7 +16,8 @@ def test_the_skipped_deadlines_are_the_schedulers() -> None:
     which skips the deadlines at +20 and +25 ms; the times come back from what the bench
     records at each cycle (its deadline, start and end, the missed count as it starts, the
     CPUs it woke and ended on)."""
-    clock = _Clock()
+    clock = SimClock()
+    clock.t = 100.0
     sched = FixedRateScheduler(200.0, clock, LoopStats(late_threshold_us=1250.0))
     deadlines, starts, ends, missed, cpus = [], [], [], [], []
     for k in range(8):
