@@ -456,13 +456,14 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
             state["missed0"] = svc.stats.missed_deadlines
         if n < cap:
             lateness[n] = svc.last_lateness_us
-            cycle_us[n] = (mono() - t) * 1e6  # t: the cycle's start on the same clock
+            end = mono()
+            cycle_us[n] = (end - t) * 1e6  # t: the cycle's start on the same clock
             deadlines[n] = svc.last_deadline_s
             missed[n] = svc.stats.missed_deadlines
             starts[n] = t
+            ends[n] = end
             cpus[n, 0] = woke_on[0]
             cpus[n, 1] = getcpu()
-            ends[n] = mono()
             state["n"] = n + 1
         else:
             stop.set()
@@ -564,7 +565,8 @@ WOKEN_BY_RESUME_S = 0.001
 
 def _stop_ends_near(index: dict[int, tuple[list[float], list[float]]], cpu: int,
                     t: float) -> bool:  # fmt: skip
-    """A stop of ``cpu``'s probe ended within :data:`WOKEN_BY_RESUME_S` before ``t`` (s)."""
+    """The last stop of ``cpu``'s probe begun before ``t`` (s) ended within
+    :data:`WOKEN_BY_RESUME_S` of ``t``."""
     if cpu not in index:
         return False
     begins, finishes = index[cpu]
@@ -605,8 +607,8 @@ def missed_in_stops(missed_at: Sequence[Sequence[float]],
     it takes its CPU for a moment and the loop is put on the other): then on the one whose
     stop ended within :data:`WOKEN_BY_RESUME_S` of the cycle's end (seen: a cycle that
     woke on time on CPU 1 ended 8.7 ms later on CPU 0), else only what both lost counts.
-    The rest count against the loop: skipped
-    while its CPU's probe ran, or on a CPU with no probe, or with its CPU unknown (-1)."""
+    The rest count against the loop: skipped while its CPU's probe ran, or on a CPU with no
+    probe, or with its CPU unknown (-1)."""
     index: dict[int, tuple[list[float], list[float]]] = {}
     for cpu, gaps in stops.items():
         spans = sorted((float(a), float(b)) for a, b in gaps)
