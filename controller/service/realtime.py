@@ -143,16 +143,24 @@ class FixedRateScheduler:
     def wait(self) -> tuple[float, float]:
         """Sleep until the next deadline (with ``spin_s``: until ``spin_s`` before it, then
         spin to it); returns (deadline, wake-up time)."""
+        self.clock.sleep_until(self.wake_at())
+        return self.woken()
+
+    def wake_at(self) -> float:
+        """When :meth:`wait` sleeps until (clock s): for a caller that sleeps by itself
+        (:class:`WakeRelay`), then calls :meth:`woken`."""
+        return self.deadline - self.spin_s
+
+    def woken(self) -> tuple[float, float]:
+        """After a sleep until :meth:`wake_at`: spin to the deadline (with ``spin_s``);
+        returns (deadline, wake-up time)."""
         d = self.deadline
         clock = self.clock
+        now = clock.now()
         if self.spin_s > 0.0:
-            clock.sleep_until(d - self.spin_s)
-            now = clock.now()
             while now < d:
                 now = clock.now()
-            return d, now
-        clock.sleep_until(d)
-        return d, clock.now()
+        return d, now
 
     def done(self, deadline: float, woke: float) -> None:
         """Account for the cycle that started at ``woke`` and set the next deadline."""
