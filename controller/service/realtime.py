@@ -17,6 +17,7 @@ import math
 import os
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -177,6 +178,116 @@ class FixedRateScheduler:
         self.deadline = nxt
 
 
+class WakeRelay:
+    """Runs steps one after another, each after a sleep until the time the step before gave,
+    on whichever of its threads wakes first: one thread per CPU of ``cpus``, each pinned to
+    its CPU (the calling thread is the first).
+
+    A timer fires on the CPU that armed it. On a virtual machine the host stops a vCPU for
+    milliseconds at a time, and a loop that slept on that CPU wakes only when it comes back,
+    however idle the other is: beside two CPU burners a 200 Hz loop woke 4.8-7.3 ms late
+    3-5 times a minute, each time just as the CPU it slept on came back (docs/benchmarks.md).
+    With a sleeper on every CPU, the first to wake runs the step; the others find it done
+    and sleep on to the next. A step is never run twice nor two at once (one lock), and it
+    may run on a different thread each time: it must not depend on which.
+
+    ``cpus`` of fewer than two: the calling thread alone, its CPUs left as they are.
+    Each helper asks for SCHED_FIFO ``fifo_priority`` (0: not asked; the calling thread has
+    its own already) and its CPU; :attr:`helper_tuning` says what each got.
+    """
+
+    def __init__(self, clock: Clock, cpus: tuple[int, ...] = (), fifo_priority: int = 0,
+                 name: str = "control-loop") -> None:  # fmt: skip
+        self.clock = clock
+        self.cpus = tuple(cpus) if len(cpus) >= 2 else ()
+        self.fifo_priority = fifo_priority
+        self.name = name
+        self.steps_by_thread: dict[str, int] = {}  # steps run, by thread name (read after run)
+        # (CPU, what its sleeper got), the calling thread's too (pinned only), once started
+        self.helper_tuning: tuple[tuple[int, TuningReport], ...] = ()
+        self._lock = threading.Lock()
+        self._state = (0, -math.inf)  # (steps run, when the next one is due): one object
+        self._steps: Iterator[float] = iter(())
+        self._done = False
+        self._error: BaseException | None = None
+
+    def run(self, steps: Iterator[float]) -> None:
+        """Run ``steps`` to its end: each ``next(steps)`` is one step, and returns when the
+        next is due (clock s). Returns when it ends; raises what it raised."""
+        self._steps = steps
+        self._state = (0, -math.inf)
+        self._done = False
+        self._error = None
+        self.steps_by_thread = {}
+        self.helper_tuning = ()
+        helpers: list[threading.Thread] = []
+        try:
+            if self.cpus:
+                helpers = self._start_helpers()
+            self._serve()
+        finally:
+            with self._lock:  # a step under way on a helper ends first
+                self._done = True
+            for th in helpers:
+                th.join(timeout=1.0)
+        if self._error is not None:
+            raise self._error
+
+    def _start_helpers(self) -> list[threading.Thread]:
+        """One sleeper per CPU but the first, at its priority and pinned before the first
+        step; the calling thread pinned to the first."""
+        started = threading.Barrier(len(self.cpus), timeout=5.0)
+        tuning: list[tuple[int, TuningReport]] = []
+
+        def helper(cpu: int) -> None:
+            tuning.append((cpu, tune_thread(self.fifo_priority, (cpu,))))
+            try:
+                started.wait()
+            except threading.BrokenBarrierError:
+                return
+            self._serve()
+
+        helpers: list[threading.Thread] = []
+        try:
+            for cpu in self.cpus[1:]:
+                th = threading.Thread(target=helper, args=(cpu,), daemon=True,
+                                      name=f"{self.name}-cpu{cpu}")  # fmt: skip
+                th.start()
+                helpers.append(th)
+            tuning.append((self.cpus[0], tune_thread(0, (self.cpus[0],))))
+            started.wait()
+        except BaseException:
+            started.abort()
+            raise
+        self.helper_tuning = tuple(sorted(tuning, key=lambda x: x[0]))
+        for cpu, rep in self.helper_tuning:
+            if rep.refused:
+                log.warning("real-time: the loop's sleeper on CPU %d: %s", cpu, rep.detail)
+        return helpers
+
+    def _serve(self) -> None:
+        name = threading.current_thread().name
+        by_thread = self.steps_by_thread
+        lock = self._lock
+        while not self._done:
+            seen, t = self._state
+            self.clock.sleep_until(t)
+            with lock:
+                if self._done or self._state[0] != seen:
+                    continue  # another thread woke first and ran it
+                try:
+                    t = next(self._steps)
+                except StopIteration:
+                    self._done = True
+                    continue
+                except BaseException as exc:
+                    self._error = exc
+                    self._done = True
+                    continue
+                self._state = (seen + 1, t)
+                by_thread[name] = by_thread.get(name, 0) + 1
+
+
 @dataclass(frozen=True)
 class TuningReport:
     """What the loop asked the OS for to keep its deadlines, and what it got."""
@@ -187,6 +298,7 @@ class TuningReport:
     cpu_affinity: tuple[int, ...] | None  # None: not set
     memory_locked: bool
     refused: tuple[str, ...]  # what was asked for and refused, with why
+    wake_cpus: tuple[int, ...] = ()  # the loop sleeps on each of these CPUs (WakeRelay)
 
     @property
     def detail(self) -> str:
@@ -197,6 +309,8 @@ class TuningReport:
         prio = self.sched_fifo_priority
         fifo = f"SCHED_FIFO {prio}" if prio else "SCHED_OTHER"
         cpus = f"CPUs {','.join(map(str, self.cpu_affinity))}" if self.cpu_affinity else "any CPU"
+        if self.wake_cpus:
+            cpus += f", a sleeper on each of CPUs {','.join(map(str, self.wake_cpus))}"
         slack = f"timer slack {self.timer_slack_ns} ns" if self.timer_slack_ns else "default slack"
         mem = "memory locked" if self.memory_locked else "memory not locked"
         gcs = "gc frozen" if self.gc_frozen else "gc running"
@@ -247,6 +361,14 @@ def tune_thread(fifo_priority: int = 0, cpu_affinity: tuple[int, ...] = ()) -> T
         except (OSError, ValueError, AttributeError) as exc:
             refused.append(f"CPU affinity {list(cpu_affinity)} refused ({exc})")
     return TuningReport(False, slack, prio, cpus, False, tuple(refused))
+
+
+def thread_cpus() -> tuple[int, ...]:
+    """The CPUs the calling thread may run on (() where the OS does not say)."""
+    try:
+        return tuple(sorted(os.sched_getaffinity(0)))
+    except (OSError, AttributeError):
+        return ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,4 +511,4 @@ def tune_process(lock_memory: bool = False) -> TuningReport:
 def merge(thread: TuningReport, process: TuningReport) -> TuningReport:
     return TuningReport(process.gc_frozen, thread.timer_slack_ns, thread.sched_fifo_priority,
                         thread.cpu_affinity, process.memory_locked,
-                        process.refused + thread.refused)  # fmt: skip
+                        process.refused + thread.refused, thread.wake_cpus)  # fmt: skip
