@@ -30,6 +30,10 @@ class ServiceConfig:
     # sleep is 40-150 µs late here, a spin is not; it costs spin_us × rate_hz of one core
     # (3 % at 200 Hz); 0: sleep to the deadline, µs
     spin_us: float = bounded(150.0, ge=0.0, le=1000.0)
+    # the loop sleeps on one thread per CPU it may run on (cpu_affinity, else all), each
+    # pinned to its CPU, and the first awake runs the cycle: a timer fires on the CPU that
+    # armed it, and a virtual machine's host stops a vCPU for milliseconds (docs/service.md)
+    wake_on_every_cpu: bool = True
     status_log_period_s: float = bounded(10.0, gt=0.0)  # one INFO line of loop figures, s
     capture_surface_pressure: bool = True  # average pressure over the first cycles as P_surface
 

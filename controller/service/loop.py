@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future
 from dataclasses import dataclass
 from functools import partial
@@ -57,8 +57,10 @@ from controller.service.realtime import (
     LoopStats,
     MonotonicClock,
     TuningReport,
+    WakeRelay,
     restore_thread_scheduling,
     save_thread_scheduling,
+    thread_cpus,
     tune_thread,
 )
 from controller.service.systemd import SdNotifier
@@ -279,6 +281,7 @@ class ControlService:
         self._dof_notice_logged = False
         self._actions = cfg.failsafe.actions
         self.tuning: TuningReport | None = None  # what the loop's thread got (run())
+        self.relay: WakeRelay | None = None  # the loop's sleepers, one per CPU (run())
         #: failsafes other parts of the service watch (report_failsafe), with their text
         self._reported: dict[Failsafe, str] = {}
         # the failsafes on flags: their texts as bound methods made once (no closure a cycle)
@@ -791,18 +794,21 @@ class ControlService:
         self.drivers.after_send(now, self._cycle_dt, sent, arm, ok)
         self._send_failures = 0 if ok else self._send_failures + 1
 
-    def _wait_heartbeat_deadline(self) -> None:
-        """Sleep until :data:`HEARTBEAT_SPIN_S` before the heartbeat's deadline, then spin to
-        it: a wake-up on a loaded machine is often a millisecond or more late, the ± 1 ms of
-        the deadline is not (10 spins of at most 1.5 ms a second: < 1.5 % of a core)."""
+    def _heartbeat_wake_at(self) -> float:
+        """The loop sleeps until :data:`HEARTBEAT_SPIN_S` before the heartbeat's deadline,
+        then spins to it (:meth:`_spin_to_heartbeat`): a wake-up on a loaded machine is often
+        a millisecond or more late, the ± 1 ms of the deadline is not (10 spins of at most
+        1.5 ms a second: < 1.5 % of a core). A simulated clock: to the deadline, no spin."""
+        if not isinstance(self.clock, MonotonicClock):
+            return self._next_heartbeat
+        return self._next_heartbeat - HEARTBEAT_SPIN_S
+
+    def _spin_to_heartbeat(self) -> None:
         t = self._next_heartbeat
         clock = self.clock
-        if not isinstance(clock, MonotonicClock):  # a simulated clock: no spinning on it
-            clock.sleep_until(t)
-            return
-        clock.sleep_until(t - HEARTBEAT_SPIN_S)
-        while clock.now() < t:
-            pass
+        if isinstance(clock, MonotonicClock):
+            while clock.now() < t:
+                pass
 
     def _heartbeat(self, now: float) -> None:
         """TOPSIDE_HEARTBEAT (ACTIVE while armed: the drivers run only under it), and its next
@@ -978,10 +984,18 @@ class ControlService:
         svc = self.cfg.service
         # per thread: the loop's own, whichever thread runs it (given back when run returns)
         scheduling = save_thread_scheduling()
-        self.tuning = tune_thread(svc.fifo_priority, svc.cpu_affinity)
-        if self.tuning.refused:
+        tuning = tune_thread(svc.fifo_priority, svc.cpu_affinity)
+        if tuning.refused:
             log.warning("real-time: %s; the loop runs on without (docs/service.md)",
-                        self.tuning.detail)  # fmt: skip
+                        tuning.detail)  # fmt: skip
+        # a sleeper on each of the loop's CPUs, the first awake runs the cycle (WakeRelay:
+        # a virtual machine's host stops one vCPU at a time, the timer armed on it with it)
+        cpus: tuple[int, ...] = ()
+        if svc.wake_on_every_cpu and isinstance(self.clock, MonotonicClock):
+            cpus = thread_cpus()
+        relay = WakeRelay(self.clock, cpus, tuning.sched_fifo_priority or 0)
+        self.relay = relay
+        self.tuning = dataclasses.replace(tuning, wake_cpus=relay.cpus)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.warm_up()
@@ -995,24 +1009,32 @@ class ControlService:
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats, svc.spin_us * 1e-6)
         t_end = math.inf if duration_s is None else self.clock.now() + duration_s
         try:
-            while not stop.is_set():
-                # the heartbeat on its own deadlines, those due up to this cycle's first
-                while self._next_heartbeat <= sched.deadline + _HB_EPS_S and not stop.is_set():
-                    self._wait_heartbeat_deadline()
-                    self._heartbeat(self.clock.now())
-                deadline, woke = sched.wait()
-                if woke >= t_end:
-                    break
-                self.last_deadline_s = deadline
-                self.cycle((woke - deadline) * 1e6)
-                sched.done(deadline, woke)
-                if woke - self._status_log_t >= self.cfg.service.status_log_period_s:
-                    self._status_log_t = woke
-                    self._log_status()
+            relay.run(self._steps(stop, sched, t_end))
         finally:
             self.shutdown()
             sys.setswitchinterval(switch)
             restore_thread_scheduling(scheduling)
+
+    def _steps(self, stop: threading.Event, sched: FixedRateScheduler,
+               t_end: float) -> Iterator[float]:  # fmt: skip
+        """The loop as steps (:class:`WakeRelay`): each yields when it is next due."""
+        clock = self.clock
+        while not stop.is_set():
+            # the heartbeat on its own deadlines, those due up to this cycle's first
+            while self._next_heartbeat <= sched.deadline + _HB_EPS_S and not stop.is_set():
+                yield self._heartbeat_wake_at()
+                self._spin_to_heartbeat()
+                self._heartbeat(clock.now())
+            yield sched.wake_at()
+            deadline, woke = sched.woken()
+            if woke >= t_end:
+                return
+            self.last_deadline_s = deadline
+            self.cycle((woke - deadline) * 1e6)
+            sched.done(deadline, woke)
+            if woke - self._status_log_t >= self.cfg.service.status_log_period_s:
+                self._status_log_t = woke
+                self._log_status()
 
     def _log_status(self) -> None:
         f = self.stats.snapshot()
