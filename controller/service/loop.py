@@ -1007,18 +1007,21 @@ class ControlService:
         # was 3.5-5 ms "late" in every demo run when it started before the watchdog)
         self._status_log_t = self.clock.now()
         sched = FixedRateScheduler(self.rate_hz, self.clock, self.stats, svc.spin_us * 1e-6)
-        t_end = math.inf if duration_s is None else self.clock.now() + duration_s
         try:
-            relay.run(self._steps(stop, sched, t_end))
+            relay.run(self._steps(stop, sched, duration_s))
         finally:
             self.shutdown()
             sys.setswitchinterval(switch)
             restore_thread_scheduling(scheduling)
 
     def _steps(self, stop: threading.Event, sched: FixedRateScheduler,
-               t_end: float) -> Iterator[float]:  # fmt: skip
+               duration_s: float | None) -> Iterator[float]:  # fmt: skip
         """The loop as steps (:class:`WakeRelay`): each yields when it is next due."""
         clock = self.clock
+        # the grid from the first step: the relay's sleepers are started and pinned by then
+        # (threads made, SCHED_FIFO asked: the first cycle was 9.9 ms late beside 2 burners)
+        sched.reset()
+        t_end = math.inf if duration_s is None else sched.deadline + duration_s
         while not stop.is_set():
             # the heartbeat on its own deadlines, those due up to this cycle's first
             while self._next_heartbeat <= sched.deadline + _HB_EPS_S and not stop.is_set():

@@ -333,3 +333,24 @@ def test_the_first_deadline_is_set_after_the_start_up(h: Harness) -> None:
     assert f.cycles >= 15
     assert f.missed_deadlines == 0
     assert f.lateness_us_max < 1.0
+
+
+def test_the_first_deadline_is_set_after_the_loops_sleepers_start(
+        h: Harness, monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    """The sleepers (WakeRelay) start after the scheduler is made: its grid starts at the
+    first step, not before their start (a slow start made the first cycle late)."""
+    from controller.service.realtime import WakeRelay
+
+    clock = h.clock
+    run = WakeRelay.run
+
+    def slow_start(self: WakeRelay, steps: Iterator[float]) -> None:
+        clock.t += 0.020  # 20 ms: four periods at 200 Hz
+        run(self, steps)
+
+    monkeypatch.setattr(WakeRelay, "run", slow_start)
+    h.service.run(duration_s=0.1)
+    f = h.service.stats.snapshot()
+    assert f.cycles >= 15
+    assert f.missed_deadlines == 0
+    assert f.lateness_us_max < 1.0
