@@ -97,9 +97,13 @@ def test_values_follow_the_vehicle(rig: Rig) -> None:
 
 def test_sys_status_health_follows_the_sources(rig: Rig) -> None:
     rig.run(0.6)
-    st = rig.gcs.messages("SYS_STATUS")[-1]
     baro, mag = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, M.MAV_SYS_STATUS_SENSOR_3D_MAG
     prearm = M.MAV_SYS_STATUS_PREARM_CHECK
+    # the pre-arm bit also says the loop is running: a loaded machine that stops this test's
+    # thread (the loop's pacer) for stale_after_s clears it, rightly (CI saw a 0.57-s stop).
+    # So the first report with it set, within 3 s; the other bits are read from that report
+    st = rig.wait_for("SYS_STATUS", time.monotonic(),
+                      lambda m: bool(m.onboard_control_sensors_health & prearm))  # fmt: skip
     for bit in (baro, mag, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
                 M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS, prearm):  # fmt: skip
         assert st.onboard_control_sensors_present & bit
