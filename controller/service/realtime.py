@@ -384,12 +384,8 @@ class ThreadScheduling:
 def save_thread_scheduling() -> ThreadScheduling | None:
     """The calling thread's scheduling now (None where the OS does not say)."""
     try:
-        cpus: tuple[int, ...] | None = tuple(sorted(os.sched_getaffinity(0)))
-    except (OSError, AttributeError):
-        cpus = None
-    try:
         return ThreadScheduling(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
-                                cpus)  # fmt: skip
+                                thread_cpus() or None)  # fmt: skip
     except (OSError, AttributeError):
         return None
 
