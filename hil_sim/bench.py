@@ -239,7 +239,14 @@ def _on_buses(fn: Callable[[str], dict[str, float]]) -> dict[str, float]:
 
 
 def lockstep_factor(duration_s: float) -> dict[str, float]:
-    """Simulated s per wall s: HilRun(lockstep=True), default scenario, no CAN log."""
+    """Simulated s per wall s: HilRun(lockstep=True), default scenario, no CAN log.
+
+    Timed after the run's service has loaded its kernels (``warm_up``), as every other
+    group is timed after its warm-up: the first run in a process pays that load once
+    (≈ 0.08 s here from numba's cache, 1 ms after), the campaigns' and the tests' later runs
+    do not. It is reported on its own, ``lockstep_start_s``; until 2026-12-25's third
+    session it was inside the factor (≈ 6 % of a 30-s run when the group ran alone).
+    """
     import tempfile
 
     from hil_sim.demo import HilRun
@@ -250,11 +257,14 @@ def lockstep_factor(duration_s: float) -> dict[str, float]:
         r = HilRun(sc, Path(d), lockstep=True, duration_s=duration_s, progress=False,
                    can_log=False)  # fmt: skip
         t0 = time.perf_counter()
+        r.service.warm_up()  # (run() calls it again: 1 ms once loaded, inside the factor)
+        start = time.perf_counter() - t0
+        t0 = time.perf_counter()
         r.run()
         wall = time.perf_counter() - t0
     if not r.service.modes.armed:
         raise RuntimeError("lockstep run never armed")
-    return {"lockstep_realtime_factor": duration_s / wall}
+    return {"lockstep_realtime_factor": duration_s / wall, "lockstep_start_s": start}
 
 
 # ---------------------------------------------------------------------- real-time loop
@@ -881,6 +891,8 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("host_steal_ms_loaded", "hypervisor steal time over the loaded run", "ms", "report"),
     ("lockstep_realtime_factor", "simulated s / wall s, HIL lockstep, default scenario", "×",
      "≥ 20"),
+    ("lockstep_start_s", "the lockstep run's kernels loaded first (once a process)", "s",
+     "report"),
     ("mavproxy_connect_to_params_s_median", "MAVProxy: connect → all parameters (median)",
      "s", "≤ 2"),
     ("mavproxy_connect_to_params_s_max", "MAVProxy: connect → all parameters (max)", "s",
@@ -937,7 +949,8 @@ GROUPS: list[tuple[str, Callable[[Counts], dict[str, Any]], Callable[[Counts], s
      lambda c: f"{c['rt_s']:g} s armed at {LOADED_RATE} Hz beside 2 CPU burners",
      tuple(k for k, *_ in KEYS if k.endswith("_loaded"))),
     ("lockstep", lambda c: lockstep_factor(c["lockstep_s"]),
-     lambda c: f"{c['lockstep_s']:g} s simulated, one run", ("lockstep_realtime_factor",)),
+     lambda c: f"{c['lockstep_s']:g} s simulated, one run after its warm-up",
+     ("lockstep_realtime_factor", "lockstep_start_s")),
     ("gcs", lambda c: _gcs(c["gcs_s"]),
      lambda c: f"{c['gcs_s']:g} s per condition ({len(_gcs_conditions())} conditions)",
      ("gcs_baseline_lateness_us_p99",)),
