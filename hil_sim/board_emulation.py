@@ -92,6 +92,13 @@ class BoardConfig:
     magnetic_declination_rad: float = bounded(0.0, ge=-math.pi, le=math.pi)
 
 
+#: A sample, a status or a frame due within this of ``t`` (s) is taken at ``t``: the
+#: simulator's time is a sum of physics steps, a stream's grid a sum of its periods, and
+#: the two round apart by ≈ 1e-15 s a step. Without it 42 % of the default run's 100-Hz
+#: samples fell one physics step (1 ms) late, off the grid.
+GRID_EPS_S = 1e-9
+
+
 class BoardEmulation:
     """Samples the truth at each stream's rate and writes the frames to ``sink``."""
 
@@ -201,7 +208,7 @@ class BoardEmulation:
             self.next_status = t
         for s in self._enabled:
             m = self.models[s]
-            if t < self.next_t[s]:
+            if t < self.next_t[s] - GRID_EPS_S:
                 continue
             period = 1.0 / m.rate_hz
             # keep the grid; skip samples the caller stepped over
@@ -216,7 +223,7 @@ class BoardEmulation:
                 msg = self._measure(s, eta, nu, nu_dot)
             self._enqueue(t + m.latency_s, msg, t)
             self.sent[s] += 1
-        if t >= self.next_status:
+        if t >= self.next_status - GRID_EPS_S:
             self.next_status += 1.0 / self.cfg.status_rate_hz
             flags = BoardFlag.BROWNOUT if self.resets else BoardFlag.NONE
             st = BoardStatus(1, 0, 0, 1, self.cfg.supply_V, flags, 0, 0, 0, 0, 0,
@@ -225,7 +232,7 @@ class BoardEmulation:
             self.sent["status"] += 1
         out = bytearray()
         direct = self.direct
-        while self._queue and self._queue[0][0] <= t + 1e-12:
+        while self._queue and self._queue[0][0] <= t + GRID_EPS_S:
             _, _, msg, us = heapq.heappop(self._queue)
             if direct is None:
                 out += encode(msg, self.seq, us)
@@ -237,8 +244,8 @@ class BoardEmulation:
             self.bytes_sent += len(out)
         nxt = min([self.next_status, *(self.next_t[s] for s in self._enabled)])
         if self._queue:
-            nxt = min(nxt, self._queue[0][0] - 1e-12)
-        self._next_due = nxt
+            nxt = min(nxt, self._queue[0][0])
+        self._next_due = nxt - GRID_EPS_S
         return len(out)
 
     def send_garbage(self, n_bytes: int) -> None:

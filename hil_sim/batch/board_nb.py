@@ -46,7 +46,7 @@ from controller.estimation.clock_nb import (
     clock_host_time_nb,
     clock_state,
 )
-from hil_sim.board_emulation import STREAMS, BoardConfig
+from hil_sim.board_emulation import GRID_EPS_S, STREAMS, BoardConfig
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -223,7 +223,7 @@ def board_step_nb(
         if bi[I_ENABLED + s] == 0:
             continue
         nt = bf[F_NEXT_T + s]
-        if t < nt:
+        if t < nt - GRID_EPS_S:
             continue
         std = bf[F_STD + s]
         bias = bf[F_BIAS + s]
@@ -293,7 +293,7 @@ def board_step_nb(
             bi[I_ERR] = e
             return e
         bi[I_SENT + s] += 1
-    if t >= bf[F_NEXT_T + K_STATUS]:
+    if t >= bf[F_NEXT_T + K_STATUS] - GRID_EPS_S:
         bf[F_NEXT_T + K_STATUS] += bf[F_PERIOD + K_STATUS]
         e = _push_nb(K_STATUS, t, t, 0.0, 0.0, 0.0, bf, bi, qf, qi)
         if e != 0:
@@ -302,7 +302,7 @@ def board_step_nb(
         bi[I_SENT + K_STATUS] += 1
     # send: the earliest (send time, insertion order) of the rings' heads, while due
     cap = qf.shape[1]
-    lim = t + 1e-12
+    lim = t + GRID_EPS_S
     n_max = out_seq.shape[0]
     best = -1
     b_send = math.inf
@@ -340,11 +340,9 @@ def board_step_nb(
     for s in range(N_STREAMS):
         if bi[I_ENABLED + s] != 0 and bf[F_NEXT_T + s] < nxt:
             nxt = bf[F_NEXT_T + s]
-    if best >= 0:  # the queue's earliest entry, not due yet
-        d = b_send - 1e-12
-        if d < nxt:
-            nxt = d
-    bf[F_NEXT_DUE] = nxt
+    if best >= 0 and b_send < nxt:  # the queue's earliest entry, not due yet
+        nxt = b_send
+    bf[F_NEXT_DUE] = nxt - GRID_EPS_S
     return n_out
 
 
