@@ -100,13 +100,15 @@ def _quiet_steps_nb(
     B: FloatArray, tau: FloatArray, p_rows: FloatArray, p_first: int, p_stride: int,
     cur: FloatArray, cur_step_s: float, cur_period_s: float,
     nu_dot: FloatArray, x_old: FloatArray, p_out: FloatArray, cur_out: FloatArray,
-    speed_keep: FloatArray,
+    speed_keep: FloatArray, release_s: float, x0: FloatArray,
 ) -> int:  # fmt: skip
     """``k`` physics steps of ``dt`` (s) from ``t`` as :meth:`HilSimulator.step` takes them
     when nothing but the physics runs (see :meth:`HilSimulator.advance`): the rotors' lag,
     B f, the sea's P (``p_rows``) and current (``cur`` rows: velocity, step, sine amplitude,
-    the faults' extra; NED, m/s), RK4, ν̇. ``x`` holds the state after each step; the last
-    step's start state, P and current are left in ``x_old``, ``p_out``, ``cur_out``.
+    the faults' extra; NED, m/s), RK4, ν̇; a step that starts before ``release_s`` (s) holds
+    the vehicle at ``x0`` instead, as the launch frame does (:meth:`HilSimulator.step`).
+    ``x`` holds the state after each step; the last step's start state, P and current are
+    left in ``x_old``, ``p_out``, ``cur_out``.
     Returns the steps taken: fewer than ``k`` when RK4 refused one (that step undone, for
     the caller to take again and raise)."""
     for j in range(k):
@@ -120,7 +122,9 @@ def _quiet_steps_nb(
             u[6 + i] = p_rows[row, i]
         for i in range(3):
             u[12 + i] = cur_out[i]
-        if _rk4_nb(x, u, dt, prm, work, x_next) != STATUS_OK:
+        if t < release_s:  # held on the launch frame: the sea cannot move it
+            x_next[:] = x0
+        elif _rk4_nb(x, u, dt, prm, work, x_next) != STATUS_OK:
             speed[:] = speed_keep
             return j
         for i in range(6):
@@ -362,10 +366,11 @@ class HilSimulator:
 
         * every frame the service sent is on the drivers' bus before the first step, and
           nothing is sent to them until the last, so only the first step reads the bus;
-        * the steps where nothing but the physics runs (no fault, no rogue commander, the
-          vehicle released; no driver timer, status, board sample or frame due; the sea's
-          P read from its drawn series) go in one compiled call (:func:`_quiet_steps_nb`):
-          of the default scenario's five steps a control period, three or four.
+        * the steps where nothing but the physics runs (no fault, no rogue commander; no
+          driver timer, status, board sample or frame due; the sea's P read from its drawn
+          series; held on the launch frame or not) go in one compiled call
+          (:func:`_quiet_steps_nb`): of the default scenario's five steps a control period,
+          four, the board's samples on their grid falling in the first.
         """
         self.step(dt)
         done = 1
@@ -395,7 +400,7 @@ class HilSimulator:
         k = 0
         while k < most:
             # the step at t: drivers at t, the board at t + dt (as step() calls them)
-            if (t < self.release_s or not t < drivers_until or not t + dt < board_until
+            if (not t < drivers_until or not t + dt < board_until
                     or (faults and any(f.active(t) for f in faults))):
                 break
             k += 1
@@ -417,7 +422,8 @@ class HilSimulator:
                                 d.setpoint_rps, d.rotor_lag_gain, d.ct_fwd, d.ct_rev, d.f_min,
                                 d.f_max, d.thrust_N, self.B, self.tau, rows, first, stride, c,
                                 float(cs.step_time_s), float(cs.sine_period_s), self.nu_dot,
-                                x_old, p, cur, self._speed_keep)  # fmt: skip
+                                x_old, p, cur, self._speed_keep, self.release_s,
+                                self._x0)  # fmt: skip
         if taken:
             t = self.t
             for _ in range(taken):

@@ -62,9 +62,11 @@ def test_advance_takes_the_steps_that_step_takes(
     slow, none = _run(sc, tmp_path / "step", duration_s, monkeypatch, per_step=True)
     assert none == 0
     n_steps = round(duration_s / 0.001)
-    # the compiled steps carried much of the run (held on the launch frame until 3 s, and
-    # one step a period reads the bus): a dead fast path would pass the comparison below
-    assert quiet > 0.3 * n_steps, (quiet, n_steps)
+    # the compiled steps carried much of the run (one step a period reads the bus; the
+    # faults' steps are Python ones): a dead fast path would pass the comparison below. The
+    # fault-free run: four steps of five, the held ones on the launch frame and the board's
+    # samples' periods included (half of them before either was compiled)
+    assert quiet > (0.75 if name == "default+current" else 0.3) * n_steps, (quiet, n_steps)
     for trace in ("truth", "svc_trace"):
         a, b = getattr(fast, trace), getattr(slow, trace)
         assert a.n == b.n > 0.9 * duration_s * 200
