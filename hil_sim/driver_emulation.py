@@ -79,8 +79,9 @@ def _rotors_nb(speed: FloatArray, setpoint: FloatArray, alpha: FloatArray, ct_fw
         thrust[i] = min(max(f, f_min[i]), f_max[i])
 
 
-#: a gate's timer is looked at from this long before it is due (s): ``now − t > timeout``
-#: and ``now > t + timeout`` may differ in the last bit
+#: a gate's timer and the statuses are looked at from this long before they are due (s):
+#: ``now − t > timeout`` and ``now > t + timeout`` may differ in the last bit, and a
+#: status due on a step's time came out just after it (252 of a 30-s default run's 600)
 _EVENT_MARGIN_S = 1e-9
 
 
@@ -257,7 +258,7 @@ class DriverEmulation:
                     self.thrust_N[i] = 0.0
                 elif node in f.dead:
                     self.thrust_N[i] = 0.0
-        if now >= self._next_status:
+        if now >= self._next_status - _EVENT_MARGIN_S:  # (the step's time is a float sum)
             self._next_status = now + STATUS_PERIOD_S
             self._send_status()
         return self.thrust_N
@@ -275,7 +276,7 @@ class DriverEmulation:
         if (not self._powered or dt != self._alpha_dt or not dt > 0.0 or self._off or f.silent
                 or f.dead or f.hardware or f.jammed or f.powered_off or f.spoofed):
             return -math.inf
-        return min(self._gates_quiet_until - _EVENT_MARGIN_S, self._next_status)
+        return min(self._gates_quiet_until, self._next_status) - _EVENT_MARGIN_S
 
     def _send(self, frame: CanFrame) -> None:
         try:
