@@ -5,8 +5,9 @@ Data path, by file (normative wire description: ``docs/protocol.md``):
 * sensor board, serial: ``board_protocol`` (sans-I/O codec: COBS + CRC-16 frames,
   ``BoardDecoder``, ``encode``) → ``serial_link`` (pyserial transport, ``SerialLink``);
 * thrusters, CAN: ``config/ariana-i.dbc`` → ``thruster_protocol`` (sans-I/O, cantools:
-  command encoder, bus decoder, counter/checksum validator, driver watchdog gate)
-  → ``can_link`` (python-can transport, ``CanLink``);
+  command encoder, bus decoder, counter/checksum validator) → ``can_link`` (python-can
+  transport, ``CanLink``); ``driver_gate``: the drivers' own acceptance, arming and
+  watchdog rules, compiled over a bank of drivers (the HIL's emulated drivers run them);
 * ``errors``: the one exception hierarchy; ``bench``: hot-path measurements for ``rov-bench``.
 
 Submodules are imported explicitly (``from firmware_iface.serial_link import SerialLink``) so

@@ -3,8 +3,8 @@
 Normative description: ``docs/protocol.md`` §2; the single description of every frame's bit
 layout is ``config/ariana-i.dbc``. Every payload is packed and unpacked by cantools from that
 file; this module adds what a DBC cannot say: the CRC-8 end-to-end checksum, the rolling
-counter rules (:class:`CommandValidator`, :class:`StatusValidator`) and the driver's states,
-watchdogs and arming rules (:class:`DriverCommandGate`).
+counter rules (:class:`CommandValidator`, :class:`StatusValidator`); the driver's states,
+watchdogs and arming rules are :mod:`firmware_iface.driver_gate`'s.
 
 No I/O and no clock: times are arguments (seconds, any monotonic origin).
 """
@@ -51,7 +51,6 @@ __all__ = [
     "CommandFramePacker",
     "CommandValidator",
     "CommandVerdict",
-    "DriverCommandGate",
     "DriverFault",
     "DriverState",
     "DriverStatus",
@@ -1059,13 +1058,8 @@ class CommandVerdict(enum.Enum):
 _SPEED_CHECK_RPS = SPEED_CMD_MAX_RPS + 1e-6
 
 
-#: the members the drivers' gates test a frame against (a module global is read ≈ 10×
-#: faster than an enum class's attribute)
-_S_ARMED = DriverState.ARMED
-_S_BOOT = DriverState.BOOT
-_S_DISARMED = DriverState.DISARMED
-_S_FAULT = DriverState.FAULT
-_S_WATCHDOG = DriverState.WATCHDOG
+#: the verdicts the validator returns (a module global is read ≈ 10× faster than an enum
+#: class's attribute)
 _V_ACCEPT = CommandVerdict.ACCEPT
 _V_IGNORED = CommandVerdict.IGNORED
 _V_REJECT_CHECKSUM = CommandVerdict.REJECT_CHECKSUM
@@ -1139,160 +1133,3 @@ class StatusValidator:
             return True
         self.rejected += 1
         return False
-
-
-_NOT_CMD_REJECTED = ~DriverFault.CMD_REJECTED
-
-
-class DriverCommandGate:
-    """Driver-side states, arming rules and watchdogs (docs/protocol.md §2.5-2.6, version 2).
-
-    The simulator's driver emulation feeds it every THR_CMD frame for its node and every
-    heartbeat, and reads :meth:`setpoint_rps` and :attr:`state`. Time ``now_s`` is in s.
-
-    * BOOT (after :meth:`reset`, for ``boot_s``): motor off, every frame ignored; then
-      DISARMED with no counter reference and not armable.
-    * A *valid command* is an ACCEPTed frame with this node's ARM bit = 1 while ARMED.
-    * ARMED requires an ACCEPTed frame with ARM = 0 first (after boot, a trip or an ESTOP),
-      then an ACCEPTed ARM = 1 frame while the last good heartbeat (at most
-      ``heartbeat_timeout_s`` old) says ACTIVE with this protocol's version.
-    * No valid command for more than ``watchdog_s``, or no good heartbeat for more than
-      ``heartbeat_timeout_s``, while ARMED → WATCHDOG: motor stopped, FLT_WATCHDOG latched,
-      until an ACCEPTed ARM = 0 frame.
-    * A good heartbeat that stops drivers (ESTOP, BOOT, FAULT, 5..15, another version)
-      → the same latch at once, from DISARMED too, held while such heartbeats are the
-      last good ones. STANDBY trips an ARMED driver only.
-    * The set-point is clamped to ±``rating_rps`` (the motors' rating, 60 rev/s).
-    * :meth:`raise_fault` (the emulated power stage found a fault) → FAULT, motor stopped;
-      FAULT is left for DISARMED by an ACCEPTed ARM = 0 frame once :meth:`clear_fault`
-      removed every hardware fault bit.
-    """
-
-    def __init__(self, node: int, *, watchdog_s: float = COMMAND_WATCHDOG_S,
-                 heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
-                 max_counter_step: int = MAX_COUNTER_STEP,
-                 rating_rps: float = DRIVER_RATING_RPS) -> None:
-        self.validator = CommandValidator(node, max_counter_step=max_counter_step)
-        self.node = node
-        self.watchdog_s = float(watchdog_s)
-        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
-        self.rating_rps = float(rating_rps)
-        self.state = _S_DISARMED
-        self.faults = DriverFault.NONE
-        self._setpoint_rps = 0.0
-        self._last_valid_s = -math.inf
-        self._armable = False
-        self._boot_until_s = -math.inf
-        self._hb_t = -math.inf  # last good heartbeat (s)
-        self._hb_active = False  # it said ACTIVE with this version
-        self._hb_stop = False  # it was a stop heartbeat (ESTOP, another version…)
-
-    def reset(self, now_s: float, boot_s: float = BOOT_MAX_S) -> None:
-        """Power-up or reset at ``now_s`` (s): BOOT for ``boot_s`` (s), everything forgotten."""
-        self.validator.reset()
-        self.state = _S_BOOT if boot_s > 0.0 else _S_DISARMED
-        self.faults = DriverFault.NONE
-        self._setpoint_rps = 0.0
-        self._last_valid_s = -math.inf
-        self._armable = False
-        self._boot_until_s = now_s + boot_s
-        self._hb_t = -math.inf
-        self._hb_active = self._hb_stop = False
-
-    def _heartbeat_ok(self, now_s: float) -> bool:
-        return self._hb_active and now_s - self._hb_t <= self.heartbeat_timeout_s
-
-    def on_command(self, cmd: ThrusterCommand, now_s: float) -> CommandVerdict:
-        """Process one THR_CMD frame for this node received at ``now_s`` (s)."""
-        self.update(now_s)
-        if self.state is _S_BOOT:
-            return _V_IGNORED
-        verdict = self.validator.check(cmd)
-        if verdict is not _V_ACCEPT:
-            if verdict is not _V_SYNC:
-                self.faults |= DriverFault.CMD_REJECTED
-            return verdict
-        if self.faults:  # (Flag arithmetic is slow in Python: the usual NONE skips it)
-            self.faults &= _NOT_CMD_REJECTED
-        if not cmd.arm_for(self.node):
-            self._stop()
-            if self.state is _S_FAULT and self.faults & _HARDWARE_FAULTS:
-                return verdict
-            if self._hb_stop:  # an ESTOP (or another version) still holds
-                self._trip()
-                return verdict
-            self.state = _S_DISARMED
-            self.faults &= ~DriverFault.WATCHDOG
-            self._armable = True
-        elif self.state is _S_ARMED or (
-            self.state is _S_DISARMED and self._armable and self._heartbeat_ok(now_s)
-        ):
-            self.state = _S_ARMED
-            sp = cmd.speed_for(self.node)
-            self._setpoint_rps = min(max(sp, -self.rating_rps), self.rating_rps)
-            self._last_valid_s = now_s
-        return verdict
-
-    def on_heartbeat(self, hb: TopsideHeartbeat, now_s: float) -> None:
-        """Process a TOPSIDE_HEARTBEAT received at ``now_s`` (s)."""
-        self.update(now_s)
-        if self.state is _S_BOOT or not hb.checksum_ok:
-            return
-        self._hb_t = now_s
-        self._hb_stop = hb.stops_drivers
-        self._hb_active = hb.lets_drivers_run
-        if self._hb_stop:
-            if self.state is not _S_FAULT:
-                self._trip()
-        elif not self._hb_active and self.state is _S_ARMED:
-            self._trip()  # STANDBY: the topside is not commanding motion
-
-    def raise_fault(self, faults: DriverFault) -> None:
-        """A hardware fault (not WATCHDOG/CMD_REJECTED): stop the motor, go to FAULT."""
-        if self.state is _S_BOOT:
-            return
-        self.faults |= faults & _HARDWARE_FAULTS
-        self._stop()
-        self.state = _S_FAULT
-        self._armable = False
-
-    def clear_fault(self, faults: DriverFault) -> None:
-        """The cause of ``faults`` is gone; the driver still waits for ARM = 0 to leave FAULT."""
-        self.faults &= ~(faults & _HARDWARE_FAULTS)
-
-    def update(self, now_s: float) -> None:
-        """Advance the boot timer and the watchdogs to ``now_s`` (s); call every control tick."""
-        if self.state is _S_BOOT:
-            if now_s >= self._boot_until_s:
-                self.state = _S_DISARMED
-            return
-        if self.state is _S_ARMED and (
-            now_s - self._last_valid_s > self.watchdog_s
-            or now_s - self._hb_t > self.heartbeat_timeout_s
-        ):
-            self._trip()
-
-    def next_event_s(self) -> float:
-        """The earliest time (s) at which :meth:`update` may change the state by itself: the
-        end of BOOT, or (ARMED) the command watchdog's or the heartbeat's timeout; inf when
-        only a frame, :meth:`reset` or :meth:`raise_fault` can change it."""
-        if self.state is _S_BOOT:
-            return self._boot_until_s
-        if self.state is _S_ARMED:
-            return min(self._last_valid_s + self.watchdog_s,
-                       self._hb_t + self.heartbeat_timeout_s)  # fmt: skip
-        return math.inf
-
-    def setpoint_rps(self, now_s: float) -> float:
-        """Propeller speed the driver regulates to at ``now_s`` (rev/s); 0 unless ARMED."""
-        self.update(now_s)
-        return self._setpoint_rps if self.state is _S_ARMED else 0.0
-
-    def _stop(self) -> None:
-        self._setpoint_rps = 0.0
-
-    def _trip(self) -> None:
-        self._stop()
-        self.state = _S_WATCHDOG
-        self.faults |= DriverFault.WATCHDOG
-        self._armable = False

@@ -64,7 +64,6 @@ from controller.supervision.modes import CommandResult, ModeEvent, VehicleMode
 from firmware_iface.can_link import CanLink
 from firmware_iface.pair_bus import SocketPairBus
 from firmware_iface.serial_link import SerialLink
-from firmware_iface.thruster_protocol import DriverState
 from hil_sim.harness import IN_PROCESS_BUSES
 from hil_sim.plant import Plant
 from hil_sim.scenario import (
@@ -431,7 +430,7 @@ class HilRun:
             tr.dropped += 1
             return
         drv = s.drivers
-        armed = float([g.state for g in drv.gates.values()].count(DriverState.ARMED))
+        armed = float(drv.armed_count())
         if _truth_row_nb(i, s.t, s.x, s.disturbance_accel, drv.thrust_N, drv.speed_rps, armed,
                          self._J, *self._truth_cols) != STATUS_OK:  # fmt: skip
             jacobian_into(s.x[:6], self._J)  # raises the singularity's error

@@ -1,7 +1,7 @@
 """The eight thruster drivers, emulated on a python-can bus (docs/protocol.md §2).
 
 Each emulated driver runs the firmware's acceptance, arming and watchdog logic
-(:class:`firmware_iface.thruster_protocol.DriverCommandGate`, protocol version 2, read as
+(:class:`firmware_iface.driver_gate.DriverCommandGate`, protocol version 2, read as
 strictly as the text allows): BOOT after power-up (status sent, commands ignored), rolling
 counter and checksum checks, the per-node disarm → arm sequence, the 250 ms command
 watchdog, the heartbeat rules (runs only under a fresh ACTIVE heartbeat of its version),
@@ -26,14 +26,21 @@ from numba import njit
 from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
+from firmware_iface.driver_gate import (
+    VERDICTS,
+    CommandLayout,
+    GateBank,
+    setpoints_nb,
+    take_command_nb,
+)
 from firmware_iface.pair_bus import RawFrameBus
 from firmware_iface.thruster_protocol import (
     BOOT_MAX_S,
     CMD_A_ID,
+    CMD_B_ID,
     HEARTBEAT_PERIOD_S,
     STATUS_PERIOD_S,
     CanFrame,
-    DriverCommandGate,
     DriverFault,
     DriverState,
     DriverStatus,
@@ -104,8 +111,17 @@ class DriverEmulation:
         self.decoder = ThrusterBusDecoder(db)
         self.status_encoder = DriverStatusEncoder(db)
         self.nodes = [t.node_id for t in thrusters]
-        self.gates = {t.node_id: DriverCommandGate(t.node_id) for t in thrusters}
+        #: every driver's state, a row each in the thrusters' order (firmware_iface.driver_gate)
+        self.bank = GateBank(self.nodes)
+        self.gates = {node: self.bank.gate(i) for i, node in enumerate(self.nodes)}
         self._gate_list = [(i, node, self.gates[node]) for i, node in enumerate(self.nodes)]
+        # a command frame's four nodes as bank rows (−1: not on this bus), per frame id
+        row_of = {node: i for i, node in enumerate(self.nodes)}
+        self._rows = {fid: np.array([row_of.get(first + k, -1) for k in range(4)], dtype=np.int64)
+                      for fid, first in ((CMD_A_ID, 1), (CMD_B_ID, 5))}  # fmt: skip
+        self._layout = CommandLayout(self.decoder)
+        self._off_mask = np.zeros(self.n, dtype=np.bool_)  # the nodes without power
+        self._off_masked = False
         self.boot_s = boot_s
         self.tau_s = np.array([t.time_constant_s for t in thrusters])
         self.ct_fwd = np.array([t.ct_forward_N_per_rps2 for t in thrusters])
@@ -125,10 +141,11 @@ class DriverEmulation:
         self.commands_seen = 0
         self.send_errors = 0
         self.resets = dict.fromkeys(self.nodes, 0)  # power-ups after the first
-        self.last_commands: list[ThrusterCommand] = []
-        # verdict's value → frames; keyed by the value, not the member: a plain Enum's hash is
-        # a Python call, eight a frame
-        self._verdicts: dict[str, int] = {}
+        # the command frames taken at the last step, as received (decoded when asked for)
+        self._last_frames: list[tuple[int, bytes]] = []
+        self._view_decoder = ThrusterBusDecoder(db)  # theirs: the drivers' stats stay theirs
+        # frames per verdict, by its code (firmware_iface.driver_gate.VERDICTS)
+        self._verdict_counts = np.zeros(len(VERDICTS), dtype=np.int64)
         # no gate's set-point changes before this time (s) unless a frame, a reset, a power
         # change or a hardware fault comes: step() skips the gates' update until then
         self._gates_quiet_until = -math.inf
@@ -141,8 +158,22 @@ class DriverEmulation:
         f = self.faults
         return node in f.silent or node in f.powered_off or node in f.spoofed
 
+    @property
+    def last_commands(self) -> list[ThrusterCommand]:
+        """The command frames (THR_CMD_A/B) the drivers took at the last step, decoded."""
+        out = []
+        for arb, data in self._last_frames:
+            m = self._view_decoder.decode(arb, data)
+            if isinstance(m, ThrusterCommand):
+                out.append(m)
+        return out
+
+    def forget_commands(self) -> None:
+        """A step without the bus read: no command frame taken in it."""
+        self._last_frames = []
+
     def _receive(self, now: float) -> None:
-        self.last_commands = []
+        self._last_frames = []
         raw = self._raw_bus
         if raw is not None and raw.raw_frames:
             # the HIL's socket pair: the frames without a can.Message each (the same
@@ -162,32 +193,43 @@ class DriverEmulation:
         reads the bus itself hands its frames on here before :meth:`step`)."""
         self._take_frame(msg.arbitration_id, bytes(msg.data), now)
 
-    def _take_frame(self, arbitration_id: int, data: bytes, now: float) -> None:
-        m = self.decoder.decode(arbitration_id, data)
-        if isinstance(m, ThrusterCommand):
-            self.last_commands.append(m)
-        self._take(m, now)
+    def _take_frame(self, arbitration_id: int, data: bytes, now: float, *,
+                    own: bool = True) -> None:  # fmt: skip
+        """One frame every driver hears at ``now`` (s); ``own``: one it received (a frame
+        :meth:`inject` puts there is not one of :attr:`last_commands`)."""
+        if arbitration_id in (CMD_A_ID, CMD_B_ID) and len(data) == 8:
+            # decoded by the DBC's layout and judged by each of its four drivers in one
+            # compiled call (the decoder's NamedTuple and four gate calls a frame before)
+            if own:
+                self._last_frames.append((arbitration_id, data))
+            self.decoder.stats.commands += 1
+            self.commands_seen += 1
+            self._gates_quiet_until = -math.inf
+            f = self.faults
+            rows = self._rows[arbitration_id]
+            if f.silent or f.powered_off or f.spoofed:
+                rows = rows.copy()
+                for k in range(4):
+                    if rows[k] >= 0 and self._deaf(self.nodes[rows[k]]):
+                        rows[k] = -1
+            lay = self._layout
+            take_command_nb(self.bank.b, rows, arbitration_id, int.from_bytes(data, "little"),
+                            lay.lay[arbitration_id], lay.scale[arbitration_id], lay.crc8, now,
+                            self._verdict_counts)  # fmt: skip
+            return
+        self._take(self.decoder.decode(arbitration_id, data), now)
 
     @property
     def verdicts(self) -> dict[str, int]:
         """How many command frames each driver judged so, by verdict."""
-        return dict(self._verdicts)
+        return {VERDICTS[k].value: int(n) for k, n in enumerate(self._verdict_counts) if n}
 
     def _take(self, m: object, now: float) -> None:
+        """A decoded frame other than an 8-byte command (a heartbeat; a malformed one is
+        None, a status frame is no driver's business)."""
         f = self.faults
         deaf_any = bool(f.silent or f.powered_off or f.spoofed)
-        if isinstance(m, ThrusterCommand):
-            self.commands_seen += 1
-            self._gates_quiet_until = -math.inf
-            gates = self.gates
-            verdicts = self._verdicts
-            for node in range(m.first_node, m.first_node + 4):
-                gate = gates.get(node)
-                if gate is None or (deaf_any and self._deaf(node)):
-                    continue
-                v = gate.on_command(m, now)._value_
-                verdicts[v] = verdicts.get(v, 0) + 1
-        elif isinstance(m, TopsideHeartbeat):
+        if isinstance(m, TopsideHeartbeat):
             self._gates_quiet_until = -math.inf
             for node, gate in self.gates.items():
                 if not (deaf_any and self._deaf(node)):
@@ -196,7 +238,7 @@ class DriverEmulation:
     def inject(self, frame: CanFrame, now: float) -> None:
         """A frame another node put on the bus (:class:`RogueCommander`): every driver sees
         it, as every node on a CAN bus does."""
-        self._take(self.decoder.decode(frame.arbitration_id, frame.data), now)
+        self._take_frame(frame.arbitration_id, bytes(frame.data), now, own=False)
 
     def _power(self, now: float) -> None:
         """Power-up at the first step; a node whose power returns resets (BOOT, counter 0)."""
@@ -225,22 +267,24 @@ class DriverEmulation:
         if receive:
             self._receive(now)
         else:
-            self.last_commands = []
+            self._last_frames = []
         hardware = self.faults.hardware
         sp = self.setpoint_rps
         if hardware or now >= self._gates_quiet_until - _EVENT_MARGIN_S:
             # the set-points as the gates have them now (unchanged until the next frame or
             # the earliest of their own timers, which is when this runs again)
             off = self.faults.powered_off
-            quiet = math.inf
-            for i, node, gate in self._gate_list:
-                if hardware:
+            if hardware:
+                for _i, node, gate in self._gate_list:
                     hw = hardware.get(node)
                     if hw is not None and not (gate.faults & hw):
                         gate.raise_fault(hw)
-                sp[i] = 0.0 if node in off else gate.setpoint_rps(now)
-                quiet = min(quiet, gate.next_event_s())
-            self._gates_quiet_until = quiet
+            mask = self._off_mask
+            if off or self._off_masked:
+                for i, node in enumerate(self.nodes):
+                    mask[i] = node in off
+                self._off_masked = bool(off)
+            self._gates_quiet_until = setpoints_nb(self.bank.b, now, mask, sp)
         if dt > 0.0:
             if dt != self._alpha_dt:
                 self._alpha_dt = dt
@@ -318,6 +362,10 @@ class DriverEmulation:
     def states(self) -> list[DriverState]:
         """Each driver's state (T1..T8)."""
         return [self.gates[n].state for n in self.nodes]
+
+    def armed_count(self) -> int:
+        """How many drivers are ARMED."""
+        return self.bank.armed_count()
 
 
 class RogueCommander:

@@ -432,7 +432,7 @@ class HilSimulator:
             self.plant.stepped_to(t)
             self.x = x.copy()
             self.dist.skip(taken, stride)
-            d.last_commands = []
+            d.forget_commands()
             self._observed = (x_old, p, cur)
         return taken
 

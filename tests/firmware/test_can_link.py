@@ -16,6 +16,7 @@ import pytest
 
 from firmware_iface import thruster_protocol as tp
 from firmware_iface.can_link import CanFault, CanLink, SendResult
+from firmware_iface.driver_gate import DriverCommandGate
 from firmware_iface.errors import CommandRangeError, LinkClosedError, LinkError
 from firmware_iface.thruster_protocol import (
     DriverFault,
@@ -226,7 +227,7 @@ def test_heartbeat_and_driver_side_decoding(pair: tuple[CanLink, can.BusABC],
         got = [m.message for m in sim.poll(0.0)]
     assert isinstance(got[0], TopsideHeartbeat) and got[0].state is TopsideState.ACTIVE
     assert [type(m) for m in got[1:]] == [ThrusterCommand, ThrusterCommand]
-    gate = tp.DriverCommandGate(5)
+    gate = DriverCommandGate(5)
     assert all(isinstance(m, ThrusterCommand) for m in got[1:])
     verdict = gate.on_command(got[2], 0.0)  # type: ignore[arg-type]
     assert verdict is tp.CommandVerdict.SYNC

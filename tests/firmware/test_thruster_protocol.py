@@ -13,11 +13,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from firmware_iface import thruster_protocol as tp
+from firmware_iface.driver_gate import DriverCommandGate
 from firmware_iface.errors import CommandRangeError, DatabaseError, EncodeError
 from firmware_iface.thruster_protocol import (
     CommandValidator,
     CommandVerdict,
-    DriverCommandGate,
     DriverFault,
     DriverState,
     DriverStatus,

@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 
 from firmware_iface import board_protocol as bp
 from firmware_iface.can_link import CanLink
+from firmware_iface.driver_gate import DriverCommandGate
 from firmware_iface.thruster_protocol import (
     CMD_A_ID,
     CMD_B_ID,
     HEARTBEAT_ID,
     CommandValidator,
     CommandVerdict,
-    DriverCommandGate,
     DriverState,
     ThrusterBusDecoder,
     ThrusterCommand,
