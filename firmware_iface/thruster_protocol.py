@@ -741,6 +741,46 @@ class TopsideHeartbeatEncoder:
         return frame
 
 
+#: :func:`_pack_status_nb`'s integer layout (:attr:`DriverStatusEncoder.layout_i`): the four
+#: measurements' start bits, masks and cantools' integer-scale flag, the eight fault
+#: flags' values and start bits, DRV_STATE's and COUNTER's start and mask
+_S_START, _S_MASK, _S_INT, _S_FFLAG, _S_FSTART, _S_STATE, _S_COUNTER = 0, 4, 8, 12, 20, 28, 30
+_S_SIZE_I = 32
+#: and its float layout: the measurements' scales, offsets, and their ranges' ends
+_S_SCALE, _S_OFFSET, _S_LO, _S_HI = 0, 4, 8, 12
+_S_SIZE_F = 16
+
+
+@njit("uint64(float64, float64, float64, float64, int64, int64, int64, int64[::1], "
+      "float64[::1])", cache=True)  # fmt: skip
+def _pack_status_nb(speed: float, current: float, voltage: float, temperature: float,
+                    faults: int, state: int, counter: int, li: npt.NDArray[np.int64],
+                    lf: npt.NDArray[np.float64]) -> np.uint64:  # fmt: skip
+    """One THR_STATUS_n payload (a little-endian uint64) by the precompiled layout (``li``,
+    ``lf``): each measurement saturated to its range, then cantools' scaled → raw
+    conversion (:meth:`IntelLayout.raw`: rounded half to even, the integer-scale case
+    through ``divmod``). The measurements must be finite (the caller checks)."""
+    word = np.uint64(0)
+    for k in range(4):
+        v = (speed, current, voltage, temperature)[k]
+        v = min(max(v, lf[_S_LO + k]), lf[_S_HI + k])
+        scale = lf[_S_SCALE + k]
+        offset = lf[_S_OFFSET + k]
+        if li[_S_INT + k]:
+            q, r = divmod(v - offset, scale)
+            raw = round(q if r == 0 else (v - offset) / scale)
+        else:
+            raw = round((v - offset) / scale)
+        word |= np.uint64(raw & li[_S_MASK + k]) << np.uint64(li[_S_START + k])
+    for k in range(8):
+        if faults & li[_S_FFLAG + k]:
+            word |= np.uint64(1) << np.uint64(li[_S_FSTART + k])
+    word |= np.uint64(state & li[_S_STATE + 1]) << np.uint64(li[_S_STATE])
+    word |= (np.uint64((counter % COUNTER_MODULUS) & li[_S_COUNTER + 1])
+             << np.uint64(li[_S_COUNTER]))  # fmt: skip
+    return word
+
+
 class DriverStatusEncoder:
     """Builds THR_STATUS_n frames, as a driver does (used by the simulator's driver emulation).
 
@@ -766,34 +806,43 @@ class DriverStatusEncoder:
             pos = {f[0]: (f[1], (1 << f[2]) - 1) for f in lay.fields}
             bits = tuple((pos[sig][0], flag.value) for sig, flag in _FAULT_SIGNALS)
             self._layouts[n] = (int(msg.frame_id), lay, pos, bits)
+        #: each node's layout for :func:`_pack_status_nb` (integer, float)
+        self.layouts_nb: dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]] = {}
+        names = ("SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE")
+        for n, (_fid, lay, pos, bits) in self._layouts.items():
+            li = np.zeros(_S_SIZE_I, dtype=np.int64)
+            lf = np.zeros(_S_SIZE_F)
+            for k, name in enumerate(names):
+                _, _, _, _, scale, offset, integer = lay.fields[lay.index[name]]
+                li[_S_START + k], li[_S_MASK + k] = pos[name]
+                li[_S_INT + k] = int(bool(integer))
+                lf[_S_SCALE + k], lf[_S_OFFSET + k] = scale, offset
+                lf[_S_LO + k], lf[_S_HI + k] = self._limits[name]
+            if len(bits) != 8:
+                raise DatabaseError(f"THR_STATUS_{n}: {len(bits)} fault bits, not 8")
+            for k, (start, flag) in enumerate(bits):
+                li[_S_FFLAG + k], li[_S_FSTART + k] = flag, start
+            li[_S_STATE], li[_S_STATE + 1] = pos["DRV_STATE"]
+            li[_S_COUNTER], li[_S_COUNTER + 1] = pos["COUNTER"]
+            self.layouts_nb[n] = (li, lf)
         self._self_test()
 
     def encode(self, status: DriverStatus) -> CanFrame:
-        """The THR_STATUS_n frame of ``status.node``, packed by the precompiled layout (the
-        same bytes as :meth:`encode_cantools`: checked at start-up and by the tests)."""
+        """The THR_STATUS_n frame of ``status.node``, packed by the precompiled layout
+        (:func:`_pack_status_nb`: the same bytes as :meth:`encode_cantools`, checked at
+        start-up and by the tests)."""
         entry = self._layouts.get(status.node)
         if entry is None:
             raise EncodeError(f"node {status.node} not in 1..{NUM_THRUSTERS}")
-        frame_id, lay, pos, bits = entry
-        limits = self._limits
-        word = 0
-        for name, value in (("SPEED", status.speed_rps), ("CURRENT", status.current_A),
-                            ("VOLTAGE", status.voltage_V), ("TEMPERATURE", status.temperature_C)):
-            v = float(value)
+        vals = (float(status.speed_rps), float(status.current_A), float(status.voltage_V),
+                float(status.temperature_C))  # fmt: skip
+        for name, v in zip(("SPEED", "CURRENT", "VOLTAGE", "TEMPERATURE"), vals, strict=True):
             if not math.isfinite(v):
-                raise EncodeError(f"T{status.node} {name} = {value!r} is not finite")
-            lo, hi = limits[name]
-            start, mask = pos[name]
-            word |= (lay.raw(name, min(max(v, lo), hi)) & mask) << start
-        fv = DriverFault(status.faults).value
-        for start, flag in bits:
-            if fv & flag:
-                word |= 1 << start
-        start, mask = pos["DRV_STATE"]
-        word |= (int(DriverState(status.state)) & mask) << start
-        start, mask = pos["COUNTER"]
-        word |= (int(status.counter) % COUNTER_MODULUS & mask) << start
-        return CanFrame(frame_id, word.to_bytes(lay.length_bytes, "little"))
+                raise EncodeError(f"T{status.node} {name} = {v!r} is not finite")
+        li, lf = self.layouts_nb[status.node]
+        word = _pack_status_nb(*vals, DriverFault(status.faults).value,
+                               int(DriverState(status.state)), int(status.counter), li, lf)
+        return CanFrame(entry[0], int(word).to_bytes(entry[1].length_bytes, "little"))
 
     def _self_test(self) -> None:
         """The precompiled encoder against cantools on a few statuses (at start-up)."""

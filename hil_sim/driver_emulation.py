@@ -27,6 +27,8 @@ from numpy.typing import NDArray
 
 from controller.config import ThrusterConfig
 from firmware_iface.driver_gate import (
+    FAULTS,
+    STATE,
     VERDICTS,
     CommandLayout,
     GateBank,
@@ -51,7 +53,9 @@ from firmware_iface.thruster_protocol import (
     TopsideHeartbeat,
     TopsideHeartbeatEncoder,
     TopsideState,
+    _pack_status_nb,
     load_database,
+    status_id,
 )
 
 FloatArray = NDArray[np.float64]
@@ -122,6 +126,7 @@ class DriverEmulation:
         self._layout = CommandLayout(self.decoder)
         self._off_mask = np.zeros(self.n, dtype=np.bool_)  # the nodes without power
         self._off_masked = False
+        self._status_ids = [status_id(node) for node in self.nodes]
         self.boot_s = boot_s
         self.tau_s = np.array([t.time_constant_s for t in thrusters])
         self.ct_fwd = np.array([t.ct_forward_N_per_rps2 for t in thrusters])
@@ -323,17 +328,28 @@ class DriverEmulation:
         return min(self._gates_quiet_until, self._next_status) - _EVENT_MARGIN_S
 
     def _send(self, frame: CanFrame) -> None:
+        self._send_raw(frame.arbitration_id, frame.data)
+
+    def _send_raw(self, arbitration_id: int, data: bytes) -> None:
+        raw = self._raw_bus
         try:
-            self.bus.send(
-                can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
-                            is_extended_id=False),
-                timeout=self.send_timeout_s,
-            )  # fmt: skip
+            if raw is not None and raw.raw_frames:
+                raw.send_classic(arbitration_id, data, self.send_timeout_s)
+            else:
+                self.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                          is_extended_id=False),
+                              timeout=self.send_timeout_s)  # fmt: skip
         except can.CanError:
             self.send_errors += 1
 
     def _send_status(self) -> None:
+        """Every powered, talking driver's THR_STATUS_n, packed by the DBC's layout in one
+        compiled call each (:func:`~firmware_iface.thruster_protocol._pack_status_nb`, the
+        status encoder's own); a spoofed node's last genuine frame replayed instead."""
         f = self.faults
+        b = self.bank.b
+        layouts = self.status_encoder.layouts_nb
+        counters = self._counters
         for i, node in enumerate(self.nodes):
             if node in f.spoofed:
                 replay = self._last_status.get(node)
@@ -342,22 +358,24 @@ class DriverEmulation:
                 continue
             if node in f.silent or node in f.powered_off:
                 continue
-            gate = self.gates[node]
-            current = 0.02 * abs(self.thrust_N[i]) ** 1.5  # A, a plausible BLDC curve
-            st = DriverStatus(
-                node=node,
-                speed_rps=float(self.speed_rps[i]),
-                current_A=float(current),
-                voltage_V=BUS_VOLTAGE_V,
-                temperature_C=25.0 + 0.5 * current,
-                faults=gate.faults,
-                state=gate.state,
-                counter=self._counters[node],
-            )
-            self._counters[node] = (self._counters[node] + 1) % 16
-            frame = self.status_encoder.encode(st)
+            speed = float(self.speed_rps[i])
+            current = float(0.02 * abs(self.thrust_N[i]) ** 1.5)  # A, a plausible BLDC curve
+            temperature = 25.0 + 0.5 * current
+            counter = counters[node]
+            counters[node] = (counter + 1) % 16
+            if math.isfinite(speed) and math.isfinite(current):
+                li, lf = layouts[node]
+                word = _pack_status_nb(speed, current, BUS_VOLTAGE_V, temperature,
+                                       int(b[i, FAULTS]), int(b[i, STATE]), counter, li, lf)
+                frame = CanFrame(self._status_ids[i], int(word).to_bytes(8, "little"))
+            else:  # the encoder refuses it, with the reason (EncodeError)
+                gate = self.gates[node]
+                frame = self.status_encoder.encode(DriverStatus(
+                    node=node, speed_rps=speed, current_A=current, voltage_V=BUS_VOLTAGE_V,
+                    temperature_C=temperature, faults=gate.faults, state=gate.state,
+                    counter=counter))  # fmt: skip
             self._last_status[node] = frame
-            self._send(frame)
+            self._send_raw(frame.arbitration_id, frame.data)
 
     def states(self) -> list[DriverState]:
         """Each driver's state (T1..T8)."""
