@@ -44,6 +44,11 @@ __all__ = ["VERDICTS", "CommandLayout", "DriverCommandGate", "GateBank", "take_c
 
 FloatArray = npt.NDArray[np.float64]
 
+# Every kernel has one signature, compiled (or loaded from numba's cache) at import: the
+# emulated drivers' first frame in a real-time run must not wait for a compilation (a
+# cold cache's would hold the simulator's thread for seconds, and the service's sends
+# would time out on the full bus).
+
 # a bank's columns (one row a driver); flags and codes as exact small floats
 STATE, FAULTS, SETPOINT, LAST_VALID, ARMABLE, BOOT_UNTIL, HB_T, HB_ACTIVE, HB_STOP = range(9)
 LAST_COUNTER, WATCHDOG_S, HB_TIMEOUT_S, RATING, MAX_STEP = range(9, 14)
@@ -68,7 +73,7 @@ _STATES: tuple[DriverState, ...] = tuple(sorted(DriverState, key=int))
 _CRC8 = np.array(_CRC8_TABLE, dtype=np.int64)
 
 
-@njit(cache=True)
+@njit("void(float64[:, ::1], int64)", cache=True)
 def _trip(b: FloatArray, i: int) -> None:
     """Motor stopped, WATCHDOG latched until an accepted ARM = 0 frame."""
     b[i, SETPOINT] = 0.0
@@ -77,7 +82,7 @@ def _trip(b: FloatArray, i: int) -> None:
     b[i, ARMABLE] = 0.0
 
 
-@njit(cache=True)
+@njit("void(float64[:, ::1], int64, float64)", cache=True)
 def gate_update(b: FloatArray, i: int, now: float) -> None:
     """Row ``i``'s boot timer and watchdogs advanced to ``now`` (s)."""
     st = b[i, STATE]
@@ -90,7 +95,8 @@ def gate_update(b: FloatArray, i: int, now: float) -> None:
         _trip(b, i)
 
 
-@njit(cache=True)
+@njit("int64(float64[:, ::1], int64, float64, boolean, boolean, int64, boolean, float64)",
+      cache=True)  # fmt: skip
 def gate_on_command(b: FloatArray, i: int, now: float, checksum_ok: bool, in_range: bool,
                     counter: int, arm: bool, speed: float) -> int:  # fmt: skip
     """One THR_CMD frame for row ``i``'s node at ``now`` (s): its checksum's verdict, the
@@ -143,7 +149,7 @@ def gate_on_command(b: FloatArray, i: int, now: float, checksum_ok: bool, in_ran
     return v
 
 
-@njit(cache=True)
+@njit("void(float64[:, ::1], int64, float64, boolean, boolean, boolean)", cache=True)
 def gate_on_heartbeat(b: FloatArray, i: int, now: float, checksum_ok: bool, stops: bool,
                       runs: bool) -> None:  # fmt: skip
     """A TOPSIDE_HEARTBEAT for row ``i`` at ``now`` (s): its checksum's verdict, whether it
@@ -162,7 +168,7 @@ def gate_on_heartbeat(b: FloatArray, i: int, now: float, checksum_ok: bool, stop
         _trip(b, i)  # STANDBY: the topside is not commanding motion
 
 
-@njit(cache=True)
+@njit("void(float64[:, ::1], int64, float64, float64)", cache=True)
 def gate_reset(b: FloatArray, i: int, now: float, boot_s: float) -> None:
     """Power-up or reset of row ``i`` at ``now`` (s): BOOT for ``boot_s`` (s), all forgotten."""
     b[i, LAST_COUNTER] = -1.0
@@ -177,7 +183,7 @@ def gate_reset(b: FloatArray, i: int, now: float, boot_s: float) -> None:
     b[i, HB_STOP] = 0.0
 
 
-@njit(cache=True)
+@njit("void(float64[:, ::1], int64, int64)", cache=True)
 def gate_raise_fault(b: FloatArray, i: int, bits: int) -> None:
     """Hardware fault ``bits`` on row ``i`` (not WATCHDOG or CMD_REJECTED): motor stopped,
     FAULT."""
@@ -189,7 +195,7 @@ def gate_raise_fault(b: FloatArray, i: int, bits: int) -> None:
     b[i, ARMABLE] = 0.0
 
 
-@njit(cache=True)
+@njit("float64(float64[:, ::1], int64)", cache=True)
 def gate_next_event(b: FloatArray, i: int) -> float:
     """When (s) row ``i``'s :func:`gate_update` may change its state by itself: inf when
     only a frame, a reset or a fault can."""
@@ -201,14 +207,14 @@ def gate_next_event(b: FloatArray, i: int) -> float:
     return math.inf
 
 
-@njit(cache=True)
+@njit("float64(float64[:, ::1], int64, float64)", cache=True)
 def gate_setpoint(b: FloatArray, i: int, now: float) -> float:
     """Row ``i``'s propeller speed set-point at ``now`` (rev/s): 0 unless ARMED."""
     gate_update(b, i, now)
     return b[i, SETPOINT] if b[i, STATE] == _ARMED else 0.0
 
 
-@njit(cache=True)
+@njit("float64(float64[:, ::1], float64, boolean[::1], float64[::1])", cache=True)
 def setpoints_nb(b: FloatArray, now: float, off: npt.NDArray[np.bool_], out: FloatArray) -> float:
     """Every row's set-point at ``now`` (s) into ``out`` (rev/s; 0 for a row ``off``, whose
     timers are not advanced); returns the earliest :func:`gate_next_event` of them all."""
@@ -219,7 +225,7 @@ def setpoints_nb(b: FloatArray, now: float, off: npt.NDArray[np.bool_], out: Flo
     return quiet
 
 
-@njit(cache=True)
+@njit("int64(float64[:, ::1])", cache=True)
 def armed_count_nb(b: FloatArray) -> int:
     """How many rows are ARMED."""
     n = 0
@@ -229,7 +235,7 @@ def armed_count_nb(b: FloatArray) -> int:
     return n
 
 
-@njit(cache=True)
+@njit("int64(uint64, int64, int64)", cache=True)
 def _field(w: int, start: int, mask: int) -> int:  # (w: a uint64 inside the kernels)
     return int((w >> np.uint64(start)) & np.uint64(mask))
 

@@ -1,12 +1,17 @@
 """ControlService.warm_up compiles every numba kernel of the cycle before the loop runs.
 
 A kernel compiled (or loaded from numba's cache) inside the loop holds the GIL for 0.1-1 s
-on a cold cache: loop stalls and stale sensors on the first run after an install. Run on
-its own (``pytest tests/service/test_warm_up.py``) this sees a fresh process; in the full
-suite other tests may have compiled the kernels already, which it cannot undo.
+on a cold cache: loop stalls and stale sensors on the first run after an install. The
+check runs in a fresh interpreter: in the full suite's process other tests have compiled
+the kernels already, and it passed there with the emulated drivers' gate kernels compiled
+lazily, at their first frame (it failed when run alone; 2026-12-25).
 """
 
 from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
 
 from numba.core import dispatcher
 
@@ -14,6 +19,13 @@ from hil_sim.harness import Harness
 
 
 def test_no_controller_kernel_is_compiled_in_the_cycles_after_warm_up() -> None:
+    r = subprocess.run([sys.executable, __file__], capture_output=True, text=True, timeout=900,
+                       cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "no kernel compiled in the cycles" in r.stdout
+
+
+def _check() -> None:
     h = Harness()
     try:
         h.truth.depth_m = 2.0
@@ -42,3 +54,8 @@ def test_no_controller_kernel_is_compiled_in_the_cycles_after_warm_up() -> None:
         assert h.service.modes.armed
     finally:
         h.close()
+    print("no kernel compiled in the cycles after warm_up")
+
+
+if __name__ == "__main__":
+    _check()
