@@ -22,10 +22,10 @@ from numba import njit
 
 from firmware_iface.thruster_protocol import (
     _CRC8_TABLE,
-    _HARDWARE_FAULTS,
     _SPEED_CHECK_RPS,
     BOOT_MAX_S,
     CMD_A_ID,
+    CMD_B_ID,
     COMMAND_WATCHDOG_S,
     COUNTER_MODULUS,
     DRIVER_RATING_RPS,
@@ -61,7 +61,7 @@ _BOOT, _DISARMED, _ARMED, _WATCHDOG, _FAULT = (int(s) for s in (
 _F_WATCHDOG = DriverFault.WATCHDOG.value
 _F_CMD_REJECTED = DriverFault.CMD_REJECTED.value
 #: every fault bit but WATCHDOG and CMD_REJECTED: the power stage's own
-_F_HARDWARE = _HARDWARE_FAULTS.value
+_F_HARDWARE = (~(DriverFault.WATCHDOG | DriverFault.CMD_REJECTED)).value
 
 #: a verdict's code (the compiled functions' return) → the verdict
 VERDICTS: tuple[CommandVerdict, ...] = (
@@ -376,7 +376,7 @@ class DriverCommandGate:
         self._b = bank.b
         self._i = row
         self.node = node
-        self.frame_id = CMD_A_ID if node <= 4 else CMD_A_ID + 1
+        self.frame_id = CMD_A_ID if node <= 4 else CMD_B_ID
 
     @property
     def state(self) -> DriverState:

@@ -137,7 +137,6 @@ class DriverFault(enum.Flag):
     HARDWARE = 1 << 7
 
 
-_HARDWARE_FAULTS = ~(DriverFault.WATCHDOG | DriverFault.CMD_REJECTED)
 _TOP_STATES = frozenset(int(s) for s in TopsideState)
 
 _FAULT_SIGNALS: tuple[tuple[str, DriverFault], ...] = tuple(
