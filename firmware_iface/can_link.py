@@ -318,7 +318,13 @@ class CanLink:
         with ``now_s`` (s). Unknown ids and malformed frames are counted and skipped."""
         self._check_open()
         pair = self._pair
-        recv = pair.recv_raw if pair is not None and pair.raw_frames else self._recv_message
+        if pair is not None and pair.raw_frames:
+            if not pair.waiting():  # most cycles: nothing came (one poll, no exception)
+                self._rx_fault = False
+                return []
+            recv = pair.recv_raw
+        else:
+            recv = self._recv_message
         out: list[TimestampedMessage] = []
         decode = self.decoder.decode
         stats = self.stats

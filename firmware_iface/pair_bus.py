@@ -85,6 +85,11 @@ class RawFrameBus(Protocol):
 
     def recv_raw(self) -> RawFrame | None: ...
 
+    def waiting(self) -> bool:
+        """A frame may wait for :meth:`recv_raw` (or the socket hung up, failed or was
+        closed: :meth:`recv_raw` then raises): False means it would return None now."""
+        ...
+
 
 def _parse(data: bytes, kernel_ts: float | None) -> tuple[float, int, int, int, bytes]:
     """A received datagram's (timestamp s, arbitration id, flags, DLC, data); the kernel's
@@ -160,6 +165,10 @@ class SocketPairBus(can.BusABC):
         self._tx = bytearray(_DATAGRAM)
         # send_classic's datagrams: the header and 0..8 data bytes of _tx (never resized)
         self._tx_views = [memoryview(self._tx)[: _HEADER.size + n] for n in range(_CLASSIC + 1)]
+        # waiting(): one poll(2) of the socket, 4× cheaper here than an empty receive's
+        # BlockingIOError, which most control cycles would otherwise pay
+        self._poller = select.poll()
+        self._poller.register(self._fd, select.POLLIN)
         self._closed = False
         super().__init__(channel=self._fd, can_filters=can_filters, **kwargs)
 
@@ -232,6 +241,17 @@ class SocketPairBus(can.BusABC):
             self._own_queue.append(can.Message(timestamp=ts, arbitration_id=arbitration_id,
                                                is_extended_id=False, dlc=n, data=bytes(data),
                                                channel=self._fd, is_rx=False))  # fmt: skip
+
+    def waiting(self) -> bool:
+        """A frame (or an own frame) waits, or the socket has an event that makes
+        :meth:`recv_raw` raise (the peer gone, an error, the bus shut down); False: none.
+        Never blocks, never raises."""
+        if self._own_queue or self._closed:
+            return True
+        try:
+            return bool(self._poller.poll(0))
+        except OSError:  # (EINTR: let recv_raw look)
+            return True
 
     def recv_raw(self) -> RawFrame | None:
         """The next waiting frame as ``(timestamp s, arbitration id, flags, DLC, data)``, or

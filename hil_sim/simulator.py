@@ -189,6 +189,10 @@ class FaultyBus(can.BusABC):
         assert self._raw_inner is not None
         return self._raw_inner.recv_raw()
 
+    def waiting(self) -> bool:
+        assert self._raw_inner is not None
+        return self._raw_inner.waiting()
+
     def shutdown(self) -> None:
         self._inner.shutdown()
         super().shutdown()

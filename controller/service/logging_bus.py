@@ -70,6 +70,11 @@ class LoggingBus(can.BusABC):
             self._sink.log_frame(ts, arb, flags, dlc, data, pair.fileno(), True)
         return frame
 
+    def waiting(self) -> bool:
+        pair = self._pair
+        assert pair is not None
+        return pair.waiting()
+
     def shutdown(self) -> None:
         self._inner.shutdown()
         super().shutdown()

@@ -342,6 +342,75 @@ def test_recv_raw_hands_own_frames_and_raises_as_recv() -> None:
         a.recv_raw()
 
 
+def test_waiting_says_when_recv_raw_has_something_to_say() -> None:
+    """waiting(): False only when recv_raw would return None; a frame, an own frame, the
+    peer gone and the bus shut down are all True (recv_raw then hands or raises)."""
+    a, b = SocketPairBus.pair()
+    try:
+        assert not b.waiting() and b.recv_raw() is None
+        a.send_classic(0x10, b"\x01")
+        t0 = time.monotonic()
+        while not b.waiting():
+            assert time.monotonic() - t0 < TIMEOUT
+        assert b.recv_raw() is not None and not b.waiting()
+        a.shutdown()  # the peer gone: an event, and recv_raw raises
+        assert b.waiting()
+        with pytest.raises(can.CanOperationError, match="other end is closed"):
+            b.recv_raw()
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert b.waiting()  # shut down: recv_raw raises
+    own, peer = SocketPairBus.pair(receive_own_messages=True)
+    try:
+        own.send_classic(0x11, b"")
+        assert own.waiting() and own.recv_raw() is not None
+    finally:
+        own.shutdown()
+        peer.shutdown()
+
+
+def test_can_link_empty_poll_does_not_receive(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CanLink.poll on a quiet socket pair: one waiting(), no recv_raw; a status that then
+    comes is decoded as before, and the peer gone is a counted receive error."""
+    from firmware_iface.can_link import CanLink
+    from firmware_iface.thruster_protocol import (
+        DriverFault,
+        DriverState,
+        DriverStatus,
+        DriverStatusEncoder,
+    )
+
+    a, b = SocketPairBus.pair()
+    link = CanLink(bus=b)
+    try:
+        calls: list[int] = []
+        real = b.recv_raw
+
+        def counted() -> object:
+            calls.append(1)
+            return real()
+
+        monkeypatch.setattr(b, "recv_raw", counted)
+        assert link.poll(0.0) == [] and calls == []
+        st = DriverStatus(3, 12.5, 1.25, 24.0, 30.0, DriverFault(0), DriverState.ARMED, 7)
+        frame = DriverStatusEncoder().encode(st)
+        a.send_classic(frame.arbitration_id, frame.data)
+        t0 = time.monotonic()
+        got: list[object] = []
+        while not got:
+            assert time.monotonic() - t0 < TIMEOUT
+            got = [m for _t, m in link.poll(1.5)]
+        (m,) = got
+        assert isinstance(m, DriverStatus) and m.node == 3 and m.counter == 7
+        assert m.state is DriverState.ARMED and m.speed_rps == pytest.approx(12.5, abs=0.1)
+        a.shutdown()
+        assert link.poll(2.0) == [] and link.stats.rx_errors == 1
+    finally:
+        link.shutdown()
+        a.shutdown()
+
+
 def test_a_filter_sends_can_link_through_python_can(buses: tuple[SocketPairBus, SocketPairBus]
                                                     ) -> None:  # fmt: skip
     """recv_raw applies no filter: with one set, CanLink reads through recv, which does."""

@@ -110,6 +110,12 @@ def test_bytes_arriving_after_an_empty_read_are_no_hang_up(
     real_select = sl.select.select
     frame = bp.encode(bp.Attitude(0.1, 0.0), 0, 0)
 
+    class SpuriousWake:  # the link's poll(2) says readable, as a signal's wake-up can
+        def poll(self, _timeout: float) -> list[tuple[int, int]]:
+            return [(link._fd, sl.select.POLLIN)]
+
+    monkeypatch.setattr(link, "_poller", SpuriousWake())
+
     def select_after_arrival(*a: object) -> object:
         os.write(master, frame)  # just after the empty read(2)
         time.sleep(0.005)  # the pty hands it over
@@ -133,27 +139,35 @@ def _set_vmin(link: SerialLink, vmin: int) -> None:
     termios.tcsetattr(fd, termios.TCSANOW, attrs)
 
 
-def test_an_empty_port_is_one_read_and_a_hang_up_is_still_seen(
+def test_an_empty_port_is_one_poll_and_a_hang_up_is_still_seen(
     pty_pair: tuple[int, str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The link sets VMIN = 1: an empty non-blocking read is EAGAIN, so an empty poll is
-    one read(2) and no select(); a hang-up still takes the link DOWN."""
+    """An empty port is one poll(2): no read(2) (its EAGAIN is a Python exception) and no
+    select(); the link sets VMIN = 1, so a read that finds nothing after all is EAGAIN too;
+    a hang-up still takes the link DOWN."""
     import firmware_iface.serial_link as sl
 
     master, path = pty_pair
     link = SerialLink(path)
     assert termios.tcgetattr(link._fd)[6][termios.VMIN] == 1
     calls: list[object] = []
+    reads: list[int] = []
     real_select = sl.select.select
+    real_read = sl.os.read
 
     def counted(*a: object) -> object:
         calls.append(a)
         return real_select(*a)  # type: ignore[arg-type]
 
+    def counted_read(fd: int, n: int) -> bytes:
+        reads.append(fd)
+        return real_read(fd, n)
+
     monkeypatch.setattr(sl.select, "select", counted)
+    monkeypatch.setattr(sl.os, "read", counted_read)
     try:
         assert link.poll(0.0) == [] and link.poll_arrays() == 0
-        assert calls == [] and link.state is LinkState.UP
+        assert calls == [] and reads == [] and link.state is LinkState.UP
         frame = bp.encode(bp.Attitude(0.1, 0.0), 0, 0)
         os.write(master, frame)
         got = poll_until(link, 1)
