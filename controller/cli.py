@@ -122,6 +122,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         MonotonicClock,
         TuningReport,
         merge,
+        release_cpu_latency,
         restore_helper_threads,
         tune_helpers_below,
         tune_process,
@@ -190,7 +191,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if mission is not None:
         _fly_mission(service, mission, args.mission, stop)
     service.warm_up()  # the kernels compiled before the heap is frozen and locked
-    proc = tune_process(cfg.service.lock_memory)
+    proc = tune_process(cfg.service.lock_memory, cfg.service.cpu_latency_us)
     if proc.refused:
         log.warning("real-time: %s; the service runs on without (docs/service.md)", proc.detail)
     log.info("control service %s: %s, %s at %g Hz, serial %s @ %d Bd, CAN %s:%s", version(),
@@ -215,6 +216,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         service.run(stop, duration_s=args.duration, on_start=on_start)
     finally:
         restore_helper_threads(helpers)
+        release_cpu_latency()
         if bridge is not None:
             bridge.close()
         f = service.stats.snapshot()

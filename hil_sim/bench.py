@@ -502,7 +502,7 @@ def _rt_one(cfg: Any, pty: str, rate: int, seconds: float, sc: Any, mode: Any,
         stop.set()
 
     threading.Thread(target=arm, daemon=True).start()
-    tune_process()
+    tune_process(cpu_latency_us=cfg.service.cpu_latency_us)  # as the service's own start
     try:
         svc.run(stop, duration_s=seconds + 12.0)
     finally:

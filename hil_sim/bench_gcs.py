@@ -302,7 +302,8 @@ def _child(seconds: float, mode: str, fifo: int = 0) -> dict[str, Any]:
             stop.set()
 
     threading.Thread(target=conditions, daemon=True).start()
-    tune_process()  # the service asks for [service] fifo_priority itself when it runs
+    # the service asks for [service] fifo_priority itself when it runs
+    tune_process(cpu_latency_us=cfg.service.cpu_latency_us)
     try:
         svc.run(stop, duration_s=total)
     finally:

@@ -54,6 +54,7 @@ from controller.service.realtime import (
     MonotonicClock,
     TuningReport,
     merge,
+    release_cpu_latency,
     restore_helper_threads,
     tune_helpers_below,
     tune_process,
@@ -552,7 +553,8 @@ class HilRun:
         # and the plant's, on a throwaway copy (the simulator thread would compile them
         # holding the GIL, under the running loop)
         Plant(self.sim.base_params, self.sim.plant.state).step(0.0, 1e-3, np.zeros(6))
-        self._process_tuning = tune_process(self.system.service.lock_memory)
+        self._process_tuning = tune_process(self.system.service.lock_memory,
+                                            self.system.service.cpu_latency_us)
         if self._process_tuning.refused:
             log.warning("real-time: %s; the demo runs on without", self._process_tuning.detail)
         th_sim = threading.Thread(target=simulate, name="hil-sim", daemon=True)
@@ -586,6 +588,7 @@ class HilRun:
             th_svc.join(timeout=5.0)
             th_sim.join(timeout=5.0)
             restore_helper_threads(helpers)
+            release_cpu_latency()  # the idle CPUs free again once the loop has stopped
         if sim_err:
             raise sim_err[0]
 

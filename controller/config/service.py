@@ -24,6 +24,12 @@ class ServiceConfig:
     fifo_priority: int = bounded(20, ge=0, le=99)
     cpu_affinity: tuple[int, ...] = bounded((), ge=0, le=1023)
     lock_memory: bool = True  # mlockall(): no page of the service is ever paged out
+    # while it runs the service holds every idle CPU within this wake-up latency (the
+    # kernel's PM QoS, /dev/cpu_dma_latency; 0: idle CPUs poll, never halt), µs; -1: not
+    # asked. On this project's 2-vCPU VMs 0 made a cycle 30-40 % cheaper but tripled the
+    # host's stops of the vCPUs, and more deadlines were missed: off unless measured on
+    # the vehicle's computer (docs/service.md, "Idle CPUs")
+    cpu_latency_us: int = bounded(-1, ge=-1, le=100_000)
     # the stall watchdog sends neutral commands when no cycle completed for this long, s
     stall_timeout_s: float = bounded(0.1, gt=0.0, le=5.0)
     # the loop sleeps to this long before each deadline and spins the rest: a wake-up from

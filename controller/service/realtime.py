@@ -9,6 +9,7 @@ scheduler runs on the wall clock or on a simulated one (lockstep HIL).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -299,6 +300,7 @@ class TuningReport:
     memory_locked: bool
     refused: tuple[str, ...]  # what was asked for and refused, with why
     wake_cpus: tuple[int, ...] = ()  # the loop sleeps on each of these CPUs (WakeRelay)
+    cpu_latency_us: int | None = None  # the idle CPUs' wake-up latency held (None: not held)
 
     @property
     def detail(self) -> str:
@@ -314,7 +316,10 @@ class TuningReport:
         slack = f"timer slack {self.timer_slack_ns} ns" if self.timer_slack_ns else "default slack"
         mem = "memory locked" if self.memory_locked else "memory not locked"
         gcs = "gc frozen" if self.gc_frozen else "gc running"
-        return f"{fifo}, {cpus}, {slack}, {mem}, {gcs}"
+        lat = self.cpu_latency_us
+        idle = (f"idle CPUs held at {lat} µs wake-up latency" if lat is not None
+                else "idle CPUs free")  # fmt: skip
+        return f"{fifo}, {cpus}, {slack}, {mem}, {gcs}, {idle}"
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -484,9 +489,61 @@ def restore_helper_threads(tuning: HelperTuning) -> None:
             log.warning("real-time: %s's scheduling not restored (%s)", th.name, exc)
 
 
-def tune_process(lock_memory: bool = False) -> TuningReport:
+#: the kernel's PM QoS request for every CPU's wake-up latency (Documentation/power/
+#: pm_qos_interface.rst): a signed 32-bit value in µs, held while the file stays open
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+_cpu_latency_fd: int | None = None
+_cpu_latency_us: int | None = None
+
+
+def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, str]:
+    """Ask the kernel to keep every idle CPU within ``us`` µs of waking (0: in its polling
+    idle state, never halted), held until :func:`release_cpu_latency` or the process ends,
+    as cyclictest does. Returns (the value held, or None; why not, or ""). Never raises.
+    A second call with another value replaces the first.
+
+    A loop asleep between its deadlines leaves its CPU idle; a halted CPU wakes late and,
+    on a virtual machine, its vCPU goes back to the host, which runs other work there: the
+    cycle after the wake-up runs on cold caches (a 200 Hz cycle costs 4-5 times its
+    back-to-back cost here, docs/benchmarks.md). Polling keeps the CPU, and its caches,
+    for the loop; it costs the idle CPUs' power (they never halt)."""
+    global _cpu_latency_fd, _cpu_latency_us
+    if us < 0:
+        release_cpu_latency()
+        return None, ""
+    if _cpu_latency_fd is not None and _cpu_latency_us == us:
+        return us, ""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        return None, (f"CPU wake-up latency {us} µs refused ({path}: {why}; needs root or "
+                      "the device's group, deploy/99-rov-cpu-latency.rules)")
+    try:
+        os.write(fd, int(us).to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"CPU wake-up latency {us} µs refused ({path}: {exc.strerror or exc})"
+    release_cpu_latency()
+    _cpu_latency_fd, _cpu_latency_us = fd, us
+    return us, ""
+
+
+def release_cpu_latency() -> None:
+    """End the request of :func:`hold_cpu_latency` (the idle CPUs free again). Idempotent."""
+    global _cpu_latency_fd, _cpu_latency_us
+    fd, _cpu_latency_fd, _cpu_latency_us = _cpu_latency_fd, None, None
+    if fd is not None:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def tune_process(lock_memory: bool = False, cpu_latency_us: int = -1) -> TuningReport:
     """Process-wide, once after start-up (configuration loaded, buffers allocated, kernels
-    compiled): ``gc.freeze()``, and ``mlockall`` when ``lock_memory`` and permitted."""
+    compiled): ``gc.freeze()``, ``mlockall`` when ``lock_memory`` and permitted, and the
+    idle CPUs' wake-up latency at ``cpu_latency_us`` µs when permitted (:func:`hold_cpu_latency`;
+    negative: not asked)."""
     refused: list[str] = []
     gc.collect()
     gc.freeze()
@@ -501,10 +558,14 @@ def tune_process(lock_memory: bool = False) -> TuningReport:
                 refused.append(f"mlockall refused ({os.strerror(err)}; needs LimitMEMLOCK)")
         except AttributeError:
             refused.append("mlockall unavailable")
-    return TuningReport(True, None, None, None, locked, tuple(refused))
+    held, why = hold_cpu_latency(cpu_latency_us)
+    if why:
+        refused.append(why)
+    return TuningReport(True, None, None, None, locked, tuple(refused), cpu_latency_us=held)
 
 
 def merge(thread: TuningReport, process: TuningReport) -> TuningReport:
     return TuningReport(process.gc_frozen, thread.timer_slack_ns, thread.sched_fifo_priority,
                         thread.cpu_affinity, process.memory_locked,
-                        process.refused + thread.refused, thread.wake_cpus)  # fmt: skip
+                        process.refused + thread.refused, thread.wake_cpus,
+                        process.cpu_latency_us)  # fmt: skip

@@ -12,6 +12,8 @@ from controller.service.realtime import (
     FixedRateScheduler,
     LoopStats,
     TuningReport,
+    hold_cpu_latency,
+    release_cpu_latency,
     tune_process,
     tune_thread,
 )
@@ -100,6 +102,44 @@ def test_tune_process_reports_what_it_got() -> None:
     import gc
 
     gc.unfreeze()
+
+
+def test_cpu_latency_request_is_a_held_signed_32_bit_write(tmp_path: object) -> None:
+    """The kernel's PM QoS file takes one signed 32-bit value, held while the file is open
+    (a regular file stands in for /dev/cpu_dma_latency: the bytes written are what the
+    kernel would read)."""
+    import pathlib
+
+    dev = pathlib.Path(str(tmp_path)) / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    try:
+        assert hold_cpu_latency(0, str(dev)) == (0, "")
+        assert dev.read_bytes() == b"\x00\x00\x00\x00"
+        assert hold_cpu_latency(0, str(dev)) == (0, "")  # held already: not written again
+        assert dev.read_bytes() == b"\x00\x00\x00\x00"
+        assert hold_cpu_latency(75, str(dev)) == (75, "")  # another value replaces it
+        assert dev.read_bytes()[-4:] == (75).to_bytes(4, "little")
+        fds = set(os.listdir("/proc/self/fd"))
+        release_cpu_latency()
+        assert len(set(os.listdir("/proc/self/fd"))) == len(fds) - 1  # the request's file
+        release_cpu_latency()  # idempotent
+        assert hold_cpu_latency(-1, str(dev)) == (None, "")  # not asked: nothing opened
+    finally:
+        release_cpu_latency()
+
+
+def test_cpu_latency_refused_is_reported_not_raised(tmp_path: object) -> None:
+    held, why = hold_cpu_latency(0, f"{tmp_path}/missing/cpu_dma_latency")
+    assert held is None
+    assert why.startswith("CPU wake-up latency 0 µs refused (") and "No such file" in why
+    import gc
+
+    rep = tune_process(cpu_latency_us=-1)
+    assert rep.cpu_latency_us is None and not rep.refused
+    assert "idle CPUs free" in rep.describe()
+    gc.unfreeze()
+    held_rep = TuningReport(True, 1, None, None, False, (), cpu_latency_us=0)
+    assert held_rep.describe().endswith("idle CPUs held at 0 µs wake-up latency")
 
 
 def test_tune_thread_reports_refusals_and_never_raises(monkeypatch: pytest.MonkeyPatch) -> None:
