@@ -105,6 +105,10 @@ _HB_EPS_S = 1e-6
 #: The interpreter's thread switch interval while the loop runs (s; CPython's default 5 ms
 #: let another thread hold the loop off between THR_CMD_A and THR_CMD_B for that long).
 GIL_SWITCH_INTERVAL_S = 0.0005
+#: The loop's sleepers on the other CPUs (WakeRelay) wake this long after the one that ran
+#: the last cycle, at most a quarter period: they take over only from a CPU the host held
+#: that long, and do not wake beside every cycle (s).
+RELAY_BACKUP_S = 0.0005
 #: Consecutive failed command sends before the CAN_SEND failsafe is raised.
 CAN_FAIL_LIMIT = 3
 #: Commands waiting for the loop at most (a stalled loop must not grow a queue).
@@ -993,7 +997,8 @@ class ControlService:
         cpus: tuple[int, ...] = ()
         if svc.wake_on_every_cpu and isinstance(self.clock, MonotonicClock):
             cpus = thread_cpus()
-        relay = WakeRelay(self.clock, cpus, tuning.sched_fifo_priority or 0)
+        relay = WakeRelay(self.clock, cpus, tuning.sched_fifo_priority or 0,
+                          backup_s=min(RELAY_BACKUP_S, 0.25 * self.dt))  # fmt: skip
         self.relay = relay
         self.tuning = dataclasses.replace(tuning, wake_cpus=relay.cpus)
         switch = sys.getswitchinterval()

@@ -192,22 +192,31 @@ class WakeRelay:
     and sleep on to the next. A step is never run twice nor two at once (one lock), and it
     may run on a different thread each time: it must not depend on which.
 
+    ``backup_s``: the thread that ran the last step sleeps to the time it gave, the others
+    to ``backup_s`` later. So the steps stay on one CPU, its caches warm, with no second
+    thread woken beside each (0, every sleeper at once, made a 200 Hz cycle 20-35 % dearer
+    here, docs/benchmarks.md); they move to another thread only when the one that ran
+    them did not wake within ``backup_s``, and that thread goes on with them.
+
     ``cpus`` of fewer than two: the calling thread alone, its CPUs left as they are.
     Each helper asks for SCHED_FIFO ``fifo_priority`` (0: not asked; the calling thread has
     its own already) and its CPU; :attr:`helper_tuning` says what each got.
     """
 
     def __init__(self, clock: Clock, cpus: tuple[int, ...] = (), fifo_priority: int = 0,
-                 name: str = "control-loop") -> None:  # fmt: skip
+                 name: str = "control-loop", backup_s: float = 0.0) -> None:  # fmt: skip
         self.clock = clock
         self.cpus = tuple(cpus) if len(cpus) >= 2 else ()
         self.fifo_priority = fifo_priority
         self.name = name
+        self.backup_s = max(0.0, float(backup_s))
         self.steps_by_thread: dict[str, int] = {}  # steps run, by thread name (read after run)
         # (CPU, what its sleeper got), the calling thread's too (pinned only), once started
         self.helper_tuning: tuple[tuple[int, TuningReport], ...] = ()
         self._lock = threading.Lock()
-        self._state = (0, -math.inf)  # (steps run, when the next one is due): one object
+        # (steps run, when the next one is due, the thread that ran the last: 0 none): one
+        # object, read and replaced whole
+        self._state: tuple[int, float, int] = (0, -math.inf, 0)
         self._steps: Iterator[float] = iter(())
         self._done = False
         self._error: BaseException | None = None
@@ -216,7 +225,7 @@ class WakeRelay:
         """Run ``steps`` to its end: each ``next(steps)`` is one step, and returns when the
         next is due (clock s). Returns when it ends; raises what it raised."""
         self._steps = steps
-        self._state = (0, -math.inf)
+        self._state = (0, -math.inf, 0)
         self._done = False
         self._error = None
         self.steps_by_thread = {}
@@ -268,11 +277,13 @@ class WakeRelay:
 
     def _serve(self) -> None:
         name = threading.current_thread().name
+        me = threading.get_ident()
         by_thread = self.steps_by_thread
         lock = self._lock
+        backup = self.backup_s
         while not self._done:
-            seen, t = self._state
-            self.clock.sleep_until(t)
+            seen, t, last = self._state
+            self.clock.sleep_until(t if last == me or last == 0 else t + backup)
             with lock:
                 if self._done or self._state[0] != seen:
                     continue  # another thread woke first and ran it
@@ -285,7 +296,7 @@ class WakeRelay:
                     self._error = exc
                     self._done = True
                     continue
-                self._state = (seen + 1, t)
+                self._state = (seen + 1, t, me)
                 by_thread[name] = by_thread.get(name, 0) + 1
 
 

@@ -68,6 +68,44 @@ def test_a_stopped_sleeper_does_not_hold_up_the_step() -> None:
     assert [cpu for cpu, _ in relay.helper_tuning] == sorted(relay.cpus)
 
 
+def test_with_a_backup_delay_the_steps_stay_on_one_thread() -> None:
+    """backup_s: the thread that ran the last step wakes first, the others that much later,
+    so a machine that wakes its threads on time runs every step on one of them; with the
+    one that ran them held, another takes over after the delay, and keeps them."""
+    relay = WakeRelay(MonotonicClock(), two_cpus(), backup_s=0.004)
+    ran: list[int] = []
+
+    def steps() -> Iterator[float]:
+        t = time.monotonic()
+        for _ in range(30):
+            ran.append(threading.get_ident())
+            t += 0.002
+            yield t
+
+    relay.run(steps())
+    assert len(ran) == 30 and len(set(ran[1:])) == 1, relay.steps_by_thread
+    clock = StoppedCpuClock()
+    relay = WakeRelay(clock, two_cpus(), backup_s=0.003)
+    late: list[float] = []
+
+    def held_steps() -> Iterator[float]:
+        t = clock.now()
+        for _ in range(6):
+            late.append(clock.now() - t)
+            me = threading.get_ident()
+            clock.last_runner = me
+            clock.step_ran.set()
+            clock.step_ran.clear()
+            t = clock.now() + 0.002
+            yield t
+        clock.released = True
+        clock.step_ran.set()
+
+    relay.run(held_steps())
+    assert len(relay.steps_by_thread) == 2 and clock.held >= 1
+    assert min(late[1:]) >= 0.003 - 1e-4  # taken over only after the backup delay
+
+
 def test_steps_never_overlap() -> None:
     relay = WakeRelay(MonotonicClock(), two_cpus())
     inside = 0
