@@ -213,10 +213,18 @@ class CanLink:
                 self._pair.send_classic(arbitration_id, data, self.send_timeout_s)
             else:
                 self._bus.send(msg, timeout=self.send_timeout_s)
-        except can.CanTimeoutError as exc:
-            return self._send_failed(SendResult.TIMEOUT, CanFault.SEND_TIMEOUT, exc)
         except (can.CanError, OSError) as exc:
-            return self._send_failed(SendResult.ERROR, CanFault.SEND_ERROR, exc)
+            return self._sent_failed(exc)
+        return self._sent_ok(arbitration_id, data)
+
+    def _sent_failed(self, exc: BaseException) -> SendResult:
+        """A send that raised ``exc``: a timeout or an error, counted and kept."""
+        if isinstance(exc, can.CanTimeoutError):
+            return self._send_failed(SendResult.TIMEOUT, CanFault.SEND_TIMEOUT, exc)
+        return self._send_failed(SendResult.ERROR, CanFault.SEND_ERROR, exc)
+
+    def _sent_ok(self, arbitration_id: int, data: bytes) -> SendResult:
+        """A frame that went out: counted, remembered for the echo check, a fault cleared."""
         self.stats.tx_frames += 1
         i = self._sent_i
         self._sent_ids[i] = arbitration_id
@@ -282,8 +290,11 @@ class CanLink:
         """The two command payloads on the bus (the link checked open, 8 bytes each)."""
         pair = self._pair
         if pair is not None and pair.raw_frames:
-            ra = self._send_msg(None, CMD_A_ID, a)
-            rb = self._send_msg(None, CMD_B_ID, b)
+            # both in one call of the pair (the cycle's two frames), each accounted as
+            # _send_msg does, in order
+            ea, eb = pair.send_classic_pair(CMD_A_ID, a, CMD_B_ID, b, self.send_timeout_s)
+            ra = self._sent_ok(CMD_A_ID, a) if ea is None else self._sent_failed(ea)
+            rb = self._sent_ok(CMD_B_ID, b) if eb is None else self._sent_failed(eb)
         else:
             # two preallocated messages, their data replaced (python-can's backends copy or
             # pack a message on send; none keeps it)

@@ -31,6 +31,7 @@ import socket
 import struct
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import can
@@ -83,6 +84,13 @@ class RawFrameBus(Protocol):
     def send_classic(self, arbitration_id: int, data: bytes,
                      timeout: float | None = None) -> None: ...  # fmt: skip
 
+    def send_classic_pair(self, id_a: int, a: bytes, id_b: int, b: bytes,
+                          timeout: float | None = None
+                          ) -> tuple[Exception | None, Exception | None]:  # fmt: skip
+        """``send_classic(id_a, a)``, then ``send_classic(id_b, b)`` whatever the first
+        did: what each raised (``can.CanError`` or ``OSError``), or None where it went."""
+        ...
+
     def recv_raw(self) -> RawFrame | None: ...
 
     def waiting(self) -> bool:
@@ -102,6 +110,16 @@ def _parse(data: bytes, kernel_ts: float | None) -> tuple[float, int, int, int, 
     ts, arb, flags, dlc, n = _HEADER.unpack_from(data)
     payload = data[_HEADER.size : _HEADER.size + n]
     return (ts if kernel_ts is None else kernel_ts), arb, flags, dlc, payload
+
+
+def _one(send: Callable[[int, bytes, float | None], None], arbitration_id: int, data: bytes,
+         timeout: float | None) -> Exception | None:  # fmt: skip
+    """What ``send(arbitration_id, data, timeout)`` raised (a CAN or OS error), or None."""
+    try:
+        send(arbitration_id, data, timeout)
+    except (can.CanError, OSError) as exc:
+        return exc
+    return None
 
 
 def socket_pair(buffer_bytes: int = SOCKET_BUFFER_BYTES) -> tuple[socket.socket, socket.socket]:
@@ -252,6 +270,35 @@ class SocketPairBus(can.BusABC):
             return bool(self._poller.poll(0))
         except OSError:  # (EINTR: let recv_raw look)
             return True
+
+    def send_classic_pair(self, id_a: int, a: bytes, id_b: int, b: bytes,
+                          timeout: float | None = None
+                          ) -> tuple[Exception | None, Exception | None]:  # fmt: skip
+        """Two :meth:`send_classic` calls in one (the control cycle's two command frames):
+        the second is sent whatever the first did; returns what each raised, or None."""
+        if self._own or self._closed:  # (rare: the general path)
+            return _one(self.send_classic, id_a, a, timeout), _one(self.send_classic, id_b,
+                                                                   b, timeout)  # fmt: skip
+        na, nb = len(a), len(b)
+        if na > _CLASSIC or nb > _CLASSIC:
+            return _one(self.send_classic, id_a, a, timeout), _one(self.send_classic, id_b,
+                                                                   b, timeout)  # fmt: skip
+        buf = self._tx
+        hs = _HEADER.size
+        _HEADER.pack_into(buf, 0, time.time(), id_a, 0, na, na)
+        buf[hs : hs + na] = a
+        ea: Exception | None = None
+        try:
+            self._send_datagram(self._tx_views[na], timeout)
+        except (can.CanError, OSError) as exc:
+            ea = exc
+        _HEADER.pack_into(buf, 0, time.time(), id_b, 0, nb, nb)
+        buf[hs : hs + nb] = b
+        try:
+            self._send_datagram(self._tx_views[nb], timeout)
+        except (can.CanError, OSError) as exc:
+            return ea, exc
+        return ea, None
 
     def recv_raw(self) -> RawFrame | None:
         """The next waiting frame as ``(timestamp s, arbitration id, flags, DLC, data)``, or

@@ -185,6 +185,16 @@ class FaultyBus(can.BusABC):
         assert self._raw_inner is not None  # (raw_frames said so)
         self._raw_inner.send_classic(arbitration_id, data, timeout)
 
+    def send_classic_pair(self, id_a: int, a: bytes, id_b: int, b: bytes,
+                          timeout: float | None = None
+                          ) -> tuple[Exception | None, Exception | None]:  # fmt: skip
+        if self._failing():  # each frame fails, as two send_classic calls would
+            self.injected += 2
+            return (can.CanOperationError("injected send error (HIL fault)"),
+                    can.CanOperationError("injected send error (HIL fault)"))
+        assert self._raw_inner is not None  # (raw_frames said so)
+        return self._raw_inner.send_classic_pair(id_a, a, id_b, b, timeout)
+
     def recv_raw(self) -> RawFrame | None:
         assert self._raw_inner is not None
         return self._raw_inner.recv_raw()

@@ -61,6 +61,17 @@ class LoggingBus(can.BusABC):
         self._sink.log_frame(self._clock(), arbitration_id, 0, len(data), bytes(data), None,
                              False)  # fmt: skip
 
+    def send_classic_pair(self, id_a: int, a: bytes, id_b: int, b: bytes,
+                          timeout: float | None = None
+                          ) -> tuple[Exception | None, Exception | None]:  # fmt: skip
+        assert self._pair is not None  # (raw_frames said so)
+        ea, eb = self._pair.send_classic_pair(id_a, a, id_b, b, timeout)
+        if ea is None:  # what went out, as send_classic logs it
+            self._sink.log_frame(self._clock(), id_a, 0, len(a), bytes(a), None, False)
+        if eb is None:
+            self._sink.log_frame(self._clock(), id_b, 0, len(b), bytes(b), None, False)
+        return ea, eb
+
     def recv_raw(self) -> RawFrame | None:
         pair = self._pair
         assert pair is not None

@@ -342,6 +342,50 @@ def test_recv_raw_hands_own_frames_and_raises_as_recv() -> None:
         a.recv_raw()
 
 
+@pytest.mark.parametrize(("na", "nb"), [(8, 8), (0, 3), (8, 1)])
+def test_send_classic_pair_is_two_send_classic_byte_for_byte(
+        buses: tuple[SocketPairBus, SocketPairBus], na: int, nb: int) -> None:  # fmt: skip
+    a, b = buses
+    pa, pb = bytes(range(0x10, 0x10 + na)), bytes(range(0xE0, 0xE0 + nb))
+    a.send_classic(0x100, pa)
+    a.send_classic(0x101, pb)
+    assert a.send_classic_pair(0x100, pa, 0x101, pb) == (None, None)
+    one = [_datagram(b), _datagram(b)]
+    two = [_datagram(b), _datagram(b)]
+    assert two == one and [len(d) for d in two] == [16 + na, 16 + nb]
+    assert b.recv(0) is None
+
+
+def test_send_classic_pair_sends_the_second_whatever_the_first_did() -> None:
+    a, b = SocketPairBus.pair()
+    try:
+        ea, eb = a.send_classic_pair(0x100, bytes(9), 0x101, b"\x05")  # the first no frame
+        assert isinstance(ea, can.CanOperationError) and "9 data bytes" in str(ea)
+        assert eb is None
+        raw = b.recv_raw()
+        assert raw is not None and raw[1:] == (0x101, 0, 1, b"\x05")
+        while a.send_classic_pair(0x100, bytes(8), 0x101, bytes(8), timeout=0.0) == (None,
+                                                                                     None):
+            pass  # fill the queue
+        ea, eb = a.send_classic_pair(0x100, bytes(8), 0x101, bytes(8), timeout=0.0)
+        assert isinstance(ea, can.CanTimeoutError) and isinstance(eb, can.CanTimeoutError)
+        a.shutdown()
+        ea, eb = a.send_classic_pair(0x100, b"", 0x101, b"")
+        assert "shut down" in str(ea) and "shut down" in str(eb)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    own, peer = SocketPairBus.pair(receive_own_messages=True)
+    try:  # its own frames come back, in order, as send_classic's
+        assert own.send_classic_pair(0x100, b"\x01", 0x101, b"\x02") == (None, None)
+        got = [own.recv_raw(), own.recv_raw()]
+        assert [g[1:] if g else None for g in got] == [(0x100, 0, 1, b"\x01"),
+                                                       (0x101, 0, 1, b"\x02")]
+    finally:
+        own.shutdown()
+        peer.shutdown()
+
+
 def test_waiting_says_when_recv_raw_has_something_to_say() -> None:
     """waiting(): False only when recv_raw would return None; a frame, an own frame, the
     peer gone and the bus shut down are all True (recv_raw then hands or raises)."""

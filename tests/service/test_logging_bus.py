@@ -40,7 +40,7 @@ def _lines_without_time(path: Path) -> list[str]:
 
 
 def _log_through(a: SocketPairBus, b: SocketPairBus, path: Path, raw: bool,
-                 keep: list[LoggingBus]) -> list[float]:  # fmt: skip
+                 keep: list[LoggingBus], pair: bool = False) -> list[float]:  # fmt: skip
     """Send OUT from ``a`` and IN from ``b`` through a LoggingBus on ``a``; the received
     frames' timestamps. (The wrapper goes to ``keep``: a bus collected shuts its inner
     bus down.)"""
@@ -49,7 +49,12 @@ def _log_through(a: SocketPairBus, b: SocketPairBus, path: Path, raw: bool,
         bus = LoggingBus(a, log, lambda: 1000.0)
         keep.append(bus)
         assert bus.raw_frames
-        for arb, data in OUT:
+        out = OUT
+        if pair:  # the first two in one call (the command frames' path)
+            (ia, da), (ib, db) = OUT[:2]
+            assert bus.send_classic_pair(ia, da, ib, db) == (None, None)
+            out = OUT[2:]
+        for arb, data in out:
             if raw:
                 bus.send_classic(arb, data)
             else:
@@ -79,6 +84,7 @@ def test_the_log_writes_the_same_lines_from_either_path(tmp_path: Path) -> None:
         t0 = time.time()
         _log_through(a, b, tmp_path / "message.log", raw=False, keep=keep)
         stamps = _log_through(a, b, tmp_path / "raw.log", raw=True, keep=keep)
+        _log_through(a, b, tmp_path / "pair.log", raw=True, keep=keep, pair=True)
         t1 = time.time()
     finally:
         a.shutdown()
@@ -87,6 +93,7 @@ def test_the_log_writes_the_same_lines_from_either_path(tmp_path: Path) -> None:
     via_raw = _lines_without_time(tmp_path / "raw.log")
     assert len(via_message) == len(OUT) + len(IN)
     assert via_raw == via_message
+    assert _lines_without_time(tmp_path / "pair.log") == via_message
     # the times: the clock's for a frame sent, the frame's own for one received
     logged = [float(line[1:].split(")")[0]) for line in (tmp_path / "raw.log").read_text()
               .splitlines()]  # fmt: skip
